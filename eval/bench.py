@@ -1,0 +1,110 @@
+"""Throughput benchmarks: batched env vs native MuJoCo on the same exported model."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from physics.env import BatchedEnv, DomainRandomization, EnvConfig
+from physics.scene import SceneConfig
+from physics.sim import ScanConfig, default_nshards
+from physics.world import WorldSpec, spawn_qpos, world_spec
+
+
+@dataclasses.dataclass(frozen=True)
+class SimBenchConfig:
+    nworld: int = 4096  # worlds of the batched env (measured best on 2 cores: README)
+    policy_steps: int = 40  # timed policy steps (each = substeps physics steps of every world)
+    warmup_steps: int = 5
+    native_trajectories: int = 256
+    native_steps: int = 400  # physics steps per native trajectory
+    robot: str = "lite3"
+    device: str = "cpu"
+    scan: bool = True  # include the height scan the walking policy reads
+    seed: int = 0
+
+
+def bench_sim(cfg: SimBenchConfig) -> dict:
+    """Physics steps/s of the batched env (flat scene, default design, random actions, all
+    shards) and of `mujoco.rollout` with nthread = cores on the same model, in one run."""
+    env_cfg = EnvConfig(
+        robot=cfg.robot,
+        nworld=cfg.nworld,
+        scene=SceneConfig(layout="flat"),
+        dr=DomainRandomization(mode="none", friction=None, added_mass=None),
+        scan=ScanConfig(enabled=cfg.scan),
+        device=cfg.device,
+        seed=cfg.seed,
+    )
+    rng = np.random.default_rng(cfg.seed)
+    with BatchedEnv(env_cfg) as env:
+        state = env.reset(jax.random.PRNGKey(cfg.seed))
+        actions = rng.normal(size=(cfg.warmup_steps + cfg.policy_steps, cfg.nworld, 12)).astype(np.float32) * 0.5
+        for a in actions[: cfg.warmup_steps]:
+            state = env.step(state, a)
+        jax.block_until_ready(state.reward)
+        t0 = time.perf_counter()
+        for a in actions[cfg.warmup_steps :]:
+            state = env.step(state, a)
+        jax.block_until_ready(state.reward)
+        env_time = time.perf_counter() - t0
+        shards = len(env.sim.shards)
+        world = env.world
+        nominal = env.sim.nominal
+    env_steps_per_s = cfg.nworld * env_cfg.substeps * cfg.policy_steps / env_time
+
+    native_steps_per_s, nthread = bench_native(world, nominal, cfg)
+    return {
+        "env_steps_per_s": round(env_steps_per_s, 1),
+        "env_policy_steps_per_s": round(env_steps_per_s / env_cfg.substeps, 1),
+        "native_steps_per_s": round(native_steps_per_s, 1),
+        "ratio": round(env_steps_per_s / native_steps_per_s, 4),
+        "nworld": cfg.nworld,
+        "shards": shards,
+        "native_nthread": nthread,
+        "device": cfg.device,
+        "solver": dataclasses.asdict(env_cfg.options),
+        "height_scan": cfg.scan,
+    }
+
+
+def bench_native(world: WorldSpec, nominal, cfg: SimBenchConfig) -> tuple[float, int]:
+    """mujoco.rollout over the exported MJCF of the default design, random PD targets held for
+    4 physics steps like the env's policy."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.xml"
+        spec = world_spec(world, nominal, np.ones(4))
+        spec.compile()
+        path.write_text(spec.to_xml())
+        model = mujoco.MjModel.from_xml_path(str(path))
+    nthread = default_nshards("cpu")
+    data = mujoco.MjData(model)
+    data.qpos[:] = spawn_qpos(model, world, None)
+    mujoco.mj_forward(model, data)
+    kind = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.zeros(mujoco.mj_stateSize(model, kind))
+    mujoco.mj_getState(model, data, state, kind)
+    n, t = cfg.native_trajectories, cfg.native_steps
+    rng = np.random.default_rng(cfg.seed)
+    targets = data.qpos[7:] + 0.125 * rng.normal(size=(n, t // 4, 12))
+    ctrl = np.repeat(targets, 4, axis=1)
+    initial = np.repeat(state[None], n, axis=0)
+    datas = [mujoco.MjData(model) for _ in range(nthread)]
+    with rollout.Rollout(nthread=nthread) as r:
+        r.rollout([model] * n, datas, initial, ctrl[:, :8])  # warm-up
+        t0 = time.perf_counter()
+        r.rollout([model] * n, datas, initial, ctrl)
+        elapsed = time.perf_counter() - t0
+    return n * ctrl.shape[1] / elapsed, nthread
+
+
+def cores() -> int:
+    return len(os.sched_getaffinity(0))

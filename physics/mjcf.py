@@ -1,0 +1,213 @@
+"""Quadruped description -> mujoco.MjSpec (robot, actuators, sensors, solver options) and export.
+
+Naming inside the MJCF is the robot's own (URDF link and joint names); the env reads bodies,
+joints, sites and sensors by the indices recorded in `ModelIndex`, never by string at run time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from physics.robot import LEGS, Quadruped, joint_gain_scales
+from physics.robots import RobotConfig
+
+# Collision bits: robot geoms collide with the world, not with each other; world geoms do not
+# collide with each other. Parent/child filtering alone would still test thigh vs. thigh pairs.
+ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
+WORLD_CONTYPE, WORLD_CONAFFINITY = 1, 2
+WORLD_GROUP = 0  # ray casts (height scan) see only this geom group
+ROBOT_GROUP = 1
+CONTACT_SITE_RADIUS = 1.0  # touch-sensor zones: big enough to hold every contact of their body
+
+
+@dataclasses.dataclass(frozen=True)
+class SimOptions:
+    """Solver settings shared by the batched and the native simulation."""
+
+    timestep: float = 0.005  # 200 Hz PD
+    # Euler + CG measured fastest on MuJoCo-Warp's CPU kernels (README, "Physics throughput");
+    # the PD loop is stable explicitly at 5 ms (dt * sqrt(kp / I) ~ 0.3 at the stiffest joint).
+    iterations: int = 4
+    ls_iterations: int = 6
+    integrator: str = "euler"
+    cone: str = "pyramidal"
+    solver: str = "cg"
+
+
+def _quat(rot: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(rot, dtype=float).reshape(9))
+    return q
+
+
+def robot_spec(robot: Quadruped, cfg: RobotConfig, options: SimOptions = SimOptions()) -> mujoco.MjSpec:
+    """An MjSpec with the robot on a free joint (no floor: the scene adds the world)."""
+    spec = mujoco.MjSpec()
+    spec.modelname = f"{robot.name}"
+    spec.compiler.degree = False
+    spec.option.timestep = options.timestep
+    spec.option.iterations = options.iterations
+    spec.option.ls_iterations = options.ls_iterations
+    spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{options.integrator.upper()}")
+    spec.option.cone = getattr(mujoco.mjtCone, f"mjCONE_{options.cone.upper()}")
+    spec.option.solver = getattr(mujoco.mjtSolver, f"mjSOL_{options.solver.upper()}")
+
+    bodies = {robot.names.base: spec.worldbody.add_body(name=robot.names.base, pos=[0, 0, 0.5])}
+    bodies[robot.names.base].add_freejoint(name="root")
+    _set_inertial(bodies[robot.names.base], robot, robot.names.base)
+    for joint in robot.joints:
+        body = bodies[joint.parent].add_body(name=joint.child, pos=joint.pos, quat=_quat(joint.rot))
+        bodies[joint.child] = body
+        _set_inertial(body, robot, joint.child)
+        if joint.kind == "revolute":
+            body.add_joint(
+                name=joint.name,
+                type=mujoco.mjtJoint.mjJNT_HINGE,
+                axis=joint.axis,
+                range=[joint.lower, joint.upper],
+                limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                armature=cfg.armature,
+                damping=cfg.joint_damping,
+            )
+    feet = {robot.names.legs[leg].foot for leg in LEGS}
+    for name, body in bodies.items():
+        for i, shape in enumerate(robot.links[name].shapes):
+            geom = body.add_geom(name=f"{name}_geom{i}", pos=shape.pos, quat=_quat(shape.rot))
+            geom.contype, geom.conaffinity, geom.group = ROBOT_CONTYPE, ROBOT_CONAFFINITY, ROBOT_GROUP
+            geom.condim = 3
+            geom.friction = [cfg.foot_friction if name in feet else 0.6, 0.005, 0.0001]
+            if shape.kind == "box":
+                geom.type = mujoco.mjtGeom.mjGEOM_BOX
+                geom.size = [0.5 * v for v in shape.size]
+            elif shape.kind == "capsule":
+                geom.type = mujoco.mjtGeom.mjGEOM_CAPSULE
+                geom.size = [shape.size[0], 0.5 * shape.size[1], 0]
+            else:
+                geom.type = mujoco.mjtGeom.mjGEOM_SPHERE
+                geom.size = [shape.size[0], 0, 0]
+
+    # Touch sensors: 4 feet, then base, thighs and shanks (undesired contacts).
+    touch_bodies = [robot.names.legs[leg].foot for leg in LEGS] + [robot.names.base]
+    touch_bodies += [robot.names.legs[leg].thigh for leg in LEGS] + [robot.names.legs[leg].shank for leg in LEGS]
+    for name in touch_bodies:
+        bodies[name].add_site(name=f"{name}_touch", size=[CONTACT_SITE_RADIUS, 0, 0], group=5)
+        spec.add_sensor(
+            name=f"{name}_touch", type=mujoco.mjtSensor.mjSENS_TOUCH, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{name}_touch"
+        )
+
+    gains = joint_gain_scales(np.asarray(robot.xi), cfg.eta_coeffs)
+    for k, joint_name in enumerate(robot.actuated_joints()):
+        role = k % 3
+        kp = cfg.torque_scale * cfg.kp[role] * gains[k]
+        kd = cfg.torque_scale * cfg.kd[role] * gains[k]
+        effort = robot.joint(joint_name).effort
+        act = spec.add_actuator(name=joint_name, target=joint_name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        act.gainprm[0] = kp
+        act.biasprm[0:3] = [0.0, -kp, -kd]
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = [-effort, effort]
+    return spec
+
+
+def _set_inertial(body, robot: Quadruped, name: str) -> None:
+    link = robot.links[name]
+    if link.mass <= 0:
+        return
+    body.explicitinertial = True
+    body.mass = link.mass
+    body.ipos = link.com
+    i = link.inertia
+    body.fullinertia = [i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]]
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelIndex:
+    """Indices into a compiled model that the env needs (same for every design)."""
+
+    base_body: int
+    foot_bodies: np.ndarray  # (4,)
+    thigh_bodies: np.ndarray  # (4,)
+    joint_qpos: np.ndarray  # (12,) qpos address of each actuated joint
+    joint_dof: np.ndarray  # (12,)
+    touch_feet: np.ndarray  # (4,) sensordata address
+    touch_body: np.ndarray  # (9,) base, thighs, shanks
+    joint_lower: np.ndarray  # (12,)
+    joint_upper: np.ndarray  # (12,)
+    torque_limit: np.ndarray  # (12,)
+
+
+def model_index(model: mujoco.MjModel, robot: Quadruped) -> ModelIndex:
+    def body(n):
+        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n)
+
+    def sensor(n):
+        return model.sensor_adr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, n)]
+
+    joints = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.actuated_joints()]
+    legs = robot.names.legs
+    body_touch = [robot.names.base] + [legs[leg].thigh for leg in LEGS] + [legs[leg].shank for leg in LEGS]
+    return ModelIndex(
+        base_body=body(robot.names.base),
+        foot_bodies=np.array([body(legs[leg].foot) for leg in LEGS]),
+        thigh_bodies=np.array([body(legs[leg].thigh) for leg in LEGS]),
+        joint_qpos=model.jnt_qposadr[joints].copy(),
+        joint_dof=model.jnt_dofadr[joints].copy(),
+        touch_feet=np.array([sensor(f"{legs[leg].foot}_touch") for leg in LEGS]),
+        touch_body=np.array([sensor(f"{n}_touch") for n in body_touch]),
+        joint_lower=model.jnt_range[joints, 0].copy(),
+        joint_upper=model.jnt_range[joints, 1].copy(),
+        torque_limit=model.actuator_forcerange[:, 1].copy(),
+    )
+
+
+def to_urdf_xml(robot: Quadruped) -> str:
+    """The description back as URDF (capsules written as cylinders, as they were read)."""
+    import yourdfpy
+
+    def origin(pos, rot):
+        t = np.eye(4)
+        t[:3, :3], t[:3, 3] = rot, pos
+        return t
+
+    links = []
+    for link in robot.links.values():
+        shapes = []
+        for s in link.shapes:
+            if s.kind == "box":
+                g = yourdfpy.Geometry(box=yourdfpy.Box(size=np.asarray(s.size)))
+            elif s.kind == "capsule":
+                g = yourdfpy.Geometry(cylinder=yourdfpy.Cylinder(radius=s.size[0], length=s.size[1]))
+            else:
+                g = yourdfpy.Geometry(sphere=yourdfpy.Sphere(radius=s.size[0]))
+            shapes.append((origin(s.pos, s.rot), g))
+        inertial = yourdfpy.Inertial(origin=origin(link.com, np.eye(3)), mass=link.mass, inertia=link.inertia)
+        links.append(
+            yourdfpy.Link(
+                name=link.name,
+                inertial=inertial,
+                visuals=[yourdfpy.Visual(name=None, origin=o, geometry=g) for o, g in shapes],
+                collisions=[yourdfpy.Collision(name=None, origin=o, geometry=g) for o, g in shapes],
+            )
+        )
+    joints = [
+        yourdfpy.Joint(
+            name=j.name,
+            type=j.kind,
+            parent=j.parent,
+            child=j.child,
+            origin=origin(j.pos, j.rot),
+            axis=j.axis if j.kind == "revolute" else None,
+            limit=yourdfpy.Limit(effort=j.effort, velocity=j.velocity, lower=j.lower, upper=j.upper)
+            if j.kind == "revolute"
+            else None,
+        )
+        for j in robot.joints
+    ]
+    urdf = yourdfpy.URDF(robot=yourdfpy.Robot(name=robot.name, links=links, joints=joints), build_scene_graph=False, load_meshes=False)
+    text = urdf.write_xml_string()
+    return text.decode() if isinstance(text, bytes) else text

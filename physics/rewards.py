@@ -1,0 +1,175 @@
+"""Reward terms: small pure functions of a `Transition`, combined by named scales from config.
+
+Each term returns (N,) per second; the env multiplies by scale * policy dt (legged_gym's
+convention), so scales read as rates and do not change with the control frequency. Logged as
+`reward/<name>`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class Transition:
+    """What the reward terms see of one policy step. Shapes: N worlds, J = 12 joints, F = 4 feet."""
+
+    command: jnp.ndarray  # (N, 3) vx, vy (m/s, base frame), yaw rate (rad/s)
+    lin_vel: jnp.ndarray  # (N, 3) base frame
+    ang_vel: jnp.ndarray  # (N, 3) base frame
+    gravity: jnp.ndarray  # (N, 3) unit gravity in the base frame
+    joint_vel: jnp.ndarray  # (N, J)
+    joint_acc: jnp.ndarray  # (N, J) finite difference over the policy step
+    torque: jnp.ndarray  # (N, J)
+    action: jnp.ndarray  # (N, J)
+    prev_action: jnp.ndarray  # (N, J)
+    foot_contact: jnp.ndarray  # (N, F) bool
+    first_contact: jnp.ndarray  # (N, F) bool, touched down this step
+    air_time: jnp.ndarray  # (N, F) s in the air before this touchdown
+    foot_clearance: jnp.ndarray  # (N, F) m above the ground under the foot
+    foot_speed_xy: jnp.ndarray  # (N, F) m/s
+    foot_on_edge: jnp.ndarray  # (N, F) bool, in contact with terrain height changing under it
+    body_contacts: jnp.ndarray  # (N,) number of base/thigh/shank bodies touching something
+    goal_dir: jnp.ndarray  # (N, 2) unit vector to the next waypoint (world frame), command dir for walk
+    world_vel_xy: jnp.ndarray  # (N, 2)
+    heading_error: jnp.ndarray  # (N,) yaw error to the goal direction, rad
+    terminated: jnp.ndarray  # (N,) bool, fell (not a timeout)
+
+
+def tracking_lin_vel(t: Transition) -> jnp.ndarray:
+    err = jnp.sum((t.command[:, :2] - t.lin_vel[:, :2]) ** 2, axis=1)
+    return jnp.exp(-err / 0.25)
+
+
+def tracking_ang_vel(t: Transition) -> jnp.ndarray:
+    return jnp.exp(-((t.command[:, 2] - t.ang_vel[:, 2]) ** 2) / 0.25)
+
+
+def tracking_goal_vel(t: Transition) -> jnp.ndarray:
+    """Extreme Parkour's goal tracking: speed towards the waypoint, capped at the command."""
+    speed = jnp.sum(t.goal_dir * t.world_vel_xy, axis=1)
+    target = jnp.maximum(jnp.abs(t.command[:, 0]), 1e-3)
+    return jnp.minimum(speed, target) / target
+
+
+def tracking_yaw(t: Transition) -> jnp.ndarray:
+    return jnp.exp(-jnp.abs(t.heading_error))
+
+
+def lin_vel_z(t: Transition) -> jnp.ndarray:
+    return t.lin_vel[:, 2] ** 2
+
+
+def ang_vel_xy(t: Transition) -> jnp.ndarray:
+    return jnp.sum(t.ang_vel[:, :2] ** 2, axis=1)
+
+
+def orientation(t: Transition) -> jnp.ndarray:
+    return jnp.sum(t.gravity[:, :2] ** 2, axis=1)
+
+
+def torques(t: Transition) -> jnp.ndarray:
+    return jnp.sum(t.torque**2, axis=1)
+
+
+def energy(t: Transition) -> jnp.ndarray:
+    """Mechanical power |tau . qdot| (W); seed 003's energy efficiency divides distance by its integral."""
+    return jnp.sum(jnp.abs(t.torque * t.joint_vel), axis=1)
+
+
+def dof_acc(t: Transition) -> jnp.ndarray:
+    return jnp.sum(t.joint_acc**2, axis=1)
+
+
+def action_rate(t: Transition) -> jnp.ndarray:
+    return jnp.sum((t.action - t.prev_action) ** 2, axis=1)
+
+
+def collision(t: Transition) -> jnp.ndarray:
+    return t.body_contacts
+
+
+def feet_air_time(t: Transition) -> jnp.ndarray:
+    """legged_gym: reward steps longer than 0.25 s, only while commanded to move."""
+    moving = jnp.linalg.norm(t.command[:, :2], axis=1) > 0.1
+    return jnp.sum((t.air_time - 0.25) * t.first_contact, axis=1) * moving
+
+
+def foot_clearance(t: Transition) -> jnp.ndarray:
+    """Penalise swinging feet that skim the ground: (0.06 m - clearance)_+ weighted by foot speed."""
+    low = jnp.maximum(0.06 - t.foot_clearance, 0.0)
+    return jnp.sum(low * t.foot_speed_xy * (~t.foot_contact), axis=1)
+
+
+def feet_edge(t: Transition) -> jnp.ndarray:
+    return jnp.sum(t.foot_on_edge, axis=1).astype(jnp.float32)
+
+
+def alive(t: Transition) -> jnp.ndarray:
+    return jnp.ones_like(t.command[:, 0])
+
+
+def termination(t: Transition) -> jnp.ndarray:
+    return t.terminated.astype(jnp.float32)
+
+
+TERMS: dict[str, Callable[[Transition], jnp.ndarray]] = {
+    f.__name__: f
+    for f in (
+        tracking_lin_vel,
+        tracking_ang_vel,
+        tracking_goal_vel,
+        tracking_yaw,
+        lin_vel_z,
+        ang_vel_xy,
+        orientation,
+        torques,
+        energy,
+        dof_acc,
+        action_rate,
+        collision,
+        feet_air_time,
+        foot_clearance,
+        feet_edge,
+        alive,
+        termination,
+    )
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardScales:
+    """Scale per term (per second; 0 disables). Defaults: legged_gym's walking set, plus an alive
+    bonus and a termination penalty so that falling always costs future reward (the lunge trap)."""
+
+    tracking_lin_vel: float = 1.5
+    tracking_ang_vel: float = 0.5
+    tracking_goal_vel: float = 0.0
+    tracking_yaw: float = 0.0
+    lin_vel_z: float = -2.0
+    ang_vel_xy: float = -0.05
+    orientation: float = -1.0
+    torques: float = -1e-5
+    energy: float = -1e-3
+    dof_acc: float = -2.5e-7
+    action_rate: float = -0.01
+    collision: float = -1.0
+    feet_air_time: float = 1.0
+    foot_clearance: float = -1.0
+    feet_edge: float = 0.0
+    alive: float = 0.5
+    termination: float = -50.0  # per step it happens (x dt = -1 once)
+
+    def active(self) -> dict[str, float]:
+        return {k: v for k, v in dataclasses.asdict(self).items() if v != 0.0}
+
+
+def compute(t: Transition, scales: RewardScales, dt: float) -> tuple[jnp.ndarray, dict[str, jnp.ndarray]]:
+    """Total reward (N,) and each scaled term (N,)."""
+    terms = {name: TERMS[name](t) * (scale * dt) for name, scale in scales.active().items()}
+    total = sum(terms.values())
+    return total, terms

@@ -1,0 +1,341 @@
+"""Batched MuJoCo-Warp simulation of N worlds, sharded over worker processes.
+
+MuJoCo-Warp's CPU kernels run on one thread and two threads in one process crash, so the worlds
+are split into `nshards` contiguous shards, one worker process each (default: one per core on
+the CPU, one on a GPU). Each worker owns ONE mujoco_warp Model whose per-world fields
+(world.PER_WORLD_FIELDS) hold a row per world: changing a world's design or terrain rewrites its
+rows, no recompilation. Inputs and outputs travel through shared memory; the pipes carry only
+small commands, so the main process adds little on top of the physics.
+
+Frame layout (all float32, world-major):
+  qpos (N, nq), qvel (N, nv)      free joint first: base pos, quat (w, x, y, z) | lin vel (world), ang vel (base)
+  foot_pos (N, 4, 3)              world positions of the foot bodies, canonical leg order
+  touch (N, nsensor)              touch sensors: 4 feet, base, 4 thighs, 4 shanks (N)
+  torque (N, 12)                  actuator forces after the clip (N m)
+  heights (N, nscan)              terrain height under each scan point (m, world z; heightmap.NO_SURFACE over a pit)
+  foot_ground (N, 4, 5)           terrain height under each foot, then FOOT_PROBE m ahead/behind/left/right
+                                  (a spread among them marks an edge)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing as mp
+import os
+import traceback
+from multiprocessing import shared_memory
+
+import numpy as np
+
+from physics.heightmap import WorldGeoms, surface_height
+from physics.mjcf import model_index
+from physics.robot import Quadruped
+from physics.terrain import TerrainParams
+from physics.world import PER_WORLD_FIELDS, PhysicsParams, WorldSpec, per_world_fields, spawn_qpos, world_model
+
+FOOT_PROBE = 0.05
+FOOT_PROBE_XY = np.array([[0, 0], [FOOT_PROBE, 0], [-FOOT_PROBE, 0], [0, FOOT_PROBE], [0, -FOOT_PROBE]], float)
+
+
+@dataclasses.dataclass(frozen=True)
+class ScanConfig:
+    """Height-scan grid in the base's yaw frame (Extreme Parkour: 12 x 11 dots, x -0.45..1.2 m)."""
+
+    x_min: float = -0.45
+    x_max: float = 1.2  # forward range; the parkour study compares 1.51 and 3.51 m
+    nx: int = 12
+    y_half: float = 0.75
+    ny: int = 11
+    enabled: bool = True
+
+    def points(self) -> np.ndarray:
+        """(nscan, 2) offsets; empty when disabled."""
+        if not self.enabled:
+            return np.zeros((0, 2))
+        xs, ys = np.linspace(self.x_min, self.x_max, self.nx), np.linspace(-self.y_half, self.y_half, self.ny)
+        return np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
+
+
+class SimError(RuntimeError):
+    """A simulation worker failed; the message carries its traceback."""
+
+
+def default_nshards(device: str) -> int:
+    return max(1, len(os.sched_getaffinity(0))) if device == "cpu" else 1
+
+
+class BatchedSim:
+    """N worlds, each with its own design and terrain, in sharded MuJoCo-Warp models."""
+
+    def __init__(
+        self,
+        world: WorldSpec,
+        nworld: int,
+        scan: ScanConfig = ScanConfig(),
+        nshards: int | None = None,
+        device: str = "cpu",
+        nconmax: int = 12,
+        njmax: int = 48,
+    ):
+        self.world, self.nworld, self.scan, self.device = world, nworld, scan, device
+        self.nominal = world.robot.load()
+        template = world_model(world, self.nominal, np.ones(4))
+        self.index = model_index(template, self.nominal)
+        self.nq, self.nv, self.nsensor = template.nq, template.nv, template.nsensordata
+        nscan = len(scan.points())
+        shapes = {
+            "ctrl": (nworld, template.nu),
+            "reset_qpos": (nworld, self.nq),
+            "reset_qvel": (nworld, self.nv),
+            "spawn": (nworld, self.nq),
+            "qpos": (nworld, self.nq),
+            "qvel": (nworld, self.nv),
+            "foot_pos": (nworld, 4, 3),
+            "touch": (nworld, self.nsensor),
+            "torque": (nworld, template.nu),
+            "heights": (nworld, nscan),
+            "foot_ground": (nworld, 4, 5),
+        }
+        self._shm = {k: shared_memory.SharedMemory(create=True, size=max(4, 4 * int(np.prod(s)))) for k, s in shapes.items()}
+        self.buf = {k: np.ndarray(s, np.float32, buffer=self._shm[k].buf) for k, s in shapes.items()}
+        nshards = nshards or default_nshards(device)
+        nshards = max(1, min(nshards, nworld))
+        bounds = np.linspace(0, nworld, nshards + 1).astype(int)
+        self.shards = list(zip(bounds[:-1], bounds[1:]))
+        ctx = mp.get_context("spawn")
+        self._conns, self._procs = [], []
+        names = {k: (v.name, shapes[k]) for k, v in self._shm.items()}
+        for lo, hi in self.shards:
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(
+                target=_worker,
+                args=(world, self.nominal, int(lo), int(hi), names, scan, device, nconmax, njmax, child),
+                daemon=True,
+            )
+            proc.start()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        self._gather()  # waits until every worker has built its model
+
+    # -- commands -------------------------------------------------------------------------
+    def _broadcast(self, per_shard: list) -> list:
+        for conn, msg in zip(self._conns, per_shard):
+            conn.send(msg)
+        return self._gather()
+
+    def _gather(self) -> list:
+        out = []
+        for conn in self._conns:
+            try:
+                status, payload = conn.recv()
+            except EOFError:
+                raise SimError("a simulation worker died (see its output above)") from None
+            if status == "error":
+                raise SimError(payload)
+            out.append(payload)
+        return out
+
+    def _split(self, ids: np.ndarray):
+        ids = np.asarray(ids, dtype=int)
+        return [(ids >= lo) & (ids < hi) for lo, hi in self.shards]
+
+    def configure(self, ids, xi: np.ndarray, terrain: TerrainParams, physics: list[PhysicsParams] | None = None) -> None:
+        """Gives worlds `ids` the designs xi (len(ids), 4), terrain rows and physics parameters;
+        fills self.buf['spawn'][ids]."""
+        ids = np.asarray(ids, dtype=int)
+        xi = np.asarray(xi, dtype=float).reshape(len(ids), 4)
+        physics = physics if physics is not None else [PhysicsParams()] * len(ids)
+        msgs = [
+            ("configure", (ids[m], xi[m], terrain.take(m), [p for p, keep in zip(physics, m) if keep]))
+            for m in self._split(ids)
+        ]
+        self._broadcast(msgs)
+
+    def step(self, substeps: int, reset_ids=None) -> None:
+        """Steps every world `substeps` physics steps with buf['ctrl'] held; then worlds
+        `reset_ids` are set to buf['reset_qpos'/'reset_qvel'] rows. Outputs land in self.buf."""
+        reset_ids = np.zeros(0, int) if reset_ids is None else np.asarray(reset_ids, dtype=int)
+        self._broadcast([("step", (substeps, reset_ids[m])) for m in self._split(reset_ids)])
+
+    def reset(self, ids) -> None:
+        """Sets worlds `ids` to the reset rows without stepping (fresh episode)."""
+        self.step(0, ids)
+
+    def set_state(self, ids) -> None:
+        """Overwrites qpos/qvel of worlds `ids` with the reset rows, keeping everything else
+        (used for pushes)."""
+        ids = np.asarray(ids, dtype=int)
+        self._broadcast([("set_state", (ids[m],)) for m in self._split(ids)])
+
+    def get_fields(self, world_id: int) -> dict[str, np.ndarray]:
+        """The batched model's per-world fields of one world (for tests and checks)."""
+        shard = next(k for k, (lo, hi) in enumerate(self.shards) if lo <= world_id < hi)
+        self._conns[shard].send(("fields", world_id))
+        status, payload = self._conns[shard].recv()
+        if status == "error":
+            raise SimError(payload)
+        return payload
+
+    def close(self) -> None:
+        for conn, proc in zip(self._conns, self._procs):
+            try:
+                conn.send(("close", None))
+            except (BrokenPipeError, OSError):
+                pass
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.kill()
+        self._conns, self._procs = [], []
+        for shm in self._shm.values():
+            shm.close()
+            shm.unlink()
+        self._shm = {}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        if getattr(self, "_shm", None):
+            self.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Worker process
+
+
+def _worker(world: WorldSpec, nominal: Quadruped, lo, hi, names, scan, device, nconmax, njmax, conn):
+    try:
+        shard = _Shard(world, nominal, lo, hi, names, scan, device, nconmax, njmax)
+        conn.send(("ok", None))
+    except Exception:
+        conn.send(("error", traceback.format_exc()))
+        return
+    while True:
+        cmd, arg = conn.recv()
+        if cmd == "close":
+            break
+        try:
+            conn.send(("ok", getattr(shard, cmd)(*([arg] if cmd == "fields" else arg))))
+        except Exception:
+            conn.send(("error", traceback.format_exc()))
+    shard.release()
+
+
+class _Shard:
+    """Worlds [lo, hi) of the batch in one mujoco_warp Model/Data."""
+
+    def __init__(self, world, nominal, lo, hi, names, scan: ScanConfig, device, nconmax, njmax):
+        import warp as wp
+
+        wp.config.quiet = True
+        import mujoco_warp as mjw
+
+        self.wp, self.mjw = wp, mjw
+        self.world, self.nominal, self.lo, self.hi = world, nominal, lo, hi
+        self.n = n = hi - lo
+        self.shm = {k: shared_memory.SharedMemory(name=name) for k, (name, _) in names.items()}
+        self.buf = {k: np.ndarray(shape, np.float32, buffer=self.shm[k].buf)[lo:hi] for k, (_, shape) in names.items()}
+        template = world_model(world, nominal, np.ones(4), TerrainParams.flat(1).row(0))
+        self.index = model_index(template, nominal)
+        self.host = {k: np.repeat(v[None], n, axis=0) for k, v in per_world_fields(template).items()}
+        spawn = spawn_qpos(template, world, TerrainParams.flat(1).row(0))
+        self.buf["spawn"][:] = spawn
+        self.buf["reset_qpos"][:] = spawn
+        self.buf["reset_qvel"][:] = 0
+        self.device = wp.get_device(device)
+        with wp.ScopedDevice(self.device):
+            self.m = mjw.put_model(template, batch_sizes={f: n for f in PER_WORLD_FIELDS})
+            self.m.opt.warn_overflow = 0
+            self.d = mjw.make_data(template, nworld=n, nconmax=nconmax, njmax=njmax)
+            self._upload_fields()
+            self.scan = scan.points()
+            self.geoms = WorldGeoms.of(template)
+            self.reset_mask = wp.zeros(n, dtype=bool)
+            self.step(0, np.arange(lo, hi))
+
+    def _upload_fields(self):
+        for name, value in self.host.items():
+            getattr(self.m, name).assign(value)
+
+    def configure(self, ids, xi, terrain: TerrainParams, physics):
+        for k, world_id in enumerate(ids):
+            row = terrain.row(k)
+            model = world_model(self.world, self.nominal, xi[k], row, physics[k], hfield_data=False)
+            i = world_id - self.lo
+            for name, value in per_world_fields(model).items():
+                self.host[name][i] = value
+            self.buf["spawn"][i] = spawn_qpos(model, self.world, row)
+        if len(ids):
+            with self.wp.ScopedDevice(self.device):
+                self._upload_fields()
+
+    def set_state(self, ids):
+        rows = np.asarray(ids) - self.lo
+        with self.wp.ScopedDevice(self.device):
+            qpos, qvel = self.d.qpos.numpy(), self.d.qvel.numpy()
+            qpos[rows] = self.buf["reset_qpos"][rows]
+            qvel[rows] = self.buf["reset_qvel"][rows]
+            self.d.qpos.assign(qpos)
+            self.d.qvel.assign(qvel)
+            self.mjw.kinematics(self.m, self.d)
+            self.buf["qpos"][:] = qpos
+            self.buf["qvel"][:] = qvel
+
+    def fields(self, world_id):
+        return {k: v[world_id - self.lo].copy() for k, v in self.host.items()}
+
+    def step(self, substeps, reset_ids):
+        wp, mjw, d = self.wp, self.mjw, self.d
+        with wp.ScopedDevice(self.device):
+            if substeps:
+                d.ctrl.assign(self.buf["ctrl"])
+                for _ in range(substeps):
+                    mjw.step(self.m, d)
+            qpos, qvel = d.qpos.numpy(), d.qvel.numpy()
+            if len(reset_ids):
+                rows = np.asarray(reset_ids) - self.lo
+                mask = np.zeros(self.n, bool)
+                mask[rows] = True
+                self.reset_mask.assign(mask)
+                mjw.reset_data(self.m, d, reset=self.reset_mask)
+                qpos[rows] = self.buf["reset_qpos"][rows]
+                qvel[rows] = self.buf["reset_qvel"][rows]
+                d.qpos.assign(qpos)
+                d.qvel.assign(qvel)
+                ctrl = d.ctrl.numpy()
+                ctrl[rows] = qpos[rows][:, self.index.joint_qpos]
+                d.ctrl.assign(ctrl)
+                mjw.kinematics(self.m, d)
+            b = self.buf
+            b["qpos"][:] = qpos
+            b["qvel"][:] = qvel
+            b["foot_pos"][:] = d.xpos.numpy()[:, self.index.foot_bodies]
+            b["touch"][:] = d.sensordata.numpy()
+            b["torque"][:] = d.actuator_force.numpy()
+            if len(reset_ids):
+                b["touch"][rows] = 0
+                b["torque"][rows] = 0
+            self._scan(qpos, b["foot_pos"])
+
+    def _scan(self, qpos, foot_pos):
+        base = qpos[:, 0:3]
+        w, x, y, z = qpos[:, 3], qpos[:, 4], qpos[:, 5], qpos[:, 6]
+        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        px = base[:, 0:1] + c * self.scan[None, :, 0] - s * self.scan[None, :, 1]
+        py = base[:, 1:2] + s * self.scan[None, :, 0] + c * self.scan[None, :, 1]
+        fx = (foot_pos[..., 0:1] + FOOT_PROBE_XY[:, 0]).reshape(self.n, -1)
+        fy = (foot_pos[..., 1:2] + FOOT_PROBE_XY[:, 1]).reshape(self.n, -1)
+        px = np.concatenate([px, fx], axis=1)
+        py = np.concatenate([py, fy], axis=1)
+        height = surface_height(self.geoms, self.host["geom_pos"], self.host["geom_size"], px, py)
+        nscan = len(self.scan)
+        self.buf["heights"][:] = height[:, :nscan]
+        self.buf["foot_ground"][:] = height[:, nscan:].reshape(self.n, 4, 5)
+
+    def release(self):
+        for shm in self.shm.values():
+            shm.close()
