@@ -68,6 +68,7 @@ def bench(
     policy_steps: int = 40,
     scan: bool = True,
     device: str = "cpu",
+    out: Path | None = None,
 ) -> None:
     """Throughput benchmarks; the last printed line is one JSON object.
 
@@ -78,6 +79,7 @@ def bench(
         policy_steps: timed policy steps.
         scan: include the height scan.
         device: Warp device ('cpu', 'cuda:0').
+        out: also write the JSON here (results/bench_<target>.json feeds `cli report`).
     """
     if target == "sim":
         from eval.bench import SimBenchConfig, bench_sim
@@ -87,13 +89,30 @@ def bench(
         from eval.bench import TrainBenchConfig, bench_train
 
         result = bench_train(TrainBenchConfig(nworld=nworld, device=device))
+    if out is not None:
+        from eval.report import write_result
+
+        write_result(out, result, command=" ".join(["cli", *sys.argv[1:]]))
     if not json_output:
         for k, v in result.items():
             print(f"{k:>24}: {v}")
     print(json.dumps(result))
 
 
-COMMANDS = {"export": export, "bench": bench}
+def report(readme: Path = Path("README.md"), results: Path = Path("results")) -> None:
+    """Regenerate the README's result blocks from results/*.json (never typed by hand).
+
+    Args:
+        readme: the file with <!-- result:NAME --> ... <!-- /result:NAME --> blocks.
+        results: folder of NAME.json files written by the commands.
+    """
+    from eval.report import update_readme
+
+    changed = update_readme(readme, results)
+    print(json.dumps({"updated": changed}))
+
+
+COMMANDS = {"export": export, "bench": bench, "report": report}
 
 
 def main(argv: list[str] | None = None) -> int:

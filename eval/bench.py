@@ -24,8 +24,9 @@ class SimBenchConfig:
     nworld: int = 4096  # worlds of the batched env (measured best on 2 cores: README)
     policy_steps: int = 40  # timed policy steps (each = substeps physics steps of every world)
     warmup_steps: int = 5
-    native_trajectories: int = 256
-    native_steps: int = 400  # physics steps per native trajectory
+    native_trajectories: int = 512
+    native_steps: int = 800  # physics steps per native trajectory
+    native_repeats: int = 3  # best of: the native figure is the conservative one for the ratio
     robot: str = "lite3"
     device: str = "cpu"
     scan: bool = True  # include the height scan the walking policy reads
@@ -100,9 +101,11 @@ def bench_native(world: WorldSpec, nominal, cfg: SimBenchConfig) -> tuple[float,
     datas = [mujoco.MjData(model) for _ in range(nthread)]
     with rollout.Rollout(nthread=nthread) as r:
         r.rollout([model] * n, datas, initial, ctrl[:, :8])  # warm-up
-        t0 = time.perf_counter()
-        r.rollout([model] * n, datas, initial, ctrl)
-        elapsed = time.perf_counter() - t0
+        elapsed = float("inf")
+        for _ in range(cfg.native_repeats):
+            t0 = time.perf_counter()
+            r.rollout([model] * n, datas, initial, ctrl)
+            elapsed = min(elapsed, time.perf_counter() - t0)
     return n * ctrl.shape[1] / elapsed, nthread
 
 

@@ -120,7 +120,7 @@ class Frame:
     qpos: jnp.ndarray
     qvel: jnp.ndarray
     foot_pos: jnp.ndarray
-    touch: jnp.ndarray
+    contact: jnp.ndarray
     torque: jnp.ndarray
     heights: jnp.ndarray
     foot_ground: jnp.ndarray
@@ -191,8 +191,6 @@ class Statics:
     default_pose: jnp.ndarray  # (J,)
     joint_qpos: jnp.ndarray  # (J,) int
     joint_dof: jnp.ndarray  # (J,) int
-    touch_feet: jnp.ndarray  # (4,) int
-    touch_body: jnp.ndarray  # (9,) int
     eta_coeffs: jnp.ndarray  # (4,)
 
 
@@ -243,8 +241,7 @@ def _transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: E
     """Reward, termination and bookkeeping of one policy step (before any reset)."""
     lin_vel, ang_vel, gravity = _base_kinematics(frame)
     joint_vel = frame.qvel[:, st.joint_dof]
-    touch_feet = frame.touch[:, st.touch_feet]
-    contact = touch_feet > 1.0
+    contact = frame.contact[:, :4] > 0.5
     was_contact = state.air_time == 0.0
     first_contact = contact & ~was_contact
     air_time = jnp.where(contact, 0.0, state.air_time + dt)
@@ -253,13 +250,13 @@ def _transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: E
     clearance = frame.foot_pos[..., 2] - ground
     foot_speed = jnp.linalg.norm((frame.foot_pos - state.prev_foot_pos)[..., :2], axis=-1) / dt
     edge = (frame.foot_ground.max(-1) - frame.foot_ground.min(-1)) > 0.04
-    body_contacts = jnp.sum(frame.touch[:, st.touch_body] > 1.0, axis=1).astype(jnp.float32)
+    body_contacts = jnp.sum(frame.contact[:, 5:], axis=1)  # thighs and shanks
 
     base = frame.qpos[:, 0:3]
     base_ground = frame.heights.max(axis=1) if frame.heights.shape[1] else jnp.zeros(base.shape[0])
     fell = (
         (gravity[:, 2] > -0.5)
-        | (frame.touch[:, st.touch_body[0]] > 1.0)
+        | (frame.contact[:, 4] > 0.5)  # base touches the world
         | (base[:, 2] < -0.25)
         | (base[:, 2] - jnp.minimum(base_ground, base[:, 2]) < 0.08)
     )
@@ -393,8 +390,6 @@ class BatchedEnv:
             default_pose=jnp.asarray(np.tile(robot.default_pose, 4), jnp.float32),
             joint_qpos=jnp.asarray(idx.joint_qpos),
             joint_dof=jnp.asarray(idx.joint_dof),
-            touch_feet=jnp.asarray(idx.touch_feet),
-            touch_body=jnp.asarray(idx.touch_body),
             eta_coeffs=jnp.asarray(robot.eta_coeffs, jnp.float32),
         )
         self.default_pose = np.tile(robot.default_pose, 4).astype(np.float32)
@@ -497,7 +492,7 @@ class BatchedEnv:
     # -- internals ------------------------------------------------------------------------
     def _frame(self) -> Frame:
         b = self.sim.buf
-        return Frame(*(jnp.asarray(b[k]) for k in ("qpos", "qvel", "foot_pos", "touch", "torque", "heights", "foot_ground")))
+        return Frame(*(jnp.asarray(b[k]) for k in ("qpos", "qvel", "foot_pos", "contact", "torque", "heights", "foot_ground")))
 
     def _reset_worlds(self, state: EnvState, ids: np.ndarray, key, update_curriculum: bool = True) -> EnvState:
         n, cfg = self.cfg.nworld, self.cfg

@@ -20,7 +20,6 @@ ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
 WORLD_CONTYPE, WORLD_CONAFFINITY = 1, 2
 WORLD_GROUP = 0  # ray casts (height scan) see only this geom group
 ROBOT_GROUP = 1
-CONTACT_SITE_RADIUS = 1.0  # touch-sensor zones: big enough to hold every contact of their body
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,8 +27,12 @@ class SimOptions:
     """Solver settings shared by the batched and the native simulation."""
 
     timestep: float = 0.005  # 200 Hz PD
-    # Euler + CG measured fastest on MuJoCo-Warp's CPU kernels (README, "Physics throughput");
-    # the PD loop is stable explicitly at 5 ms (dt * sqrt(kp / I) ~ 0.3 at the stiffest joint).
+    # CG with 4 iterations: the fastest setting on MuJoCo-Warp's CPU kernels (bench sim ratio
+    # 0.31-0.33 against native on this machine; Newton 4: 0.28-0.29), but not converged: Warp and
+    # native trajectories drift apart by ~7e-2 in 50 contact steps (Newton 4: ~1e-2; converged:
+    # 4e-7). Use solver="newton" where fidelity matters more than throughput (sim2sim).
+    # Euler: the PD loop is stable explicitly at 5 ms (dt * sqrt(kp / I) ~ 0.3 at the stiffest
+    # joint) and implicitfast costs ~15% more in Warp's CPU kernels.
     iterations: int = 4
     ls_iterations: int = 6
     integrator: str = "euler"
@@ -89,15 +92,6 @@ def robot_spec(robot: Quadruped, cfg: RobotConfig, options: SimOptions = SimOpti
                 geom.type = mujoco.mjtGeom.mjGEOM_SPHERE
                 geom.size = [shape.size[0], 0, 0]
 
-    # Touch sensors: 4 feet, then base, thighs and shanks (undesired contacts).
-    touch_bodies = [robot.names.legs[leg].foot for leg in LEGS] + [robot.names.base]
-    touch_bodies += [robot.names.legs[leg].thigh for leg in LEGS] + [robot.names.legs[leg].shank for leg in LEGS]
-    for name in touch_bodies:
-        bodies[name].add_site(name=f"{name}_touch", size=[CONTACT_SITE_RADIUS, 0, 0], group=5)
-        spec.add_sensor(
-            name=f"{name}_touch", type=mujoco.mjtSensor.mjSENS_TOUCH, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{name}_touch"
-        )
-
     gains = joint_gain_scales(np.asarray(robot.xi), cfg.eta_coeffs)
     for k, joint_name in enumerate(robot.actuated_joints()):
         role = k % 3
@@ -134,8 +128,7 @@ class ModelIndex:
     thigh_bodies: np.ndarray  # (4,)
     joint_qpos: np.ndarray  # (12,) qpos address of each actuated joint
     joint_dof: np.ndarray  # (12,)
-    touch_feet: np.ndarray  # (4,) sensordata address
-    touch_body: np.ndarray  # (9,) base, thighs, shanks
+    contact_bodies: np.ndarray  # (13,) body ids whose contacts are reported: 4 feet, base, 4 thighs, 4 shanks
     joint_lower: np.ndarray  # (12,)
     joint_upper: np.ndarray  # (12,)
     torque_limit: np.ndarray  # (12,)
@@ -145,20 +138,17 @@ def model_index(model: mujoco.MjModel, robot: Quadruped) -> ModelIndex:
     def body(n):
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n)
 
-    def sensor(n):
-        return model.sensor_adr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, n)]
-
     joints = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.actuated_joints()]
     legs = robot.names.legs
-    body_touch = [robot.names.base] + [legs[leg].thigh for leg in LEGS] + [legs[leg].shank for leg in LEGS]
+    reported = [legs[leg].foot for leg in LEGS] + [robot.names.base]
+    reported += [legs[leg].thigh for leg in LEGS] + [legs[leg].shank for leg in LEGS]
     return ModelIndex(
         base_body=body(robot.names.base),
         foot_bodies=np.array([body(legs[leg].foot) for leg in LEGS]),
         thigh_bodies=np.array([body(legs[leg].thigh) for leg in LEGS]),
         joint_qpos=model.jnt_qposadr[joints].copy(),
         joint_dof=model.jnt_dofadr[joints].copy(),
-        touch_feet=np.array([sensor(f"{legs[leg].foot}_touch") for leg in LEGS]),
-        touch_body=np.array([sensor(f"{n}_touch") for n in body_touch]),
+        contact_bodies=np.array([body(n) for n in reported]),
         joint_lower=model.jnt_range[joints, 0].copy(),
         joint_upper=model.jnt_range[joints, 1].copy(),
         torque_limit=model.actuator_forcerange[:, 1].copy(),

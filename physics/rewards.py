@@ -33,7 +33,7 @@ class Transition:
     foot_clearance: jnp.ndarray  # (N, F) m above the ground under the foot
     foot_speed_xy: jnp.ndarray  # (N, F) m/s
     foot_on_edge: jnp.ndarray  # (N, F) bool, in contact with terrain height changing under it
-    body_contacts: jnp.ndarray  # (N,) number of base/thigh/shank bodies touching something
+    body_contacts: jnp.ndarray  # (N,) number of thigh/shank bodies touching the world
     goal_dir: jnp.ndarray  # (N, 2) unit vector to the next waypoint (world frame), command dir for walk
     world_vel_xy: jnp.ndarray  # (N, 2)
     heading_error: jnp.ndarray  # (N,) yaw error to the goal direction, rad

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from xml.etree import ElementTree
 from typing import Literal
 
 import numpy as np
@@ -150,6 +151,10 @@ def load_urdf(path: str | Path, names: NameMap) -> Quadruped:
     path = Path(path)
     if not path.is_file():
         raise RobotDescriptionError(f"URDF not found: {path}")
+    try:  # yourdfpy silently recovers from broken XML, so check it strictly first
+        ElementTree.parse(path)
+    except ElementTree.ParseError as err:
+        raise RobotDescriptionError(f"malformed URDF {path}: {err}") from None
     try:
         urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False)
     except Exception as err:  # yourdfpy raises a zoo of lxml / attribute errors

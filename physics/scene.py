@@ -5,6 +5,7 @@ Three layouts, each one model structure (one Warp compile):
   rough   - the plane plus one shared heightfield geom per entry of `heightfields`; a world
             raises at most one of them to the surface (TerrainParams.rough), the rest are parked
             10 m below.
+  (Everything unused is parked below: the height scan sees the topmost surface.)
   parkour - floor boxes with a gap between them, a platform, an overhead bar, two walls and
             four stairs; a world shows one obstacle (TerrainParams.obstacle) and parks the rest.
 The track runs along +x from the spawn point at the origin.
@@ -21,8 +22,7 @@ import numpy as np
 from physics.mjcf import WORLD_CONAFFINITY, WORLD_CONTYPE, WORLD_GROUP
 from physics.terrain import HEIGHTFIELDS, Obstacle, TerrainParams
 
-PARKED_BELOW = -10.0
-PARKED_ABOVE = 10.0
+PARKED_BELOW = -10.0  # unused geoms wait here, under the pit, out of every broadphase and scan
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,7 +118,7 @@ def place_parkour(spec: mujoco.MjSpec, cfg: SceneConfig, t: dict) -> None:
     lo, hi = PARKED_BELOW - 1.0, PARKED_BELOW
     up = kind == Obstacle.BOX
     _box(spec, "platform", start, start + 1.5, -w, w, *((0.0, size) if up else (lo, hi)))
-    bar = (size, size + 0.1) if kind == Obstacle.BAR else (PARKED_ABOVE, PARKED_ABOVE + 0.1)
+    bar = (size, size + 0.1) if kind == Obstacle.BAR else (lo, hi)
     _box(spec, "bar", start, start + 0.2, -w, w, *bar)
     walls = (0.0, 0.8) if kind == Obstacle.SLIT else (lo, hi)
     half = size / 2 if kind == Obstacle.SLIT else 0.5

@@ -10,7 +10,8 @@ small commands, so the main process adds little on top of the physics.
 Frame layout (all float32, world-major):
   qpos (N, nq), qvel (N, nv)      free joint first: base pos, quat (w, x, y, z) | lin vel (world), ang vel (base)
   foot_pos (N, 4, 3)              world positions of the foot bodies, canonical leg order
-  touch (N, nsensor)              touch sensors: 4 feet, base, 4 thighs, 4 shanks (N)
+  contact (N, 13)                 1 where the body touches the world (penetrating contact), for
+                                  4 feet, base, 4 thighs, 4 shanks (mjcf.ModelIndex.contact_bodies)
   torque (N, 12)                  actuator forces after the clip (N m)
   heights (N, nscan)              terrain height under each scan point (m, world z; heightmap.NO_SURFACE over a pit)
   foot_ground (N, 4, 5)           terrain height under each foot, then FOOT_PROBE m ahead/behind/left/right
@@ -74,14 +75,14 @@ class BatchedSim:
         scan: ScanConfig = ScanConfig(),
         nshards: int | None = None,
         device: str = "cpu",
-        nconmax: int = 12,
-        njmax: int = 48,
+        nconmax: int = 8,
+        njmax: int = 32,
     ):
         self.world, self.nworld, self.scan, self.device = world, nworld, scan, device
         self.nominal = world.robot.load()
         template = world_model(world, self.nominal, np.ones(4))
         self.index = model_index(template, self.nominal)
-        self.nq, self.nv, self.nsensor = template.nq, template.nv, template.nsensordata
+        self.nq, self.nv = template.nq, template.nv
         nscan = len(scan.points())
         shapes = {
             "ctrl": (nworld, template.nu),
@@ -91,7 +92,7 @@ class BatchedSim:
             "qpos": (nworld, self.nq),
             "qvel": (nworld, self.nv),
             "foot_pos": (nworld, 4, 3),
-            "touch": (nworld, self.nsensor),
+            "contact": (nworld, len(self.index.contact_bodies)),
             "torque": (nworld, template.nu),
             "heights": (nworld, nscan),
             "foot_ground": (nworld, 4, 5),
@@ -231,6 +232,7 @@ class _Shard:
         import warp as wp
 
         wp.config.quiet = True
+        wp.config.log_level = 30  # warnings only: no per-module load lines
         import mujoco_warp as mjw
 
         self.wp, self.mjw = wp, mjw
@@ -253,6 +255,9 @@ class _Shard:
             self._upload_fields()
             self.scan = scan.points()
             self.geoms = WorldGeoms.of(template)
+            self.geom_body = template.geom_bodyid.copy()
+            self.slot_of_body = np.full(template.nbody, -1)
+            self.slot_of_body[self.index.contact_bodies] = np.arange(len(self.index.contact_bodies))
             self.reset_mask = wp.zeros(n, dtype=bool)
             self.step(0, np.arange(lo, hi))
 
@@ -285,7 +290,10 @@ class _Shard:
             self.buf["qvel"][:] = qvel
 
     def fields(self, world_id):
-        return {k: v[world_id - self.lo].copy() for k, v in self.host.items()}
+        """Read back from the device model, so tests see what the kernels see."""
+        i = world_id - self.lo
+        with self.wp.ScopedDevice(self.device):
+            return {k: getattr(self.m, k).numpy()[i].copy() for k in self.host}
 
     def step(self, substeps, reset_ids):
         wp, mjw, d = self.wp, self.mjw, self.d
@@ -313,12 +321,29 @@ class _Shard:
             b["qpos"][:] = qpos
             b["qvel"][:] = qvel
             b["foot_pos"][:] = d.xpos.numpy()[:, self.index.foot_bodies]
-            b["touch"][:] = d.sensordata.numpy()
+            b["contact"][:] = self._contacts()
             b["torque"][:] = d.actuator_force.numpy()
             if len(reset_ids):
-                b["touch"][rows] = 0
+                b["contact"][rows] = 0
                 b["torque"][rows] = 0
             self._scan(qpos, b["foot_pos"])
+
+    def _contacts(self) -> np.ndarray:
+        """(n, 13) flags from the contact list of the last physics step (cheaper than touch
+        sensors, which cost ~6% of the Warp step)."""
+        d = self.d
+        count = int(d.nacon.numpy()[0])
+        out = np.zeros((self.n, len(self.index.contact_bodies)), np.float32)
+        if count == 0:
+            return out
+        geom = d.contact.geom.numpy()[:count]
+        world = d.contact.worldid.numpy()[:count]
+        touching = d.contact.dist.numpy()[:count] < 0.0
+        slot = self.slot_of_body[self.geom_body[geom]]  # (count, 2), -1 for world / unreported
+        for side in range(2):
+            keep = touching & (slot[:, side] >= 0)
+            out[world[keep], slot[keep, side]] = 1.0
+        return out
 
     def _scan(self, qpos, foot_pos):
         base = qpos[:, 0:3]

@@ -1,0 +1,68 @@
+"""The batched MuJoCo-Warp model against native MuJoCo compiling each design alone."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from physics.mjcf import SimOptions
+from physics.scene import SceneConfig
+from physics.sim import BatchedSim, ScanConfig
+from physics.terrain import Obstacle, TerrainParams
+from physics.world import PER_WORLD_FIELDS, WorldSpec, per_world_fields, spawn_qpos, world_model
+
+DESIGNS = np.array([[1.0, 1.0, 1.0, 1.0], [0.6, 0.6, 0.6, 0.6], [1.4, 1.4, 1.4, 1.4], [0.6, 1.4, 1.2, 0.8]])
+STEPS = 50
+QPOS_TOL = 1e-5  # float32 kernels vs float64 native, converged solver, 50 steps with contacts (measured 4e-7)
+CONVERGED = SimOptions(solver="newton", iterations=50, ls_iterations=50)
+
+
+@pytest.fixture(scope="module")
+def flat_sim(lite3):
+    cfg, _ = lite3
+    world = WorldSpec(cfg, SceneConfig(layout="flat"), CONVERGED)
+    sim = BatchedSim(world, len(DESIGNS), ScanConfig(), nshards=2)
+    sim.configure(np.arange(len(DESIGNS)), DESIGNS, TerrainParams.flat(len(DESIGNS)))
+    yield world, sim
+    sim.close()
+
+
+def test_per_world_fields_equal_native(flat_sim):
+    world, sim = flat_sim
+    for i, xi in enumerate(DESIGNS):
+        native = world_model(world, sim.nominal, xi)
+        batched = sim.get_fields(i)
+        for name in PER_WORLD_FIELDS:
+            expected = np.asarray(getattr(native, name)).reshape(batched[name].shape)  # warp: aabb as (ngeom, 2, 3)
+            np.testing.assert_allclose(batched[name], expected, rtol=1e-6, atol=1e-7, err_msg=name)
+        body = lambda n: mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
+        assert np.linalg.norm(batched["body_pos"][body("FL_FOOT")]) == pytest.approx(0.21 * xi[1], rel=1e-6)
+        assert np.linalg.norm(batched["body_pos"][body("HR_SHANK")]) == pytest.approx(0.20 * xi[2], rel=1e-6)
+        assert batched["body_subtreemass"][body("TORSO")] == pytest.approx(native.body_subtreemass[body("TORSO")], rel=1e-6)
+    # designs really differ between worlds of the one model
+    assert not np.allclose(sim.get_fields(1)["body_mass"], sim.get_fields(2)["body_mass"])
+
+
+def test_trajectories_match_native(flat_sim):
+    world, sim = flat_sim
+    rng = np.random.default_rng(0)
+    n = len(DESIGNS)
+    qpos0 = np.stack([spawn_qpos(world_model(world, sim.nominal, xi), world, None) for xi in DESIGNS])
+    qpos0[:, 7:] += rng.uniform(-0.1, 0.1, (n, 12))
+    sim.buf["reset_qpos"][:] = qpos0
+    sim.buf["reset_qvel"][:] = 0
+    sim.reset(np.arange(n))
+    ctrl = qpos0[:, 7:][:, None] + 0.2 * rng.standard_normal((n, STEPS, 12))
+    for t in range(STEPS):
+        sim.buf["ctrl"][:] = ctrl[:, t]
+        sim.step(1)
+    batched = sim.buf["qpos"].copy()
+    for i, xi in enumerate(DESIGNS):
+        model = world_model(world, sim.nominal, xi)
+        data = mujoco.MjData(model)
+        data.qpos[:] = sim.buf["reset_qpos"][i]  # the float32 the batch started from
+        for t in range(STEPS):
+            data.ctrl[:] = ctrl[i, t].astype(np.float32)
+            mujoco.mj_step(model, data)
+        err = np.abs(batched[i] - data.qpos).max()
+        assert err < QPOS_TOL, f"design {xi}: max |qpos - native| = {err:.2e}"
+        assert data.qpos[2] > 0.1  # it did not fall through the floor: contacts were active

@@ -1,0 +1,94 @@
+"""Batched env: domain-randomisation modes, resets, terminations, observation groups, rewards."""
+
+import jax
+import numpy as np
+import pytest
+
+from physics.env import BatchedEnv, DomainRandomization, EnvConfig
+from physics.scene import SceneConfig
+
+N = 6
+
+
+def make(dr: DomainRandomization, **kw) -> BatchedEnv:
+    return BatchedEnv(EnvConfig(nworld=N, nshards=2, scene=SceneConfig(layout="flat"), dr=dr, **kw))
+
+
+@pytest.fixture(scope="module")
+def spatial():
+    with make(DomainRandomization(mode="spatial")) as env:
+        yield env
+
+
+def test_spatial_dr_gives_each_world_its_own_design(spatial):
+    env = spatial
+    state = env.reset(jax.random.PRNGKey(0))
+    xi = np.asarray(state.xi)
+    assert xi.shape == (N, 4) and xi.min() >= 0.6 and xi.max() <= 1.4
+    assert len({tuple(row) for row in xi.round(6)}) == N
+    for i in (0, N - 1):  # the simulator holds exactly these designs
+        fields = env.sim.get_fields(i)
+        foot = env.sim.index.foot_bodies[0]
+        assert np.linalg.norm(fields["body_pos"][foot]) == pytest.approx(0.21 * xi[i, 1], rel=1e-5)
+    # resampled at reset
+    again = env.reset(jax.random.PRNGKey(1))
+    assert not np.allclose(np.asarray(again.xi), xi)
+
+
+def test_observation_groups_and_reward_terms(spatial):
+    env = spatial
+    state = env.reset(jax.random.PRNGKey(0))
+    obs = env.observe(state)
+    assert {k: v.shape for k, v in obs.items()} == {k: (N, d) for k, d in env.obs_dims.items()}
+    state = env.step(state, np.zeros((N, 12)))
+    assert set(state.terms) == set(env.cfg.rewards.active())
+    for name, value in state.terms.items():
+        assert np.all(np.isfinite(np.asarray(value))), name
+    np.testing.assert_allclose(np.asarray(state.reward), sum(np.asarray(v) for v in state.terms.values()), rtol=1e-5)
+    # standing still in the default pose: alive, no fall
+    assert not np.asarray(state.done).any()
+    assert np.asarray(state.terms["alive"]) == pytest.approx(0.5 * env.dt)
+
+
+def test_fall_terminates_and_resets(spatial):
+    env = spatial
+    state = env.reset(jax.random.PRNGKey(0))
+    qpos = env.sim.buf["qpos"].copy()
+    qpos[0, 2] += 0.3
+    qpos[0, 3:7] = [0.0, 1.0, 0.0, 0.0]  # upside down
+    env.sim.buf["reset_qpos"][0] = qpos[0]
+    env.sim.buf["reset_qvel"][0] = 0
+    env.sim.reset([0])
+    state = env.step(state, np.zeros((N, 12)))
+    done, truncated = np.asarray(state.done), np.asarray(state.truncated)
+    assert done[0] and not truncated[0] and not done[1:].any()
+    assert np.asarray(state.terms["termination"])[0] < 0
+    assert np.asarray(state.step)[0] == 0  # already the fresh episode
+    assert np.asarray(state.frame.qpos)[0, 3] > 0.99  # upright again
+
+
+def test_timeout_truncates():
+    with make(DomainRandomization(mode="none"), episode_s=0.1) as env:
+        state = env.reset(jax.random.PRNGKey(0))
+        np.testing.assert_allclose(np.asarray(state.xi), 1.0)
+        for _ in range(env.max_steps):
+            state = env.step(state, np.zeros((N, 12)))
+        assert np.asarray(state.truncated).all() and np.asarray(state.done).all()
+        assert (np.asarray(state.last_length) == env.max_steps).all()
+
+
+def test_temporal_dr_shares_one_design_that_changes():
+    with make(DomainRandomization(mode="temporal", temporal_period=3)) as env:
+        state = env.reset(jax.random.PRNGKey(0))
+        first = np.asarray(state.xi)
+        assert np.allclose(first, first[0])
+        for _ in range(3):
+            state = env.step(state, np.zeros((N, 12)))
+        second = np.asarray(state.xi)
+        assert np.allclose(second, second[0]) and not np.allclose(second[0], first[0])
+        assert (np.asarray(state.step) == 0).all()  # everyone restarted with the new design
+
+
+def test_unknown_task():
+    with pytest.raises(KeyError, match="known tasks"):
+        BatchedEnv(EnvConfig(task="backflip"))

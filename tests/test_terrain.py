@@ -1,0 +1,97 @@
+"""Obstacle sizes per difficulty, placement in the scene, heightfields and the height lookup."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from physics.heightmap import NO_SURFACE, WorldGeoms, surface_height
+from physics.mjcf import WORLD_GROUP
+from physics.scene import SceneConfig
+from physics.terrain import Obstacle, ObstacleRanges, fractal_noise, hills, obstacle_size, steps
+from physics.world import WorldSpec, per_world_fields, world_model
+
+
+def test_obstacle_size_per_difficulty():
+    d = np.array([0.0, 0.5, 1.0])
+    np.testing.assert_allclose(obstacle_size(np.full(3, Obstacle.GAP), d), 0.1 + 0.7 * d)
+    np.testing.assert_allclose(obstacle_size(np.full(3, Obstacle.BOX), d), 0.1 + 0.5 * d)
+    np.testing.assert_allclose(obstacle_size(np.full(3, Obstacle.BAR), d), [0.45, 0.335, 0.22])
+    np.testing.assert_allclose(obstacle_size(np.full(3, Obstacle.FLAT), d), 0.0)
+    np.testing.assert_allclose(obstacle_size(np.array([Obstacle.GAP]), np.array([2.0])), [0.8])  # clipped
+    custom = ObstacleRanges(gap=(0.3, 0.9))
+    np.testing.assert_allclose(obstacle_size(np.array([Obstacle.GAP]), np.array([0.5]), custom), [0.6])
+
+
+def _heights(model, x, y):
+    f = per_world_fields(model)
+    return surface_height(WorldGeoms.of(model), f["geom_pos"][None], f["geom_size"][None], np.atleast_2d(x), np.atleast_2d(y))[0]
+
+
+def _ray(model, x, y, top=3.0):
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    group = np.zeros(6, np.uint8)
+    group[WORLD_GROUP] = 1
+    geom = np.zeros(1, np.int32)
+    out = []
+    for px, py in zip(x, y):
+        dist = mujoco.mj_ray(model, data, np.array([px, py, top]), np.array([0.0, 0.0, -1.0]), group, 1, -1, geom)
+        out.append(top - dist if dist >= 0 else NO_SURFACE)
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def parkour(lite3):
+    cfg, robot = lite3
+    return WorldSpec(cfg, SceneConfig(layout="parkour")), robot
+
+
+@pytest.mark.parametrize(
+    "kind, size, probes",
+    [
+        (Obstacle.GAP, 0.5, {1.9: 0.0, 2.1: -1.0, 2.45: -1.0, 2.6: 0.0}),
+        (Obstacle.BOX, 0.4, {1.9: 0.0, 2.1: 0.4, 3.4: 0.4, 3.6: 0.0}),
+        (Obstacle.STAIRS, 0.1, {1.9: 0.0, 2.1: 0.1, 2.4: 0.2, 2.7: 0.3, 3.0: 0.4}),
+        (Obstacle.FLAT, 0.0, {1.9: 0.0, 2.5: 0.0}),
+    ],
+)
+def test_obstacle_placement_on_the_track(parkour, kind, size, probes):
+    world, robot = parkour
+    model = world_model(world, robot, np.ones(4), dict(obstacle=int(kind), size=size, start=2.0, rough=-1))
+    xs = np.array(list(probes))
+    expected = np.array(list(probes.values()))
+    np.testing.assert_allclose(_heights(model, xs, np.zeros_like(xs)), expected, atol=1e-9)
+    np.testing.assert_allclose(_ray(model, xs, np.zeros_like(xs)), expected, atol=1e-9)
+
+
+def test_bar_and_slit(parkour):
+    world, robot = parkour
+    bar = world_model(world, robot, np.ones(4), dict(obstacle=int(Obstacle.BAR), size=0.3, start=2.0, rough=-1))
+    g = mujoco.mj_name2id(bar, mujoco.mjtObj.mjOBJ_GEOM, "bar")
+    assert bar.geom_pos[g, 2] - bar.geom_size[g, 2] == pytest.approx(0.3)  # clearance under the bar
+    slit = world_model(world, robot, np.ones(4), dict(obstacle=int(Obstacle.SLIT), size=0.3, start=2.0, rough=-1))
+    left = mujoco.mj_name2id(slit, mujoco.mjtObj.mjOBJ_GEOM, "wall_left")
+    right = mujoco.mj_name2id(slit, mujoco.mjtObj.mjOBJ_GEOM, "wall_right")
+    inner = (slit.geom_pos[left, 1] - slit.geom_size[left, 1]) - (slit.geom_pos[right, 1] + slit.geom_size[right, 1])
+    assert inner == pytest.approx(0.3)
+    assert _heights(slit, [2.5], [0.0])[0] == pytest.approx(0.0)  # the passage itself is free
+
+
+def test_heightmap_matches_mj_ray_on_rough_ground(lite3):
+    cfg, robot = lite3
+    world = WorldSpec(cfg, SceneConfig(layout="rough"))
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(-4.9, 4.9, (2, 300))
+    for rough in range(len(world.scene.heightfields)):
+        model = world_model(world, robot, np.ones(4), dict(obstacle=0, size=0.0, start=2.0, rough=rough))
+        h = _heights(model, x, y)
+        np.testing.assert_allclose(h, _ray(model, x, y), atol=1e-6)
+        assert h.max() > 0.5 * world.scene.heightfields[rough][1]
+
+
+def test_heightfields_are_unit_and_seeded():
+    for make in (fractal_noise, hills, steps):
+        a, b, c = make(33, seed=1), make(33, seed=1), make(33, seed=2)
+        assert a.shape == (33, 33) and a.min() == 0.0 and a.max() == 1.0
+        np.testing.assert_array_equal(a, b)
+        assert not np.array_equal(a, c)
