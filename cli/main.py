@@ -112,16 +112,195 @@ def report(readme: Path = Path("README.md"), results: Path = Path("results")) ->
     print(json.dumps({"updated": changed}))
 
 
-COMMANDS = {"export": export, "bench": bench, "report": report}
+def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, label: str) -> None:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from learning.recipes import env_config, train_config
+    from learning.train import to_jsonable, train
+    from physics.env import BatchedEnv
+
+    recipe = recipe.validate()
+    env_cfg, train_cfg = env_config(recipe), train_config(recipe)
+    with BatchedEnv(env_cfg) as env, Progress(
+        TextColumn(f"[bold]{label}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+        TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+    ) as bar:
+        task = bar.add_task(label, total=train_cfg.iterations, info="starting")
+
+        def progress(it, row):
+            info = (
+                f"{row['train/steps_per_s']:.0f} steps/s  return {row.get('train/episode_return', float('nan')):.2f}  "
+                f"len {row.get('train/episode_length', float('nan')):.0f}  level {row.get('env/level_mean', 0):.2f}"
+            )
+            bar.update(task, completed=it, info=info)
+
+        state, _ = train(
+            env, recipe.nworld, train_cfg, out,
+            config_record={"recipe": to_jsonable(recipe), "env": to_jsonable(env_cfg)},
+            resume=resume, init_policy=init_policy, progress=progress,
+            meta={"recipe": to_jsonable(recipe)},
+        )
+    print(json.dumps({"run": str(out), "iterations": int(state.iteration), "checkpoint": str(out / "checkpoint")}))
+
+
+def _recipe_of_run(run: Path):
+    from learning.recipes import Recipe
+
+    config = run / "config.json"
+    if not config.is_file():
+        raise UserError(f"cannot resume {run}: {config} is missing")
+    try:
+        stored = json.loads(config.read_text())["recipe"]
+    except (json.JSONDecodeError, KeyError) as err:
+        raise UserError(f"cannot resume {run}: {config} is corrupt ({err})") from None
+    return Recipe(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items()})
+
+
+def pretrain(
+    out: Path = Path("runs/pretrain"),
+    task: str = "walk",
+    layout: Literal["flat", "rough", "parkour"] = "rough",
+    nworld: int = 4096,
+    iterations: int = 1500,
+    dr: Literal["spatial", "temporal", "none"] = "spatial",
+    gamma: float = 0.98,
+    network: Literal["mlp", "gru"] = "mlp",
+    seed: int = 0,
+    checkpoint_every: int = 25,
+    resume: Path | None = None,
+    device: str = "cpu",
+) -> None:
+    """Pre-train one policy across leg scales (spatial DR over xi ~ U(0.6, 1.4)^4, gamma_reg).
+
+    Args:
+        out: run folder (config.json, metrics.jsonl, checkpoint/, curve.png).
+        task: walk | long_jump | high_jump | multi | leap | climb | crawl | tilt | stairs | run.
+        layout: scene layout for walk (rough: flat + heightfields under the curriculum).
+        nworld: parallel worlds.
+        iterations: PPO iterations in total (a resumed run counts the ones done).
+        dr: spatial | temporal | none (seed 000 Table 1).
+        gamma: discount; 0.98 = discount regularisation, 0.99 standard.
+        network: mlp | gru.
+        seed: RNG seed.
+        checkpoint_every: iterations between checkpoints.
+        resume: continue this run folder from its latest checkpoint (its own config).
+        device: Warp device.
+    """
+    from learning.recipes import Recipe
+
+    if resume is not None:
+        recipe = dataclasses.replace(_recipe_of_run(resume), iterations=iterations)
+        _run_training(recipe, resume, True, None, "pretrain")
+        return
+    recipe = Recipe(task=task, layout=layout, nworld=nworld, iterations=iterations, dr=dr, gamma=gamma,
+                    network=network, seed=seed, checkpoint_every=checkpoint_every, device=device)
+    if (out / "checkpoint").exists():
+        raise UserError(f"{out} already holds a run; pass --resume {out} or another --out")
+    _run_training(recipe, out, False, None, "pretrain")
+
+
+def finetune(
+    checkpoint: Path,
+    xi: str,
+    out: Path | None = None,
+    task: str | None = None,
+    iterations: int = 400,
+    nworld: int = 1024,
+    gamma: float = 0.99,
+    seed: int = 0,
+    device: str = "cpu",
+) -> None:
+    """Fine-tune a pre-trained policy for one design: DR off, hardest curriculum level.
+
+    Args:
+        checkpoint: pre-trained checkpoint folder.
+        xi: the design 'a,b,c,d'.
+        out: run folder (default runs/finetune-<xi>).
+        task: task (default: the checkpoint's).
+        iterations: PPO iterations (seed 000: ~400).
+        nworld: parallel worlds, all with this design.
+        gamma: discount while fine-tuning.
+        seed: RNG seed.
+        device: Warp device.
+    """
+    from learning.checkpoint import load_policy
+    from physics.robot import parse_xi
+
+    design = parse_xi(xi)
+    policy = load_policy(checkpoint)
+    base = _recipe_from_meta(policy.meta)
+    recipe = dataclasses.replace(
+        base, task=task or base.task, nworld=nworld, iterations=iterations, dr="none",
+        xi=tuple(float(v) for v in design), gamma=gamma, seed=seed, hardest=True, device=device,
+    )
+    out = out or Path("runs") / ("finetune-" + "_".join(f"{v:.3f}" for v in design))
+    _run_training(recipe, out, (out / "checkpoint").exists(), checkpoint, "finetune")
+
+
+def _recipe_from_meta(meta: dict):
+    from learning.recipes import Recipe
+
+    stored = meta.get("recipe", {})
+    return Recipe(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items() if k in Recipe.__dataclass_fields__})
+
+
+def evaluate(
+    checkpoint: Path,
+    task: str = "walk",
+    xi: str = "1,1,1,1",
+    episodes: int = 16,
+    command: float = 0.8,
+    episode_s: float = 20.0,
+    layout: str = "flat",
+    json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
+    seed: int = 0,
+    device: str = "cpu",
+) -> None:
+    """Evaluate a checkpoint at one design; the last printed line is JSON.
+
+    Args:
+        checkpoint: checkpoint folder (assets/policies/<name> or a run's checkpoint/).
+        task: walk | long_jump | high_jump | ...
+        xi: design 'a,b,c,d'.
+        episodes: episodes (one world each).
+        command: forward velocity command, m/s.
+        episode_s: episode length, s.
+        layout: scene layout for walk.
+        json_output: print only the JSON line.
+        seed: RNG seed.
+        device: Warp device.
+    """
+    from eval.rollout import EvalConfig, evaluate as run_eval
+    from physics.robot import parse_xi
+
+    design = parse_xi(xi)
+    result = run_eval(str(checkpoint), EvalConfig(task=task, xi=tuple(design.tolist()), episodes=episodes,
+                                                  command_vx=command, episode_s=episode_s, layout=layout,
+                                                  seed=seed, device=device))
+    if not json_output:
+        for k, v in result.items():
+            print(f"{k:>28}: {v}")
+    print(json.dumps(result))
+
+
+COMMANDS = {
+    "export": export,
+    "bench": bench,
+    "report": report,
+    "pretrain": pretrain,
+    "finetune": finetune,
+    "eval": evaluate,
+}
 
 
 def main(argv: list[str] | None = None) -> int:
+    from learning.checkpoint import CheckpointError
     from physics.robot import DesignError, RobotDescriptionError
 
     argv = sys.argv[1:] if argv is None else argv
     try:
         tyro.extras.subcommand_cli_from_dict(COMMANDS, args=argv, prog="cli")
-    except (UserError, DesignError, RobotDescriptionError, KeyError, ValueError, FileNotFoundError) as err:
+    except (UserError, DesignError, RobotDescriptionError, CheckpointError, KeyError, ValueError, FileNotFoundError) as err:
         message = err.args[0] if err.args else str(err)
         print(f"error: {message}", file=sys.stderr)
         return 2

@@ -335,7 +335,9 @@ def _sample(cfg: EnvConfig, key, n: int, level, shared_xi, origin):
     kinds = jnp.asarray([int(k) for k in TASK_OBSTACLES[cfg.task]])
     obstacle = kinds[jax.random.randint(ks[1], (n,), 0, len(kinds))]
     levels = max(cfg.curriculum.levels, 2)
-    difficulty = level / (levels - 1) if cfg.difficulty is None else jnp.full((n,), cfg.difficulty)
+    if cfg.difficulty is not None:  # fixed difficulty (fine-tuning, evaluation) overrides the level
+        level = jnp.full((n,), round(cfg.difficulty * (levels - 1)), jnp.int32)
+    difficulty = level / (levels - 1)
     start = _uniform(ks[2], (n,), cfg.obstacle_start)
     if cfg.scene.layout == "rough":
         rough = jnp.where(level > 0, jnp.minimum(level - 1, len(cfg.scene.heightfields) - 1), -1)
@@ -411,10 +413,14 @@ class BatchedEnv:
         self._next_level = jax.jit(functools.partial(_next_level, cfg))
 
     # -- public API -----------------------------------------------------------------------
-    def reset(self, key) -> EnvState:
+    def reset(self, key, levels=None) -> EnvState:
+        """Fresh episodes in every world; `levels` (N,) restores curriculum levels (resume)."""
         n, cfg = self.cfg.nworld, self.cfg
         key, k_level, k_xi, k_sample = jax.random.split(key, 4)
-        level = jax.random.randint(k_level, (n,), 0, cfg.curriculum.init_max_level + 1)
+        if levels is not None:
+            level = jnp.asarray(levels, jnp.int32).reshape(n)
+        else:
+            level = jax.random.randint(k_level, (n,), 0, cfg.curriculum.init_max_level + 1)
         shared_xi = jax.random.uniform(k_xi, (4,), minval=cfg.dr.xi_low, maxval=cfg.dr.xi_high)
         zeros = jnp.zeros((n,))
         state = EnvState(

@@ -1,0 +1,162 @@
+"""Checkpoints: a policy that loads without the training code, plus the state to resume.
+
+A checkpoint folder holds
+  network.json        NetworkConfig, observation dims, env facts the policy needs (format 1)
+  policy.msgpack      params + observation normalisers (flax.serialization)
+  train_state.msgpack optimiser state, learning rate, RNG key, iteration, curriculum levels
+                      (only for resuming; inference ignores it)
+Writes go to a temporary folder renamed into place, so a kill never leaves a half checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization, struct
+
+from learning import networks
+from learning.networks import NetworkConfig
+from learning.ppo import RunningStats, TrainState
+
+FORMAT = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt, or from another network."""
+
+
+@struct.dataclass
+class Policy:
+    """What inference needs: act with `learning.ppo.act(policy.network, policy.as_state(), ...)`."""
+
+    network: NetworkConfig = struct.field(pytree_node=False)
+    obs_dims: dict = struct.field(pytree_node=False)
+    meta: dict = struct.field(pytree_node=False)
+    params: dict
+    actor_stats: RunningStats
+    critic_stats: RunningStats
+
+
+def save(path: str | Path, state: TrainState, network: NetworkConfig, obs_dims: dict, meta: dict, env_levels=None) -> Path:
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    header = {"format": FORMAT, "network": dataclasses.asdict(network), "obs_dims": obs_dims, "meta": meta}
+    (tmp / "network.json").write_text(json.dumps(header, indent=2))
+    policy = {"params": state.params, "actor_stats": state.actor_stats, "critic_stats": state.critic_stats}
+    (tmp / "policy.msgpack").write_bytes(serialization.to_bytes(jax.device_get(policy)))
+    train = {
+        "opt_state": state.opt_state,
+        "learning_rate": state.learning_rate,
+        "key": state.key,
+        "iteration": state.iteration,
+        "env_levels": np.asarray(env_levels if env_levels is not None else np.zeros(0, np.int32)),
+    }
+    (tmp / "train_state.msgpack").write_bytes(serialization.to_bytes(jax.device_get(train)))
+    old = path.with_name(path.name + ".old")
+    if path.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        path.rename(old)
+    tmp.rename(path)
+    shutil.rmtree(old, ignore_errors=True)
+    return path
+
+
+def _header(path: Path) -> dict:
+    if not path.is_dir():
+        raise CheckpointError(f"checkpoint folder not found: {path}")
+    file = path / "network.json"
+    if not file.is_file():
+        raise CheckpointError(f"{file} is missing: not a checkpoint folder")
+    try:
+        header = json.loads(file.read_text())
+        network = NetworkConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in header["network"].items()})
+    except (json.JSONDecodeError, KeyError, TypeError) as err:
+        raise CheckpointError(f"{file} is corrupt: {err}") from None
+    if header.get("format") != FORMAT:
+        raise CheckpointError(f"{file} has format {header.get('format')}, expected {FORMAT}")
+    header["network"] = network
+    return header
+
+
+def _restore(template, file: Path):
+    if not file.is_file():
+        raise CheckpointError(f"{file} is missing")
+    try:
+        raw = serialization.msgpack_restore(file.read_bytes())
+    except Exception as err:  # msgpack raises several unrelated types on garbage
+        raise CheckpointError(f"{file} is corrupt: {err}") from None
+    expected = jax.tree_util.tree_flatten_with_path(serialization.to_state_dict(template))[0]
+    got = dict(jax.tree_util.tree_flatten_with_path(raw)[0])
+    for key_path, leaf in expected:
+        name = jax.tree_util.keystr(key_path)
+        if key_path not in got:
+            raise CheckpointError(f"{file}: {name} is missing (a checkpoint of another network?)")
+        if np.shape(got[key_path]) != np.shape(leaf):
+            raise CheckpointError(
+                f"{file}: {name} has shape {np.shape(got[key_path])}, the network in network.json needs {np.shape(leaf)}"
+            )
+    return serialization.from_state_dict(template, raw)
+
+
+def load_policy(path: str | Path) -> Policy:
+    path = Path(path)
+    header = _header(path)
+    net, dims = header["network"], header["obs_dims"]
+    template = {
+        "params": networks.init_params(net, dims, jax.random.PRNGKey(0)),
+        "actor_stats": RunningStats.zeros(sum(dims[n] for n in net.actor_obs)),
+        "critic_stats": RunningStats.zeros(sum(dims[n] for n in net.critic_obs)),
+    }
+    restored = _restore(template, path / "policy.msgpack")
+    return Policy(net, dims, header["meta"], restored["params"], restored["actor_stats"], restored["critic_stats"])
+
+
+def load_train_state(path: str | Path, template: TrainState) -> tuple[TrainState, np.ndarray]:
+    """Full training state for resuming, and the saved curriculum levels."""
+    path = Path(path)
+    policy = load_policy(path)
+    train_template = {
+        "opt_state": template.opt_state,
+        "learning_rate": template.learning_rate,
+        "key": template.key,
+        "iteration": template.iteration,
+        "env_levels": np.zeros(0, np.int32),
+    }
+    file = path / "train_state.msgpack"
+    if not file.is_file():
+        raise CheckpointError(f"{file} is missing")
+    raw = serialization.msgpack_restore(file.read_bytes())
+    levels = np.asarray(raw.pop("env_levels"))
+    train_template.pop("env_levels")
+    train = serialization.from_state_dict(train_template, raw)
+    state = template.replace(
+        params=policy.params,
+        actor_stats=policy.actor_stats,
+        critic_stats=policy.critic_stats,
+        opt_state=train["opt_state"],
+        learning_rate=jnp.asarray(train["learning_rate"]),
+        key=jnp.asarray(train["key"]),
+        iteration=jnp.asarray(train["iteration"]),
+    )
+    return state, levels
+
+
+def policy_as_state(policy: Policy) -> TrainState:
+    """A TrainState view of a policy, enough for learning.ppo.act."""
+    return TrainState(
+        params=policy.params,
+        opt_state=None,
+        actor_stats=policy.actor_stats,
+        critic_stats=policy.critic_stats,
+        learning_rate=jnp.asarray(0.0),
+        key=jax.random.PRNGKey(0),
+        iteration=jnp.asarray(0),
+    )

@@ -1,0 +1,128 @@
+"""Actor-critic networks (Flax): MLP or GRU torso, diagonal Gaussian policy, value head.
+
+Observations arrive as a dict of named groups; a network reads the groups its config names,
+concatenated in that order (asymmetric actor-critic: the critic may read privileged groups).
+Recurrent networks carry a hidden state per world, reset where `done`, and are trained by
+truncated BPTT over the rollout (sequences [T, B]).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+    """Architecture; saved beside every checkpoint so it loads without the training code."""
+
+    actor_obs: tuple[str, ...] = ("proprio", "height_scan")
+    critic_obs: tuple[str, ...] = ("proprio", "height_scan", "explicit_privileged", "privileged")
+    actor_hidden: tuple[int, ...] = (256, 128, 64)
+    critic_hidden: tuple[int, ...] = (256, 128, 64)
+    gru_size: int = 0  # > 0: a GRU of this size before the actor MLP (and critic MLP)
+    activation: str = "elu"
+    init_noise_std: float = 1.0
+    action_dim: int = 12
+
+
+ACTIVATIONS = {"elu": nn.elu, "relu": nn.relu, "tanh": nn.tanh}
+
+
+class MLP(nn.Module):
+    hidden: Sequence[int]
+    out: int
+    activation: str = "elu"
+    out_scale: float = 1.0
+
+    @nn.compact
+    def __call__(self, x):
+        act = ACTIVATIONS[self.activation]
+        for width in self.hidden:
+            x = act(nn.Dense(width, kernel_init=nn.initializers.orthogonal(jnp.sqrt(2.0)))(x))
+        return nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
+
+
+class _ResetGRU(nn.Module):
+    size: int
+
+    @nn.compact
+    def __call__(self, carry, inputs):
+        x, done = inputs
+        carry, y = nn.GRUCell(features=self.size)(carry, x)
+        return jnp.where(done[:, None], 0.0, carry), y
+
+
+class Recurrent(nn.Module):
+    """GRU over time with resets: x [T, B, D], done [T, B] (done[t]: the episode ended after
+    step t, so the carry entering step t + 1 is zero), h0 [B, H] -> (features [T, B, H], h_T)."""
+
+    size: int
+
+    @nn.compact
+    def __call__(self, x, done, h0):
+        scan = nn.scan(_ResetGRU, variable_broadcast="params", split_rngs={"params": False})
+        h, ys = scan(self.size)(h0, (x, done))
+        return ys, h
+
+
+class ActorCritic(nn.Module):
+    cfg: NetworkConfig
+
+    def setup(self):
+        c = self.cfg
+        self.actor = MLP(c.actor_hidden, c.action_dim, c.activation, out_scale=0.01)
+        self.critic = MLP(c.critic_hidden, 1, c.activation, out_scale=1.0)
+        self.log_std = self.param("log_std", lambda _: jnp.full((c.action_dim,), jnp.log(c.init_noise_std)))
+        if c.gru_size:
+            self.actor_rnn = Recurrent(c.gru_size)
+            self.critic_rnn = Recurrent(c.gru_size)
+
+    def __call__(self, actor_x, critic_x, done, h0):
+        """actor_x [T, B, Da], critic_x [T, B, Dc], done [T, B], h0 (actor [B, H], critic [B, H])
+        -> mean [T, B, A], value [T, B], h_T."""
+        if self.cfg.gru_size:
+            actor_x, ha = self.actor_rnn(actor_x, done, h0[0])
+            critic_x, hc = self.critic_rnn(critic_x, done, h0[1])
+            h = (ha, hc)
+        else:
+            h = h0
+        return self.actor(actor_x), self.critic(critic_x)[..., 0], h
+
+
+def initial_hidden(cfg: NetworkConfig, batch: int):
+    size = max(cfg.gru_size, 1)
+    return (jnp.zeros((batch, size)), jnp.zeros((batch, size)))
+
+
+def concat_groups(obs: dict, names: Sequence[str]) -> jnp.ndarray:
+    missing = [n for n in names if n not in obs]
+    if missing:
+        raise KeyError(f"observation groups {missing} are not provided; available: {sorted(obs)}")
+    return jnp.concatenate([obs[n] for n in names], axis=-1)
+
+
+def init_params(cfg: NetworkConfig, obs_dims: dict[str, int], key):
+    da = sum(obs_dims[n] for n in cfg.actor_obs)
+    dc = sum(obs_dims[n] for n in cfg.critic_obs)
+    model = ActorCritic(cfg)
+    return model.init(key, jnp.zeros((1, 1, da)), jnp.zeros((1, 1, dc)), jnp.zeros((1, 1), bool), initial_hidden(cfg, 1))
+
+
+def gaussian_log_prob(mean, log_std, action):
+    return jnp.sum(-0.5 * ((action - mean) / jnp.exp(log_std)) ** 2 - log_std - 0.5 * jnp.log(2 * jnp.pi), axis=-1)
+
+
+def gaussian_entropy(log_std):
+    return jnp.sum(log_std + 0.5 * jnp.log(2 * jnp.pi * jnp.e))
+
+
+def gaussian_kl(mean_old, log_std_old, mean_new, log_std_new):
+    """KL(old || new) per sample, summed over action dimensions."""
+    var_old, var_new = jnp.exp(2 * log_std_old), jnp.exp(2 * log_std_new)
+    return jnp.sum(log_std_new - log_std_old + (var_old + (mean_old - mean_new) ** 2) / (2 * var_new) - 0.5, axis=-1)
+

@@ -1,0 +1,78 @@
+"""Named training recipes: the env + PPO + network configs of pre-training and fine-tuning.
+
+The CLI records the recipe arguments in the run's config.json; `--resume` rebuilds the same
+configs from them, so a resumed run is the run that was started.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+from learning.networks import NetworkConfig
+from learning.ppo import PPOConfig
+from learning.train import TrainConfig
+from physics.env import CommandRanges, CurriculumConfig, DomainRandomization, EnvConfig, TASK_OBSTACLES
+from physics.scene import SceneConfig
+from physics.sim import ScanConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class Recipe:
+    """The knobs a user turns; everything else has a documented default in its config."""
+
+    task: str = "walk"
+    robot: str = "lite3"
+    layout: Literal["flat", "rough", "parkour"] = "rough"
+    nworld: int = 4096
+    iterations: int = 1500
+    dr: Literal["spatial", "temporal", "none"] = "spatial"
+    xi: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)  # the design when dr == none
+    gamma: float = 0.98
+    unroll: int = 24
+    network: Literal["mlp", "gru"] = "mlp"
+    seed: int = 0
+    checkpoint_every: int = 25
+    hardest: bool = False  # every world at the hardest curriculum level (fine-tuning)
+    scan_forward: float = 1.2  # m, height-scan range ahead of the base
+    device: str = "cpu"
+    nshards: int | None = None
+
+    def validate(self) -> "Recipe":
+        if self.task not in TASK_OBSTACLES:
+            raise KeyError(f"unknown task {self.task!r}; known tasks: {sorted(TASK_OBSTACLES)}")
+        if self.task != "walk" and self.layout != "parkour":
+            return dataclasses.replace(self, layout="parkour")
+        return self
+
+
+def env_config(r: Recipe) -> EnvConfig:
+    r = r.validate()
+    levels = 5
+    curriculum = CurriculumConfig(enabled=not r.hardest, levels=levels, init_max_level=0)
+    return EnvConfig(
+        task=r.task,
+        robot=r.robot,
+        scene=SceneConfig(layout=r.layout),
+        nworld=r.nworld,
+        commands=CommandRanges(),
+        dr=DomainRandomization(mode=r.dr, fixed_xi=tuple(r.xi)),
+        curriculum=curriculum,
+        difficulty=1.0 if r.hardest else None,
+        scan=ScanConfig(x_max=r.scan_forward),
+        device=r.device,
+        nshards=r.nshards,
+        seed=r.seed,
+    )
+
+
+def train_config(r: Recipe) -> TrainConfig:
+    gru = r.network == "gru"
+    net = NetworkConfig(gru_size=128 if gru else 0, actor_hidden=(128, 64) if gru else (256, 128, 64))
+    return TrainConfig(
+        iterations=r.iterations,
+        checkpoint_every=r.checkpoint_every,
+        seed=r.seed,
+        ppo=PPOConfig(gamma=r.gamma, unroll=r.unroll),
+        network=net,
+    )
