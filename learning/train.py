@@ -96,6 +96,7 @@ def train(
         if run is None or not (run / "checkpoint").is_dir():
             raise checkpoint.CheckpointError(f"nothing to resume in {run}: no checkpoint/ folder")
         state, levels = checkpoint.load_train_state(run / "checkpoint", state)
+        _truncate_metrics(run, int(state.iteration))
     elif init_policy is not None:
         policy = checkpoint.load_policy(init_policy)
         if policy.network != net or policy.obs_dims != env.obs_dims:
@@ -195,6 +196,14 @@ def _update_stats(state: TrainState, rollout: ppo.Rollout, stats_update) -> Trai
     raw_actor = rollout.actor_x * jnp.sqrt(a.var + 1e-8) + a.mean
     raw_critic = rollout.critic_x * jnp.sqrt(c.var + 1e-8) + c.mean
     return state.replace(actor_stats=stats_update(a, raw_actor), critic_stats=stats_update(c, raw_critic))
+
+
+def _truncate_metrics(run: Path, iteration: int) -> None:
+    """Drop metric rows past the checkpoint (a kill between the two writes would repeat them)."""
+    rows = [r for r in read_metrics(run) if r["iteration"] <= iteration]
+    tmp = run / "metrics.jsonl.tmp"
+    tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    tmp.replace(run / "metrics.jsonl")
 
 
 def read_metrics(run_dir: str | Path) -> list[dict]:

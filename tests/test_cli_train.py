@@ -1,0 +1,70 @@
+"""`cli pretrain` killed and resumed; `cli eval` / `cli finetune` on its checkpoint; bad input."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from learning.train import read_metrics
+
+PRETRAIN = ["pretrain", "--nworld", "16", "--layout", "flat", "--checkpoint-every", "1"]
+
+
+def _cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "cli", *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def killed_and_resumed(tmp_path_factory):
+    run = tmp_path_factory.mktemp("runs") / "walk"
+    proc = subprocess.Popen([sys.executable, "-m", "cli", *PRETRAIN, "--iterations", "50", "--out", str(run)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 400
+    while time.time() < deadline and len(read_metrics(run)) < 2:
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done_before = len(read_metrics(run))
+    assert 2 <= done_before < 50
+    result = _cli("pretrain", "--resume", str(run), "--iterations", str(done_before + 2))
+    assert result.returncode == 0, result.stderr[-2000:]
+    return run, done_before
+
+
+def test_resume_continues_from_the_saved_iteration(killed_and_resumed):
+    run, done_before = killed_and_resumed
+    iterations = [r["iteration"] for r in read_metrics(run)]
+    assert iterations == list(range(1, done_before + 3))  # each exactly once, none lost
+    header = json.loads((run / "checkpoint" / "network.json").read_text())
+    assert header["meta"]["recipe"]["nworld"] == 16
+    assert (run / "config.json").is_file() and (run / "curve.png").is_file()
+
+
+def test_eval_and_finetune_on_the_checkpoint(killed_and_resumed, tmp_path):
+    run, _ = killed_and_resumed
+    result = _cli("eval", "--checkpoint", str(run / "checkpoint"), "--xi", "0.6,1.4,1.2,0.8", "--episodes", "2",
+                  "--episode-s", "0.5", "--json")
+    assert result.returncode == 0, result.stderr[-2000:]
+    out = json.loads(result.stdout.strip().splitlines()[-1])
+    assert out["xi"] == [0.6, 1.4, 1.2, 0.8] and 0.0 <= out["survival_rate"] <= 1.0
+    for key in ("forward_velocity_mps", "command_velocity_mps", "mean_return"):
+        assert key in out
+    ft = tmp_path / "ft"
+    result = _cli("finetune", "--checkpoint", str(run / "checkpoint"), "--xi", "1.2,1.2,1.2,1.2", "--iterations", "1",
+                  "--nworld", "8", "--out", str(ft))
+    assert result.returncode == 0, result.stderr[-2000:]
+    config = json.loads((ft / "config.json").read_text())
+    assert config["recipe"]["dr"] == "none" and config["recipe"]["xi"] == [1.2, 1.2, 1.2, 1.2]
+    assert config["env"]["difficulty"] == 1.0
+
+
+def test_bad_input_exits_nonzero(tmp_path):
+    result = _cli("eval", "--checkpoint", str(tmp_path / "none"), "--json")
+    assert result.returncode == 2 and "checkpoint folder not found" in result.stderr
+    result = _cli("pretrain", "--task", "backflip", "--out", str(tmp_path / "x"), "--iterations", "1")
+    assert result.returncode == 2 and "unknown task 'backflip'" in result.stderr
+    result = _cli("finetune", "--checkpoint", str(tmp_path), "--xi", "1.5,1,1,1")
+    assert result.returncode == 2 and "front_thigh = 1.5" in result.stderr
