@@ -253,6 +253,7 @@ def evaluate(
     episode_s: float = 20.0,
     layout: str = "flat",
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
+    out: Path | None = None,
     seed: int = 0,
     device: str = "cpu",
 ) -> None:
@@ -267,6 +268,7 @@ def evaluate(
         episode_s: episode length, s.
         layout: scene layout for walk.
         json_output: print only the JSON line.
+        out: also record the result here (e.g. assets/policies/NAME/eval/xi_1_1_1_1.json, read by the model card).
         seed: RNG seed.
         device: Warp device.
     """
@@ -277,13 +279,34 @@ def evaluate(
     result = run_eval(str(checkpoint), EvalConfig(task=task, xi=tuple(design.tolist()), episodes=episodes,
                                                   command_vx=command, episode_s=episode_s, layout=layout,
                                                   seed=seed, device=device))
+    if out is not None:
+        from eval.report import write_model_card, write_result
+
+        write_result(out, result, command=" ".join(["cli", *sys.argv[1:]]))
+        if (out.parent.parent / "training.json").is_file():
+            write_model_card(out.parent.parent)
     if not json_output:
         for k, v in result.items():
             print(f"{k:>28}: {v}")
     print(json.dumps(result))
 
 
+def ship(run: Path, name: str, dest: Path = Path("assets/policies")) -> None:
+    """Copy a run's latest policy (no optimiser state) to DEST/NAME with a model card.
+
+    Args:
+        run: run folder of `cli pretrain` / `cli finetune`.
+        name: policy name, e.g. walk-pretrained.
+        dest: where shipped policies live.
+    """
+    from eval.report import ship_policy
+
+    path = ship_policy(run, dest / name)
+    print(json.dumps({"policy": str(path)}))
+
+
 COMMANDS = {
+    "ship": ship,
     "export": export,
     "bench": bench,
     "report": report,

@@ -132,8 +132,8 @@ def train(
         steps = []
         h0 = h
         key = state.key
-        finished_returns, finished_lengths = [], []
-        term_sums: dict[str, float] = {}
+        episode_ends = []  # (done, last_return, last_length) per step, read once after the rollout
+        term_sums: dict = {}
         for _ in range(pcfg.unroll):
             key, sub = jax.random.split(key)
             obs = env.observe(env_state)
@@ -143,12 +143,9 @@ def train(
             h = tuple(jnp.where(done[:, None], 0.0, x) for x in h)
             steps.append((actor_x, critic_x, action, log_prob, value, mean, env_state.reward, done, env_state.truncated, prev_done))
             prev_done = done
-            d = np.asarray(done)
-            if d.any():
-                finished_returns.append(np.asarray(env_state.last_return)[d])
-                finished_lengths.append(np.asarray(env_state.last_length)[d])
+            episode_ends.append((done, env_state.last_return, env_state.last_length))
             for name, v in env_state.terms.items():
-                term_sums[name] = term_sums.get(name, 0.0) + float(jnp.mean(v))
+                term_sums[name] = term_sums.get(name, 0.0) + jnp.mean(v)
         collect_time = time.perf_counter() - t0
         last_obs = env.observe(env_state)
         _, _, last_value, _, _, _, _ = act(state, last_obs, h, key)
@@ -165,11 +162,12 @@ def train(
         row["train/steps_per_s"] = env_steps_per_iter / total_time
         row["train/collect_steps_per_s"] = env_steps_per_iter / collect_time
         row["train/iteration_s"] = total_time
-        if finished_returns:
-            row["train/episode_return"] = float(np.concatenate(finished_returns).mean())
-            row["train/episode_length"] = float(np.concatenate(finished_lengths).mean())
+        ends, returns, lengths = (np.asarray(jnp.stack(c)) for c in zip(*episode_ends))
+        if ends.any():
+            row["train/episode_return"] = float(returns[ends].mean())
+            row["train/episode_length"] = float(lengths[ends].mean())
         for name, total in term_sums.items():
-            row[f"reward/{name}"] = total / pcfg.unroll
+            row[f"reward/{name}"] = float(total) / pcfg.unroll
         if hasattr(env_state, "level"):
             row["env/level_mean"] = float(jnp.mean(env_state.level))
         history.append(row)

@@ -520,12 +520,7 @@ class BatchedEnv:
             PhysicsParams(float(f), float(m), tuple(float(v) for v in c))
             for f, m, c in zip(np.asarray(new["friction"])[ids], np.asarray(new["added_mass"])[ids], np.asarray(new["com_offset"])[ids])
         ]
-        self.sim.configure(ids, xi, terrain, physics)
-        spawn = self.sim.buf["spawn"][ids].copy()
-        spawn[:, 7:] += np.asarray(new["joint_noise"])[ids]
-        self.sim.buf["reset_qpos"][ids] = spawn
-        self.sim.buf["reset_qvel"][ids] = 0.0
-        self.sim.reset(ids)
+        self.sim.respawn(ids, xi, terrain, physics, np.asarray(new["joint_noise"])[ids])
         frame = self._frame()
         origin = frame.qpos[:, :2]
         far = origin + jnp.stack([jnp.full(n, 100.0), jnp.zeros(n)], 1)

@@ -157,19 +157,25 @@ class RewardScales:
     energy: float = -1e-3
     dof_acc: float = -2.5e-7
     action_rate: float = -0.01
-    collision: float = -1.0
+    collision: float = -0.5
     feet_air_time: float = 1.0
     foot_clearance: float = -1.0
     feet_edge: float = 0.0
-    alive: float = 0.5
+    alive: float = 1.0  # with the tracking terms, keeps a standing robot's step reward above the clip
     termination: float = -50.0  # per step it happens (x dt = -1 once)
+    # legged_gym's only_positive_rewards: the step reward before the termination penalty is
+    # clipped at 0, so living never costs reward and a fall always does (no early-exit trap
+    # while the penalties dominate at the start of training).
+    only_positive: bool = True
 
     def active(self) -> dict[str, float]:
-        return {k: v for k, v in dataclasses.asdict(self).items() if v != 0.0}
+        return {k: v for k, v in dataclasses.asdict(self).items() if k in TERMS and v != 0.0}
 
 
 def compute(t: Transition, scales: RewardScales, dt: float) -> tuple[jnp.ndarray, dict[str, jnp.ndarray]]:
     """Total reward (N,) and each scaled term (N,)."""
     terms = {name: TERMS[name](t) * (scale * dt) for name, scale in scales.active().items()}
-    total = sum(terms.values())
-    return total, terms
+    total = sum(v for k, v in terms.items() if k != "termination")
+    if scales.only_positive:
+        total = jnp.maximum(total, 0.0)
+    return total + terms.get("termination", 0.0), terms

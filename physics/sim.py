@@ -152,21 +152,30 @@ class BatchedSim:
         ]
         self._broadcast(msgs)
 
-    def step(self, substeps: int, reset_ids=None) -> None:
-        """Steps every world `substeps` physics steps with buf['ctrl'] held; then worlds
-        `reset_ids` are set to buf['reset_qpos'/'reset_qvel'] rows. Outputs land in self.buf."""
-        reset_ids = np.zeros(0, int) if reset_ids is None else np.asarray(reset_ids, dtype=int)
-        self._broadcast([("step", (substeps, reset_ids[m])) for m in self._split(reset_ids)])
+    def step(self, substeps: int) -> None:
+        """Steps every world `substeps` physics steps with buf['ctrl'] held. Outputs land in self.buf."""
+        self._broadcast([("step", (substeps,))] * len(self.shards))
+
+    def respawn(self, ids, xi: np.ndarray, terrain: TerrainParams, physics: list[PhysicsParams], joint_noise: np.ndarray) -> None:
+        """configure() + a fresh episode standing at the spawn pose (+ joint_noise (len(ids), 12))
+        in one round trip: what the env does for every world that finished."""
+        ids = np.asarray(ids, dtype=int)
+        xi = np.asarray(xi, dtype=float).reshape(len(ids), 4)
+        msgs = [
+            ("respawn", (ids[m], xi[m], terrain.take(m), [p for p, keep in zip(physics, m) if keep], joint_noise[m]))
+            for m in self._split(ids)
+        ]
+        self._broadcast(msgs)
 
     def reset(self, ids) -> None:
-        """Sets worlds `ids` to the reset rows without stepping (fresh episode)."""
-        self.step(0, ids)
+        """Fresh episodes for worlds `ids` from the buf['reset_qpos'/'reset_qvel'] rows."""
+        ids = np.asarray(ids, dtype=int)
+        self._broadcast([("write_state", (ids[m], True)) for m in self._split(ids)])
 
     def set_state(self, ids) -> None:
-        """Overwrites qpos/qvel of worlds `ids` with the reset rows, keeping everything else
-        (used for pushes)."""
+        """Overwrites qpos/qvel of worlds `ids` with the reset rows mid-episode (pushes)."""
         ids = np.asarray(ids, dtype=int)
-        self._broadcast([("set_state", (ids[m],)) for m in self._split(ids)])
+        self._broadcast([("write_state", (ids[m], False)) for m in self._split(ids)])
 
     def get_fields(self, world_id: int) -> dict[str, np.ndarray]:
         """The batched model's per-world fields of one world (for tests and checks)."""
@@ -258,8 +267,7 @@ class _Shard:
             self.geom_body = template.geom_bodyid.copy()
             self.slot_of_body = np.full(template.nbody, -1)
             self.slot_of_body[self.index.contact_bodies] = np.arange(len(self.index.contact_bodies))
-            self.reset_mask = wp.zeros(n, dtype=bool)
-            self.step(0, np.arange(lo, hi))
+            self.write_state(np.arange(lo, hi), True)
 
     def _upload_fields(self):
         for name, value in self.host.items():
@@ -277,17 +285,37 @@ class _Shard:
             with self.wp.ScopedDevice(self.device):
                 self._upload_fields()
 
-    def set_state(self, ids):
+    def respawn(self, ids, xi, terrain: TerrainParams, physics, joint_noise):
+        self.configure(ids, xi, terrain, physics)
         rows = np.asarray(ids) - self.lo
+        self.buf["reset_qpos"][rows] = self.buf["spawn"][rows]
+        self.buf["reset_qpos"][rows, 7:] += joint_noise
+        self.buf["reset_qvel"][rows] = 0.0
+        self.write_state(ids, True)
+
+    def write_state(self, ids, fresh: bool):
+        """qpos/qvel rows from the reset buffers; a fresh episode also clears the solver warm
+        start and holds the new joint positions as PD targets."""
+        rows = np.asarray(ids) - self.lo
+        d = self.d
         with self.wp.ScopedDevice(self.device):
-            qpos, qvel = self.d.qpos.numpy(), self.d.qvel.numpy()
+            qpos, qvel = d.qpos.numpy(), d.qvel.numpy()
             qpos[rows] = self.buf["reset_qpos"][rows]
             qvel[rows] = self.buf["reset_qvel"][rows]
-            self.d.qpos.assign(qpos)
-            self.d.qvel.assign(qvel)
-            self.mjw.kinematics(self.m, self.d)
-            self.buf["qpos"][:] = qpos
-            self.buf["qvel"][:] = qvel
+            d.qpos.assign(qpos)
+            d.qvel.assign(qvel)
+            if fresh:
+                warm = d.qacc_warmstart.numpy()
+                warm[rows] = 0.0
+                d.qacc_warmstart.assign(warm)
+                ctrl = d.ctrl.numpy()
+                ctrl[rows] = qpos[rows][:, self.index.joint_qpos]
+                d.ctrl.assign(ctrl)
+            self.mjw.kinematics(self.m, d)
+            self._gather(qpos, qvel)
+            if fresh:
+                self.buf["contact"][rows] = 0
+                self.buf["torque"][rows] = 0
 
     def fields(self, world_id):
         """Read back from the device model, so tests see what the kernels see."""
@@ -295,38 +323,21 @@ class _Shard:
         with self.wp.ScopedDevice(self.device):
             return {k: getattr(self.m, k).numpy()[i].copy() for k in self.host}
 
-    def step(self, substeps, reset_ids):
-        wp, mjw, d = self.wp, self.mjw, self.d
-        with wp.ScopedDevice(self.device):
-            if substeps:
-                d.ctrl.assign(self.buf["ctrl"])
-                for _ in range(substeps):
-                    mjw.step(self.m, d)
-            qpos, qvel = d.qpos.numpy(), d.qvel.numpy()
-            if len(reset_ids):
-                rows = np.asarray(reset_ids) - self.lo
-                mask = np.zeros(self.n, bool)
-                mask[rows] = True
-                self.reset_mask.assign(mask)
-                mjw.reset_data(self.m, d, reset=self.reset_mask)
-                qpos[rows] = self.buf["reset_qpos"][rows]
-                qvel[rows] = self.buf["reset_qvel"][rows]
-                d.qpos.assign(qpos)
-                d.qvel.assign(qvel)
-                ctrl = d.ctrl.numpy()
-                ctrl[rows] = qpos[rows][:, self.index.joint_qpos]
-                d.ctrl.assign(ctrl)
-                mjw.kinematics(self.m, d)
-            b = self.buf
-            b["qpos"][:] = qpos
-            b["qvel"][:] = qvel
-            b["foot_pos"][:] = d.xpos.numpy()[:, self.index.foot_bodies]
-            b["contact"][:] = self._contacts()
-            b["torque"][:] = d.actuator_force.numpy()
-            if len(reset_ids):
-                b["contact"][rows] = 0
-                b["torque"][rows] = 0
-            self._scan(qpos, b["foot_pos"])
+    def step(self, substeps):
+        with self.wp.ScopedDevice(self.device):
+            self.d.ctrl.assign(self.buf["ctrl"])
+            for _ in range(substeps):
+                self.mjw.step(self.m, self.d)
+            self._gather(self.d.qpos.numpy(), self.d.qvel.numpy())
+
+    def _gather(self, qpos, qvel):
+        b, d = self.buf, self.d
+        b["qpos"][:] = qpos
+        b["qvel"][:] = qvel
+        b["foot_pos"][:] = d.xpos.numpy()[:, self.index.foot_bodies]
+        b["contact"][:] = self._contacts()
+        b["torque"][:] = d.actuator_force.numpy()
+        self._scan(qpos, b["foot_pos"])
 
     def _contacts(self) -> np.ndarray:
         """(n, 13) flags from the contact list of the last physics step (cheaper than touch

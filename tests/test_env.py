@@ -44,10 +44,12 @@ def test_observation_groups_and_reward_terms(spatial):
     assert set(state.terms) == set(env.cfg.rewards.active())
     for name, value in state.terms.items():
         assert np.all(np.isfinite(np.asarray(value))), name
-    np.testing.assert_allclose(np.asarray(state.reward), sum(np.asarray(v) for v in state.terms.values()), rtol=1e-5)
+    terms = {k: np.asarray(v) for k, v in state.terms.items()}
+    expected = np.maximum(sum(v for k, v in terms.items() if k != "termination"), 0.0) + terms["termination"]
+    np.testing.assert_allclose(np.asarray(state.reward), expected, rtol=1e-5, atol=1e-7)
     # standing still in the default pose: alive, no fall
     assert not np.asarray(state.done).any()
-    assert np.asarray(state.terms["alive"]) == pytest.approx(0.5 * env.dt)
+    assert np.asarray(state.terms["alive"]) == pytest.approx(env.cfg.rewards.alive * env.dt)
 
 
 def test_fall_terminates_and_resets(spatial):
