@@ -1,0 +1,118 @@
+"""Design space, GP posterior, BO vs random, the durable record and the search loop."""
+
+import json
+
+import numpy as np
+import pytest
+
+from design import record
+from design.optimizers import GPBO, GridSearch, RandomSearch, fit_gp, make
+from design.search import search
+from design.space import DesignSpace, crural_index
+from physics.robot import DesignError
+
+
+def test_space_bounds_grid_and_crural_index():
+    space = DesignSpace()
+    assert space.grid(3).shape == (81, 4)
+    np.testing.assert_allclose(space.from_unit(space.to_unit([0.7, 1.0, 1.3, 1.1])), [0.7, 1.0, 1.3, 1.1])
+    np.testing.assert_allclose(crural_index([1, 1, 1, 1]), [105.0, 105.0])
+    np.testing.assert_allclose(crural_index([1.0, 1.2, 0.8, 1.0]), [126.0, 131.25])
+    with pytest.raises(DesignError, match="inverted bounds for hind_thigh"):
+        DesignSpace(low=(0.6, 0.6, 1.2, 0.6), high=(1.4, 1.4, 0.9, 1.4))
+    with pytest.raises(DesignError, match="leave"):
+        DesignSpace(low=(0.5, 0.6, 0.6, 0.6))
+    with pytest.raises(KeyError, match="known"):
+        make("annealing", space, 0)
+
+
+def test_gp_posterior_on_a_1d_toy_against_the_closed_form():
+    """Posterior mean/variance of the fitted GP equal m + k*^T (K + s2 I)^-1 (y - m) computed by
+    hand with the GP's own fitted hyperparameters (Matern-5/2, standardised outcomes)."""
+    import torch
+
+    x = np.array([[0.1], [0.4], [0.7], [0.9]])
+    y = np.sin(6 * x[:, 0])
+    model = fit_gp(x, y)
+    ls = float(model.covar_module.base_kernel.lengthscale.detach().reshape(-1)[0])
+    out = float(model.covar_module.outputscale.detach())
+    noise = float(model.likelihood.noise.detach().reshape(-1)[0])
+    const = float(model.mean_module.constant.detach())  # learned prior mean (standardised units)
+
+    def matern52(a, b):
+        r = np.abs(a[:, None, 0] - b[None, :, 0]) / ls
+        return out * (1 + np.sqrt(5) * r + 5 * r**2 / 3) * np.exp(-np.sqrt(5) * r)
+
+    mu, sd = y.mean(), y.std(ddof=1)
+    z = (y - mu) / sd
+    q = np.array([[0.55]])
+    k_inv = np.linalg.inv(matern52(x, x) + noise * np.eye(4))
+    mean = const + matern52(q, x) @ k_inv @ (z - const)
+    var = matern52(q, q) - matern52(q, x) @ k_inv @ matern52(x, q)
+    post = model.posterior(torch.tensor(q, dtype=torch.float64))
+    assert float(post.mean) == pytest.approx(mu + sd * mean[0], rel=1e-4)
+    assert float(post.variance) == pytest.approx(sd**2 * var[0, 0], rel=1e-3)
+    # and it interpolates the data where the noise is small
+    assert float(model.posterior(torch.tensor(x[1:2], dtype=torch.float64)).mean) == pytest.approx(y[1], abs=0.1)
+
+
+def _peak(xi):
+    """Synthetic fitness with its maximum 0 at (1.25, 0.7, 1.2, 1.1)."""
+    return -float(np.sum(((np.asarray(xi) - np.array([1.25, 0.7, 1.2, 1.1])) / 0.4) ** 2))
+
+
+def test_bo_beats_random_search(tmp_path):
+    space = DesignSpace()
+    budget, gaps = 16, []
+    for seed in range(4):
+        results = {}
+        for name, opt in {"bo": GPBO(space, seed=seed, restarts=2, raw_samples=64), "random": RandomSearch(space, seed=seed)}.items():
+            out = search(lambda xi, i: {"fitness": _peak(xi)}, space, opt, budget, tmp_path / f"{name}{seed}.jsonl", with_default=False)
+            results[name] = out["best_fitness"]
+        gaps.append(results["bo"] - results["random"])
+    assert np.mean(gaps) > 0.3, gaps  # BO's best is closer to the optimum 0 ...
+    assert sum(g > 0 for g in gaps) >= 3, gaps  # ... for most seeds
+
+
+def test_record_append_and_resume_after_a_kill(tmp_path):
+    path = tmp_path / "record.jsonl"
+    space = DesignSpace()
+    calls = []
+
+    def fitness(xi, index):
+        calls.append(index)
+        if len(calls) == 4:
+            raise KeyboardInterrupt  # killed while evaluating the 4th design
+        return {"fitness": _peak(xi), "seed": index}
+
+    with pytest.raises(KeyboardInterrupt):
+        search(fitness, space, RandomSearch(space, seed=1), 6, path)
+    assert [e["index"] for e in record.load(path)] == [0, 1, 2]  # default + 2 searched, all kept
+    with open(path, "a") as f:
+        f.write('{"index": 3, "xi": [1, 1')  # a write cut short by the kill
+    out = search(fitness, space, RandomSearch(space, seed=1), 6, path)
+    entries = record.load(path)
+    assert [e["index"] for e in entries] == list(range(7)) and out["evaluations"] == 6
+    assert sum(e["role"] == "default" for e in entries) == 1
+    # the resumed search proposes what an uninterrupted one would have
+    straight = tmp_path / "straight.jsonl"
+    search(lambda xi, i: {"fitness": _peak(xi)}, space, RandomSearch(space, seed=1), 6, straight)
+    assert [e["xi"] for e in record.load(straight)] == [e["xi"] for e in entries]
+
+
+def test_bad_input_loses_no_record(tmp_path):
+    path = tmp_path / "record.jsonl"
+    space = DesignSpace()
+    search(lambda xi, i: {"fitness": 1.0}, space, GridSearch(space, seed=0), 2, path)
+    before = path.read_text()
+    with pytest.raises(DesignError, match="budget must be at least 1"):
+        search(lambda xi, i: {"fitness": 1.0}, space, GridSearch(space), 0, path)
+    lines = before.splitlines()
+    path.write_text(lines[0] + "\n" + "{not json}\n" + "\n".join(lines[1:]) + "\n")
+    corrupt = path.read_text()
+    with pytest.raises(record.RecordError, match="line 2 is corrupt"):
+        search(lambda xi, i: {"fitness": 1.0}, space, GridSearch(space), 3, path)
+    assert path.read_text() == corrupt
+    path.write_text(before + json.dumps({"index": 9, "xi": [1, 1, 1, 1]}) + "\n")
+    with pytest.raises(record.RecordError, match="lacks"):
+        record.load(path)
