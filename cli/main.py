@@ -305,7 +305,82 @@ def ship(run: Path, name: str, dest: Path = Path("assets/policies")) -> None:
     print(json.dumps({"policy": str(path)}))
 
 
+def search(
+    task: str = "long_jump",
+    budget: int = 20,
+    out: Path = Path("runs/search"),
+    optimizer: Literal["bo", "random", "grid"] = "bo",
+    checkpoint: Path = Path("assets/policies/walk-pretrained"),
+    finetune_iterations: int = 30,
+    finetune_nworld: int = 512,
+    eval_robots: int = 64,
+    grid: int | None = None,
+    seed: int = 0,
+    device: str = "cpu",
+) -> None:
+    """GP-BO (or random/grid) over leg scales; fitness = mean return after fine-tuning at xi.
+
+    Args:
+        task: long_jump | high_jump | multi | walk | ...
+        budget: designs to evaluate (the default design is evaluated once more, as reference).
+        out: search folder: record.jsonl (durable, resumable), fine-tune runs, plots, summary.json.
+        optimizer: bo | random | grid.
+        checkpoint: the pre-trained policy.
+        finetune_iterations: PPO iterations per candidate (seed 000: ~400).
+        finetune_nworld: worlds while fine-tuning.
+        eval_robots: robots M whose mean cumulative reward is the fitness.
+        grid: evaluate the full grid^4 designs instead and draw the heatmap (seed 000 Fig. 3).
+        seed: RNG seed of the optimiser and the fine-tunes.
+        device: Warp device.
+    """
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from design import plots, record
+    from design.fitness import FitnessConfig, finetune_fitness
+    from design.optimizers import make
+    from design.search import search as run_search
+    from design.space import DesignSpace
+    from learning.checkpoint import load_policy
+    from physics.env import TASK_OBSTACLES
+
+    if task not in TASK_OBSTACLES:
+        raise UserError(f"unknown task {task!r}; known tasks: {sorted(TASK_OBSTACLES)}")
+    if budget < 1 and grid is None:
+        raise UserError(f"--budget must be at least 1, got {budget}")
+    load_policy(checkpoint)  # fail before any work on a bad checkpoint
+    space = DesignSpace()
+    if grid is not None:
+        optimizer, budget = "grid", grid**4
+    opt = make(optimizer, space, seed, **({"levels": grid} if grid else {}))
+    cfg = FitnessConfig(checkpoint=str(checkpoint), task=task, finetune_iterations=finetune_iterations,
+                        finetune_nworld=finetune_nworld, eval_robots=eval_robots, seed=seed, device=device)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "record.jsonl"
+    record.load(path)  # a corrupt record stops here, untouched
+
+    def fitness(xi, index):
+        return finetune_fitness(cfg, xi, out / "finetunes" / f"eval_{index:03d}")
+
+    with Progress(TextColumn("[bold]search"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TextColumn("{task.fields[info]}"), TimeElapsedColumn()) as bar:
+        done = len([e for e in record.load(path) if e.get("role", "search") == "search"])
+        job = bar.add_task("search", total=budget, completed=done, info="")
+
+        def progress(count, entry, summary):
+            bar.update(job, completed=count, info=f"last {entry['fitness']:.2f}  best {summary['best_fitness']:.2f}")
+
+        summary = run_search(fitness, space, opt, budget, path, progress=progress)
+    entries = record.load(path)
+    plots.convergence(entries, out / "convergence.png", optimizer)
+    if grid is not None:
+        plots.heatmap(entries, grid, out / "heatmap.png")
+    final = {k: summary[k] for k in ("best_xi", "best_fitness", "default_fitness", "evaluations")}
+    (out / "summary.json").write_text(json.dumps({**final, "task": task, "optimizer": optimizer}, indent=2))
+    print(json.dumps(final))
+
+
 COMMANDS = {
+    "search": search,
     "ship": ship,
     "export": export,
     "bench": bench,
@@ -317,13 +392,14 @@ COMMANDS = {
 
 
 def main(argv: list[str] | None = None) -> int:
+    from design.record import RecordError
     from learning.checkpoint import CheckpointError
     from physics.robot import DesignError, RobotDescriptionError
 
     argv = sys.argv[1:] if argv is None else argv
     try:
         tyro.extras.subcommand_cli_from_dict(COMMANDS, args=argv, prog="cli")
-    except (UserError, DesignError, RobotDescriptionError, CheckpointError, KeyError, ValueError, FileNotFoundError) as err:
+    except (UserError, DesignError, RobotDescriptionError, CheckpointError, RecordError, KeyError, ValueError, FileNotFoundError) as err:
         message = err.args[0] if err.args else str(err)
         print(f"error: {message}", file=sys.stderr)
         return 2

@@ -63,7 +63,7 @@ class GPBO:
         if len(xs) < self.initial:
             from scipy.stats import qmc
 
-            points = qmc.Sobol(4, scramble=True, seed=self.seed).random(self.initial)
+            points = qmc.Sobol(4, scramble=True, seed=self.seed).random(8)[: self.initial]  # 8: a power of 2
             return self.space.from_unit(points[len(xs)])
         torch.manual_seed(self.seed * 1000 + len(xs))
         model = fit_gp(self.space.to_unit(xs), np.asarray(ys, float))

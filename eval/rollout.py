@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from learning import checkpoint, networks, ppo
+from learning import checkpoint
+from learning.evaluate import run_episodes
 from learning.recipes import Recipe, env_config
 from physics.env import BatchedEnv, CommandRanges, DomainRandomization
 from physics.robot import validate_xi
@@ -49,51 +48,17 @@ def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
         difficulty=1.0 if cfg.difficulty is None else cfg.difficulty,
     )
     with BatchedEnv(env_cfg) as env:
-        if env.obs_dims != policy.obs_dims:
-            raise checkpoint.CheckpointError(f"checkpoint observes {policy.obs_dims}, this env provides {env.obs_dims}")
-        state_view = checkpoint.policy_as_state(policy)
-        act = jax.jit(lambda s, o, h, k: ppo.act(policy.network, s, o, h, k, deterministic=True))
-        env_state = env.reset(jax.random.PRNGKey(cfg.seed))
-        n = cfg.episodes
-        h = networks.initial_hidden(policy.network, n)
-        alive = np.ones(n, bool)
-        finished = np.zeros(n, bool)
-        returns = np.zeros(n)
-        start_x = np.asarray(env_state.frame.qpos[:, 0]).copy()
-        end_x = start_x.copy()
-        steps = np.zeros(n)
-        energy = np.zeros(n)
-        key = jax.random.PRNGKey(cfg.seed + 1)
-        for _ in range(env.max_steps):
-            obs = env.observe(env_state)
-            action, *_rest, h, _, _ = act(state_view, obs, h, key)
-            before_x = np.asarray(env_state.frame.qpos[:, 0])
-            env_state = env.step(env_state, action)
-            done = np.asarray(env_state.done)
-            active = ~finished
-            returns[active] += np.asarray(env_state.reward)[active]
-            steps[active] += 1
-            power = np.abs(np.asarray(env_state.frame.torque) * np.asarray(env_state.frame.qvel[:, 6:])).sum(1)
-            energy[active] += power[active] * env.dt
-            x_now = np.where(done, before_x, np.asarray(env_state.frame.qpos[:, 0]))
-            end_x[active] = x_now[active]
-            fell = done & ~np.asarray(env_state.truncated)
-            alive[active & fell] = False
-            finished |= done
-            h = tuple(jnp.where(jnp.asarray(done)[:, None], 0.0, x) for x in h)
-            if finished.all():
-                break
-    duration = steps * env.dt
-    distance = end_x - start_x
+        ep = run_episodes(policy, env, cfg.seed)
+    distance = ep.end_x - ep.start_x
     return {
         "task": cfg.task,
         "xi": [float(x) for x in xi],
-        "episodes": n,
-        "survival_rate": float(alive.mean()),
-        "forward_velocity_mps": float(np.mean(distance / np.maximum(duration, 1e-9))),
+        "episodes": cfg.episodes,
+        "survival_rate": float(ep.survived.mean()),
+        "forward_velocity_mps": float(np.mean(distance / np.maximum(ep.duration_s, 1e-9))),
         "command_velocity_mps": v,
-        "mean_return": float(returns.mean()),
-        "mean_episode_s": float(duration.mean()),
+        "mean_return": float(ep.returns.mean()),
+        "mean_episode_s": float(ep.duration_s.mean()),
         "distance_m": float(distance.mean()),
-        "energy_efficiency_m_per_j": float(np.sum(np.maximum(distance, 0)) / max(np.sum(energy), 1e-9)),
+        "energy_efficiency_m_per_j": float(np.sum(np.maximum(distance, 0)) / max(float(np.sum(ep.energy_j)), 1e-9)),
     }

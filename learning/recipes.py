@@ -35,6 +35,7 @@ class Recipe:
     checkpoint_every: int = 25
     hardest: bool = False  # every world at the hardest curriculum level (fine-tuning)
     scan_forward: float = 1.2  # m, height-scan range ahead of the base
+    episode_s: float | None = None  # None: 20 s walking, 8 s on an obstacle track
     device: str = "cpu"
     nshards: int | None = None
 
@@ -55,6 +56,7 @@ def env_config(r: Recipe) -> EnvConfig:
         robot=r.robot,
         scene=SceneConfig(layout=r.layout),
         nworld=r.nworld,
+        episode_s=r.episode_s or (20.0 if r.task == "walk" else 8.0),
         commands=CommandRanges(),
         dr=DomainRandomization(mode=r.dr, fixed_xi=tuple(r.xi)),
         curriculum=curriculum,

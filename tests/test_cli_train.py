@@ -68,3 +68,34 @@ def test_bad_input_exits_nonzero(tmp_path):
     assert result.returncode == 2 and "unknown task 'backflip'" in result.stderr
     result = _cli("finetune", "--checkpoint", str(tmp_path), "--xi", "1.5,1,1,1")
     assert result.returncode == 2 and "front_thigh = 1.5" in result.stderr
+
+
+def test_search_killed_and_rerun_records_each_evaluation_once(killed_and_resumed, tmp_path):
+    run, _ = killed_and_resumed
+    out = tmp_path / "search"
+    args = ["search", "--task", "long_jump", "--budget", "2", "--out", str(out), "--checkpoint", str(run / "checkpoint"),
+            "--finetune-iterations", "1", "--finetune-nworld", "8", "--eval-robots", "4", "--optimizer", "random"]
+    proc = subprocess.Popen([sys.executable, "-m", "cli", *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    record = out / "record.jsonl"
+    deadline = time.time() + 500
+    while time.time() < deadline and not (record.is_file() and record.read_text().count("\n") >= 1):
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert record.read_text().count("\n") >= 1
+    result = _cli(*args)
+    assert result.returncode == 0, result.stderr[-2000:]
+    final = json.loads(result.stdout.strip().splitlines()[-1])
+    assert final["evaluations"] == 2 and len(final["best_xi"]) == 4
+    entries = [json.loads(line) for line in record.read_text().splitlines()]
+    assert sorted(e["index"] for e in entries) == [0, 1, 2]  # default + 2, each exactly once
+    assert [e["role"] for e in entries].count("default") == 1
+    assert all({"xi", "fitness", "metrics", "seed", "run", "wall_s"} <= set(e) for e in entries)
+    assert (out / "convergence.png").is_file()
+    # bad input: budget 0 and a corrupt record keep what is saved
+    before = record.read_text()
+    assert _cli(*args[:4], "0", *args[5:]).returncode == 2
+    record.write_text(before + "{broken\n")
+    bad = _cli(*args)
+    assert bad.returncode == 2 and "line 4 is corrupt" in bad.stderr
+    assert record.read_text() == before + "{broken\n"

@@ -1,0 +1,66 @@
+"""Policy rollouts for evaluation: one episode per world, deterministic actions.
+
+Lives in `learning` because the design layer's fitness needs it too (eval imports it for the
+richer metrics). Works with any env of the physics.env interface.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from learning import checkpoint, networks, ppo
+
+
+@dataclasses.dataclass
+class Episodes:
+    """Per-world figures of each world's first episode, arrays (N,)."""
+
+    returns: np.ndarray
+    survived: np.ndarray  # reached the time-out without a fall
+    duration_s: np.ndarray
+    start_x: np.ndarray
+    end_x: np.ndarray
+    energy_j: np.ndarray  # integral of sum |tau * qdot|
+
+
+def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
+                 on_step: Callable[[object, np.ndarray], None] | None = None) -> Episodes:
+    """Rolls every world until its first episode ends (or the env's time-out)."""
+    n = env.cfg.nworld
+    if env.obs_dims != policy.obs_dims:
+        raise checkpoint.CheckpointError(f"checkpoint observes {policy.obs_dims}, this env provides {env.obs_dims}")
+    view = checkpoint.policy_as_state(policy)
+    act = jax.jit(lambda s, o, h, k: ppo.act(policy.network, s, o, h, k, deterministic=True))
+    state = env.reset(jax.random.PRNGKey(seed))
+    h = networks.initial_hidden(policy.network, n)
+    finished = np.zeros(n, bool)
+    survived = np.ones(n, bool)
+    returns, steps, energy = np.zeros(n), np.zeros(n), np.zeros(n)
+    start_x = np.asarray(state.frame.qpos[:, 0]).copy()
+    end_x = start_x.copy()
+    key = jax.random.PRNGKey(seed + 1)
+    for _ in range(env.max_steps):
+        action, _, _, _, h, _, _ = act(view, env.observe(state), h, key)
+        before_x = np.asarray(state.frame.qpos[:, 0])
+        state = env.step(state, action)
+        done = np.asarray(state.done)
+        active = ~finished
+        if on_step is not None:
+            on_step(state, active)
+        returns[active] += np.asarray(state.reward)[active]
+        steps[active] += 1
+        power = np.abs(np.asarray(state.frame.torque) * np.asarray(state.frame.qvel[:, 6:])).sum(1)
+        energy[active] += power[active] * env.dt
+        x_now = np.where(done, before_x, np.asarray(state.frame.qpos[:, 0]))  # done rows are already reset
+        end_x[active] = x_now[active]
+        survived[active & done & ~np.asarray(state.truncated)] = False
+        finished |= done
+        h = tuple(jnp.where(jnp.asarray(done)[:, None], 0.0, x) for x in h)
+        if finished.all():
+            break
+    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy)
