@@ -335,47 +335,19 @@ def search(
     """
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from design import plots, record
-    from design.fitness import FitnessConfig, finetune_fitness
-    from design.optimizers import make
-    from design.search import search as run_search
-    from design.space import DesignSpace
-    from learning.checkpoint import load_policy
-    from physics.env import TASK_OBSTACLES
+    from design.run import SearchConfig, run_search
 
-    if task not in TASK_OBSTACLES:
-        raise UserError(f"unknown task {task!r}; known tasks: {sorted(TASK_OBSTACLES)}")
-    if budget < 1 and grid is None:
-        raise UserError(f"--budget must be at least 1, got {budget}")
-    load_policy(checkpoint)  # fail before any work on a bad checkpoint
-    space = DesignSpace()
-    if grid is not None:
-        optimizer, budget = "grid", grid**4
-    opt = make(optimizer, space, seed, **({"levels": grid} if grid else {}))
-    cfg = FitnessConfig(checkpoint=str(checkpoint), task=task, finetune_iterations=finetune_iterations,
-                        finetune_nworld=finetune_nworld, eval_robots=eval_robots, seed=seed, device=device)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "record.jsonl"
-    record.load(path)  # a corrupt record stops here, untouched
-
-    def fitness(xi, index):
-        return finetune_fitness(cfg, xi, out / "finetunes" / f"eval_{index:03d}")
-
+    cfg = SearchConfig(task=task, budget=budget, out=out, optimizer=optimizer, checkpoint=str(checkpoint),
+                       finetune_iterations=finetune_iterations, finetune_nworld=finetune_nworld,
+                       eval_robots=eval_robots, grid=grid, seed=seed, device=device).validate()
     with Progress(TextColumn("[bold]search"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn()) as bar:
-        done = len([e for e in record.load(path) if e.get("role", "search") == "search"])
-        job = bar.add_task("search", total=budget, completed=done, info="")
+        job = bar.add_task("search", total=cfg.total(), info="")
 
         def progress(count, entry, summary):
             bar.update(job, completed=count, info=f"last {entry['fitness']:.2f}  best {summary['best_fitness']:.2f}")
 
-        summary = run_search(fitness, space, opt, budget, path, progress=progress)
-    entries = record.load(path)
-    plots.convergence(entries, out / "convergence.png", optimizer)
-    if grid is not None:
-        plots.heatmap(entries, grid, out / "heatmap.png")
-    final = {k: summary[k] for k in ("best_xi", "best_fitness", "default_fitness", "evaluations")}
-    (out / "summary.json").write_text(json.dumps({**final, "task": task, "optimizer": optimizer}, indent=2))
+        final = run_search(cfg, progress)
     print(json.dumps(final))
 
 

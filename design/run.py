@@ -1,0 +1,70 @@
+"""`cli search` as a function: optimiser + fine-tune fitness + record + plots in one folder."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Callable
+
+from design import plots, record
+from design.fitness import FitnessConfig, finetune_fitness
+from design.optimizers import make
+from design.search import search
+from design.space import DesignSpace
+from learning.checkpoint import load_policy
+from physics.env import TASK_OBSTACLES
+from physics.robot import DesignError
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchConfig:
+    task: str = "long_jump"
+    budget: int = 20
+    out: Path = Path("runs/search")
+    optimizer: str = "bo"
+    checkpoint: str = "assets/policies/walk-pretrained"
+    finetune_iterations: int = 30
+    finetune_nworld: int = 512
+    eval_robots: int = 64
+    grid: int | None = None  # evaluate the grid^4 designs and draw the heatmap
+    seed: int = 0
+    device: str = "cpu"
+
+    def total(self) -> int:
+        return self.grid**4 if self.grid is not None else self.budget
+
+    def validate(self) -> "SearchConfig":
+        """Raises on bad input before any work: unknown task, budget < 1, bad checkpoint, corrupt record."""
+        if self.task not in TASK_OBSTACLES:
+            raise KeyError(f"unknown task {self.task!r}; known tasks: {sorted(TASK_OBSTACLES)}")
+        if self.total() < 1:
+            raise DesignError(f"budget must be at least 1, got {self.budget}")
+        load_policy(self.checkpoint)
+        record.load(Path(self.out) / "record.jsonl")  # a corrupt record stops here, untouched
+        return self
+
+
+def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
+    cfg.validate()
+    out = Path(cfg.out)
+    path = out / "record.jsonl"
+    out.mkdir(parents=True, exist_ok=True)
+    space = DesignSpace()
+    optimizer = "grid" if cfg.grid is not None else cfg.optimizer
+    opt = make(optimizer, space, cfg.seed, **({"levels": cfg.grid} if cfg.grid is not None else {}))
+    fit_cfg = FitnessConfig(checkpoint=cfg.checkpoint, task=cfg.task, finetune_iterations=cfg.finetune_iterations,
+                            finetune_nworld=cfg.finetune_nworld, eval_robots=cfg.eval_robots, seed=cfg.seed,
+                            device=cfg.device)
+
+    def fitness(xi, index):
+        return finetune_fitness(fit_cfg, xi, out / "finetunes" / f"eval_{index:03d}")
+
+    summary = search(fitness, space, opt, cfg.total(), path, progress=progress)
+    entries = record.load(path)
+    plots.convergence(entries, out / "convergence.png", optimizer)
+    if cfg.grid is not None:
+        plots.heatmap(entries, cfg.grid, out / "heatmap.png")
+    final = {k: summary[k] for k in ("best_xi", "best_fitness", "default_fitness", "evaluations")}
+    (out / "summary.json").write_text(json.dumps({**final, "task": cfg.task, "optimizer": optimizer}, indent=2))
+    return final
