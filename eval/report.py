@@ -14,14 +14,14 @@ import re
 from pathlib import Path
 
 
+def machine() -> str:
+    return f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores, {platform.python_implementation()} {platform.python_version()}"
+
+
 def write_result(path: str | Path, result: dict, command: str) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    record = {
-        "command": command,
-        "machine": f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores, {platform.python_implementation()} {platform.python_version()}",
-        "result": result,
-    }
+    record = {"command": command, "machine": machine(), "result": result}
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(record, indent=2) + "\n")
     tmp.replace(path)
@@ -63,10 +63,12 @@ def ship_policy(run_dir: str | Path, dest: str | Path, checkpoint_name: str = "c
     dest.mkdir(parents=True, exist_ok=True)
     for name in ("network.json", "policy.msgpack"):
         shutil.copy2(source / name, dest / name)
+    from flax import serialization
+
     config = json.loads((run / "config.json").read_text())
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
     header = json.loads((source / "network.json").read_text())
-    iteration = max(r["iteration"] for r in rows)
+    iteration = int(serialization.msgpack_restore((source / "train_state.msgpack").read_bytes())["iteration"])
     rows = [r for r in rows if r["iteration"] <= iteration]
     training = {
         "command": " ".join(["cli", *config.get("command", [])[1:]]),
@@ -74,6 +76,7 @@ def ship_policy(run_dir: str | Path, dest: str | Path, checkpoint_name: str = "c
         "iterations": iteration,
         "env_steps": rows[-1]["env_steps"],
         "wall_time_h": round(sum(r["train/iteration_s"] for r in rows) / 3600, 3),
+        "machine": config.get("machine", machine()),
         "final_episode_return": rows[-1].get("train/episode_return"),
         "final_episode_length": rows[-1].get("train/episode_length"),
         "final_level_mean": rows[-1].get("env/level_mean"),
@@ -97,7 +100,7 @@ def write_model_card(policy_dir: str | Path) -> Path:
         "",
         f"- command: `{training['command']}` (git {training['git_commit']})",
         f"- PPO iterations: {training['iterations']}, env steps: {training['env_steps']:,}",
-        f"- wall time: {training['wall_time_h']} h on {training.get('machine', 'the machine in the results below')}",
+        f"- wall time: {training['wall_time_h']} h of training iterations on {training['machine']} (CPU, no GPU)",
         f"- final training episode return {training['final_episode_return']}, length {training['final_episode_length']} steps, "
         f"curriculum level {training['final_level_mean']}",
         f"- network: actor {training['network']['actor_obs']} -> {training['network']['actor_hidden']}, "

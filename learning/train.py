@@ -51,6 +51,13 @@ class TrainConfig:
     network: NetworkConfig = NetworkConfig()
 
 
+def _machine() -> str:
+    import os
+    import platform
+
+    return f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores, {platform.processor() or 'cpu'}"
+
+
 def git_commit() -> str:
     try:
         return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
@@ -108,7 +115,8 @@ def train(
     if run is not None:
         run.mkdir(parents=True, exist_ok=True)
         if not resume:
-            record = {"train": to_jsonable(cfg), "git_commit": git_commit(), "command": sys.argv, **(config_record or {})}
+            record = {"train": to_jsonable(cfg), "git_commit": git_commit(), "command": sys.argv, "machine": _machine(),
+                      **(config_record or {})}
             (run / "config.json").write_text(json.dumps(record, indent=2))
 
     act = jax.jit(functools.partial(ppo.act, net))
