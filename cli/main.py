@@ -253,6 +253,7 @@ def evaluate(
     episode_s: float = 20.0,
     layout: str = "flat",
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
+    table: bool = False,
     out: Path | None = None,
     seed: int = 0,
     device: str = "cpu",
@@ -268,6 +269,7 @@ def evaluate(
         episode_s: episode length, s.
         layout: scene layout for walk.
         json_output: print only the JSON line.
+        table: long_jump / high_jump: success rate per gap width (0.3-0.9 m) / box height (0.2-0.7 m).
         out: also record the result here (e.g. assets/policies/NAME/eval/xi_1_1_1_1.json, read by the model card).
         seed: RNG seed.
         device: Warp device.
@@ -276,9 +278,18 @@ def evaluate(
     from physics.robot import parse_xi
 
     design = parse_xi(xi)
-    result = run_eval(str(checkpoint), EvalConfig(task=task, xi=tuple(design.tolist()), episodes=episodes,
-                                                  command_vx=command, episode_s=episode_s, layout=layout,
-                                                  seed=seed, device=device))
+    cfg = EvalConfig(task=task, xi=tuple(design.tolist()), episodes=episodes, command_vx=command,
+                     episode_s=episode_s, layout=layout, seed=seed, device=device)
+    if table:
+        from eval.jump import format_table, sweep
+        from eval.rollout import eval_env_config
+
+        _, env_cfg = eval_env_config(str(checkpoint), cfg)
+        result = sweep(str(checkpoint), task, design, episodes, env_cfg, seed)
+        if not json_output:
+            print(format_table(result))
+    else:
+        result = run_eval(str(checkpoint), cfg)
     if out is not None:
         from eval.report import write_model_card, write_result
 

@@ -30,7 +30,8 @@ class EvalConfig:
     device: str = "cpu"
 
 
-def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
+def eval_env_config(checkpoint_dir: str, cfg: EvalConfig):
+    """The env a checkpoint was trained on, set to one design, a fixed command, DR off."""
     xi = validate_xi(cfg.xi)
     policy = checkpoint.load_policy(checkpoint_dir)
     recipe = Recipe(**{k: v for k, v in policy.meta.get("recipe", {}).items() if k in Recipe.__dataclass_fields__})
@@ -47,6 +48,13 @@ def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
         dr=DomainRandomization(mode="none", fixed_xi=tuple(float(x) for x in xi), friction=None, added_mass=None),
         difficulty=1.0 if cfg.difficulty is None else cfg.difficulty,
     )
+    return policy, env_cfg
+
+
+def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
+    xi = validate_xi(cfg.xi)
+    v = cfg.command_vx
+    policy, env_cfg = eval_env_config(checkpoint_dir, cfg)
     with BatchedEnv(env_cfg) as env:
         ep = run_episodes(policy, env, cfg.seed)
     distance = ep.end_x - ep.start_x
@@ -60,5 +68,6 @@ def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
         "mean_return": float(ep.returns.mean()),
         "mean_episode_s": float(ep.duration_s.mean()),
         "distance_m": float(distance.mean()),
+        "stability": float(np.mean(ep.stability)),
         "energy_efficiency_m_per_j": float(np.sum(np.maximum(distance, 0)) / max(float(np.sum(ep.energy_j)), 1e-9)),
     }

@@ -26,6 +26,7 @@ class Episodes:
     start_x: np.ndarray
     end_x: np.ndarray
     energy_j: np.ndarray  # integral of sum |tau * qdot|
+    stability: np.ndarray  # seed 003: 1 / mean |roll/pitch angular acceleration| (s^2/rad)
 
 
 def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
@@ -40,13 +41,14 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
     h = networks.initial_hidden(policy.network, n)
     finished = np.zeros(n, bool)
     survived = np.ones(n, bool)
-    returns, steps, energy = np.zeros(n), np.zeros(n), np.zeros(n)
+    returns, steps, energy, ang_acc = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
     start_x = np.asarray(state.frame.qpos[:, 0]).copy()
     end_x = start_x.copy()
     key = jax.random.PRNGKey(seed + 1)
     for _ in range(env.max_steps):
         action, _, _, _, h, _, _ = act(view, env.observe(state), h, key)
         before_x = np.asarray(state.frame.qpos[:, 0])
+        before_w = np.asarray(state.frame.qvel[:, 3:5])
         state = env.step(state, action)
         done = np.asarray(state.done)
         active = ~finished
@@ -56,6 +58,8 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
         steps[active] += 1
         power = np.abs(np.asarray(state.frame.torque) * np.asarray(state.frame.qvel[:, 6:])).sum(1)
         energy[active] += power[active] * env.dt
+        alpha = np.linalg.norm(np.asarray(state.frame.qvel[:, 3:5]) - before_w, axis=1) / env.dt
+        ang_acc[active & ~done] += alpha[active & ~done]
         x_now = np.where(done, before_x, np.asarray(state.frame.qpos[:, 0]))  # done rows are already reset
         end_x[active] = x_now[active]
         survived[active & done & ~np.asarray(state.truncated)] = False
@@ -63,4 +67,5 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
         h = tuple(jnp.where(jnp.asarray(done)[:, None], 0.0, x) for x in h)
         if finished.all():
             break
-    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy)
+    stability = 1.0 / np.maximum(ang_acc / np.maximum(steps, 1), 1e-9)
+    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability)

@@ -253,12 +253,14 @@ def _transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: E
     body_contacts = jnp.sum(frame.contact[:, 5:], axis=1)  # thighs and shanks
 
     base = frame.qpos[:, 0:3]
-    base_ground = frame.heights.max(axis=1) if frame.heights.shape[1] else jnp.zeros(base.shape[0])
+    # ground under the robot: the lowest of the four feet's ground heights, so a box ahead or
+    # a foot already on a platform never counts as the base being low
+    base_ground = ground.min(axis=1)
     fell = (
         (gravity[:, 2] > -0.5)
         | (frame.contact[:, 4] > 0.5)  # base touches the world
-        | (base[:, 2] < -0.25)
-        | (base[:, 2] - jnp.minimum(base_ground, base[:, 2]) < 0.08)
+        | (base[:, 2] < -0.25)  # into a pit
+        | (base[:, 2] - base_ground < 0.08)
     )
     step = state.step + 1
     timeout = step >= max_steps

@@ -99,3 +99,14 @@ def test_search_killed_and_rerun_records_each_evaluation_once(killed_and_resumed
     bad = _cli(*args)
     assert bad.returncode == 2 and "line 4 is corrupt" in bad.stderr
     assert record.read_text() == before + "{broken\n"
+
+
+def test_jump_table(killed_and_resumed):
+    run, _ = killed_and_resumed
+    result = _cli("eval", "--checkpoint", str(run / "checkpoint"), "--task", "long_jump", "--table", "--episodes", "2",
+                  "--episode-s", "0.3")
+    assert result.returncode == 0, result.stderr[-2000:]
+    out = json.loads(result.stdout.strip().splitlines()[-1])
+    assert [r["size_m"] for r in out["table"]] == [0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
+    assert "| gap width (m) | success | episodes |" in result.stdout
+    assert 0.0 <= out["jump_distance_m"] <= 0.9

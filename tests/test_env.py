@@ -94,3 +94,14 @@ def test_temporal_dr_shares_one_design_that_changes():
 def test_unknown_task():
     with pytest.raises(KeyError, match="known tasks"):
         BatchedEnv(EnvConfig(task="backflip"))
+
+
+def test_pushes_change_the_base_velocity():
+    dr = DomainRandomization(mode="none", push_interval_s=0.04, push_velocity=1.0)
+    with make(dr) as env:
+        state = env.reset(jax.random.PRNGKey(0))
+        state = env.step(state, np.zeros((N, 12)))  # step 1: no push yet
+        calm = np.abs(np.asarray(state.frame.qvel[:, :2])).max()
+        state = env.step(state, np.zeros((N, 12)))  # step 2: every world is pushed
+        pushed = np.abs(np.asarray(state.frame.qvel[:, :2])).max(axis=1)
+        assert calm < 0.2 and (pushed > 0.05).all()
