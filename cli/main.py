@@ -254,6 +254,7 @@ def evaluate(
     layout: str = "flat",
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
     table: bool = False,
+    rerun: Path | None = None,
     out: Path | None = None,
     seed: int = 0,
     device: str = "cpu",
@@ -270,6 +271,7 @@ def evaluate(
         layout: scene layout for walk.
         json_output: print only the JSON line.
         table: long_jump / high_jump: success rate per gap width (0.3-0.9 m) / box height (0.2-0.7 m).
+        rerun: write a Rerun recording (.rrd) of the first two episodes.
         out: also record the result here (e.g. assets/policies/NAME/eval/xi_1_1_1_1.json, read by the model card).
         seed: RNG seed.
         device: Warp device.
@@ -279,7 +281,8 @@ def evaluate(
 
     design = parse_xi(xi)
     cfg = EvalConfig(task=task, xi=tuple(design.tolist()), episodes=episodes, command_vx=command,
-                     episode_s=episode_s, layout=layout, seed=seed, device=device)
+                     episode_s=episode_s, layout=layout, seed=seed, device=device,
+                     rerun=str(rerun) if rerun is not None else None)
     if table:
         from eval.jump import format_table, sweep
         from eval.rollout import eval_env_config

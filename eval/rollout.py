@@ -28,6 +28,7 @@ class EvalConfig:
     difficulty: float | None = None  # obstacle difficulty (jump tasks); None: hardest
     seed: int = 0
     device: str = "cpu"
+    rerun: str | None = None  # write a Rerun recording of the first worlds here
 
 
 def eval_env_config(checkpoint_dir: str, cfg: EvalConfig):
@@ -56,7 +57,14 @@ def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
     v = cfg.command_vx
     policy, env_cfg = eval_env_config(checkpoint_dir, cfg)
     with BatchedEnv(env_cfg) as env:
-        ep = run_episodes(policy, env, cfg.seed)
+        tracer = None
+        if cfg.rerun is not None:
+            from eval.trace import Tracer
+
+            tracer = Tracer(env, cfg.rerun)
+        ep = run_episodes(policy, env, cfg.seed, on_step=tracer)
+        if tracer is not None:
+            tracer.close()
     distance = ep.end_x - ep.start_x
     return {
         "task": cfg.task,

@@ -10,6 +10,7 @@ small commands, so the main process adds little on top of the physics.
 Frame layout (all float32, world-major):
   qpos (N, nq), qvel (N, nv)      free joint first: base pos, quat (w, x, y, z) | lin vel (world), ang vel (base)
   foot_pos (N, 4, 3)              world positions of the foot bodies, canonical leg order
+  body_pos, body_quat             (N, nbody, 3 | 4) every body's world pose (traces, rendering)
   contact (N, 13)                 1 where the body touches the world (penetrating contact), for
                                   4 feet, base, 4 thighs, 4 shanks (mjcf.ModelIndex.contact_bodies)
   torque (N, 12)                  actuator forces after the clip (N m)
@@ -92,6 +93,8 @@ class BatchedSim:
             "qpos": (nworld, self.nq),
             "qvel": (nworld, self.nv),
             "foot_pos": (nworld, 4, 3),
+            "body_pos": (nworld, template.nbody, 3),
+            "body_quat": (nworld, template.nbody, 4),
             "contact": (nworld, len(self.index.contact_bodies)),
             "torque": (nworld, template.nu),
             "heights": (nworld, nscan),
@@ -334,7 +337,10 @@ class _Shard:
         b, d = self.buf, self.d
         b["qpos"][:] = qpos
         b["qvel"][:] = qvel
-        b["foot_pos"][:] = d.xpos.numpy()[:, self.index.foot_bodies]
+        xpos = d.xpos.numpy()
+        b["body_pos"][:] = xpos
+        b["body_quat"][:] = d.xquat.numpy()
+        b["foot_pos"][:] = xpos[:, self.index.foot_bodies]
         b["contact"][:] = self._contacts()
         b["torque"][:] = d.actuator_force.numpy()
         self._scan(qpos, b["foot_pos"])

@@ -110,3 +110,17 @@ def test_jump_table(killed_and_resumed):
     assert [r["size_m"] for r in out["table"]] == [0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
     assert "| gap width (m) | success | episodes |" in result.stdout
     assert 0.0 <= out["jump_distance_m"] <= 0.9
+
+
+def test_rerun_recording_reads_back(killed_and_resumed, tmp_path):
+    from eval.trace import entity_paths
+
+    run, _ = killed_and_resumed
+    path = tmp_path / "walk.rrd"
+    result = _cli("eval", "--checkpoint", str(run / "checkpoint"), "--episodes", "2", "--episode-s", "0.2",
+                  "--rerun", str(path), "--json")
+    assert result.returncode == 0, result.stderr[-2000:]
+    paths = entity_paths(path)
+    for expected in ("/world0/robot/TORSO", "/world0/robot/FL_FOOT", "/world0/terrain" , "/world0/velocity/command",
+                     "/world0/velocity/actual", "/world0/reward/alive", "/world0/contacts", "/world1/robot/HR_SHANK"):
+        assert any(p.startswith(expected) for p in paths), (expected, paths[:20])
