@@ -13,6 +13,7 @@ from learning.networks import NetworkConfig
 from learning.ppo import PPOConfig
 from learning.train import TrainConfig
 from physics.env import CommandRanges, CurriculumConfig, DomainRandomization, EnvConfig, TASK_OBSTACLES
+from physics.rewards import RewardScales
 from physics.scene import SceneConfig
 from physics.sim import ScanConfig
 
@@ -47,6 +48,21 @@ class Recipe:
         return self
 
 
+# Obstacle tasks (seed 000 / Extreme Parkour): track the waypoint beyond the obstacle at the
+# commanded speed and face it, stay off edges; the walking set minus velocity tracking.
+PARKOUR_REWARDS = RewardScales(
+    tracking_lin_vel=0.0,
+    tracking_ang_vel=0.0,
+    tracking_goal_vel=1.5,
+    tracking_yaw=0.5,
+    lin_vel_z=-1.0,
+    feet_edge=-1.0,
+    feet_air_time=0.0,
+    action_rate=-0.05,
+)
+PARKOUR_COMMANDS = CommandRanges(vx=(0.8, 1.5), vy=(0.0, 0.0), yaw=(0.0, 0.0))
+
+
 def env_config(r: Recipe) -> EnvConfig:
     r = r.validate()
     levels = 5
@@ -57,7 +73,8 @@ def env_config(r: Recipe) -> EnvConfig:
         scene=SceneConfig(layout=r.layout),
         nworld=r.nworld,
         episode_s=r.episode_s or (20.0 if r.task == "walk" else 8.0),
-        commands=CommandRanges(),
+        commands=CommandRanges() if r.task == "walk" else PARKOUR_COMMANDS,
+        rewards=RewardScales() if r.task == "walk" else PARKOUR_REWARDS,
         dr=DomainRandomization(mode=r.dr, fixed_xi=tuple(r.xi)),
         curriculum=curriculum,
         difficulty=1.0 if r.hardest else None,

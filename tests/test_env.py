@@ -105,3 +105,14 @@ def test_pushes_change_the_base_velocity():
         state = env.step(state, np.zeros((N, 12)))  # step 2: every world is pushed
         pushed = np.abs(np.asarray(state.frame.qvel[:, :2])).max(axis=1)
         assert calm < 0.2 and (pushed > 0.05).all()
+
+
+def test_recipes_pick_task_rewards_and_layout():
+    from learning.recipes import Recipe, env_config
+
+    walk, jump = env_config(Recipe(task="walk")), env_config(Recipe(task="long_jump"))
+    assert walk.rewards.tracking_lin_vel > 0 and walk.rewards.tracking_goal_vel == 0
+    assert jump.rewards.tracking_goal_vel > 0 and jump.rewards.tracking_yaw > 0 and jump.rewards.feet_edge < 0
+    assert jump.scene.layout == "parkour" and jump.commands.vx[0] > 0
+    with pytest.raises(KeyError, match="known tasks"):
+        env_config(Recipe(task="moonwalk"))
