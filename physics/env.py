@@ -324,7 +324,7 @@ def _uniform(key, shape, lo_hi):
     return jax.random.uniform(key, shape, minval=lo_hi[0], maxval=lo_hi[1])
 
 
-def _sample(cfg: EnvConfig, key, n: int, level, shared_xi, origin):
+def _sample(cfg: EnvConfig, key, n: int, level, shared_xi):
     """New world parameters for all n worlds (the caller keeps them only where a world resets)."""
     ks = jax.random.split(key, 12)
     dr = cfg.dr
@@ -508,7 +508,7 @@ class BatchedEnv:
         mask_np[ids] = True
         mask = jnp.asarray(mask_np)
         level = self._next_level(state, mask) if update_curriculum else state.level
-        new = self._sample(key, n, level, state.shared_xi, state.origin)
+        new = self._sample(key, n, level, state.shared_xi)
         size = jnp.asarray(obstacle_size(np.asarray(new["obstacle"]), np.asarray(new["difficulty"]), cfg.obstacles), jnp.float32)
         pick = lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
         xi = np.asarray(new["xi"])[ids]
