@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import os
 import tempfile
 import time
 from pathlib import Path
@@ -107,10 +106,6 @@ def bench_native(world: WorldSpec, nominal, cfg: SimBenchConfig) -> tuple[float,
             r.rollout([model] * n, datas, initial, ctrl)
             elapsed = min(elapsed, time.perf_counter() - t0)
     return n * ctrl.shape[1] / elapsed, nthread
-
-
-def cores() -> int:
-    return len(os.sched_getaffinity(0))
 
 
 @dataclasses.dataclass(frozen=True)

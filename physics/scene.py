@@ -130,21 +130,6 @@ def place_parkour(spec: mujoco.MjSpec, cfg: SceneConfig, t: dict) -> None:
         _box(spec, f"stair{k}", x0, x0 + 1.2, -w, w, *z)
 
 
-def surface_height(cfg: SceneConfig, terrain: dict, x: float) -> float:
-    """Height of the track surface at distance x along the track centre line (obstacles only)."""
-    if cfg.layout != "parkour":
-        return 0.0
-    kind, size, start = Obstacle(int(terrain["obstacle"])), terrain["size"], terrain["start"]
-    if kind == Obstacle.GAP and start <= x < start + size:
-        return -1.0
-    if kind == Obstacle.BOX and start <= x < start + 1.5:
-        return size
-    if kind == Obstacle.STAIRS and x >= start:
-        k = min(int((x - start) / cfg.stair_run), STAIRS - 1)
-        return (k + 1) * size if x < start + (STAIRS - 1) * cfg.stair_run + 1.2 else 0.0
-    return 0.0
-
-
 def max_rough_height(cfg: SceneConfig, terrain: dict) -> float:
     if cfg.layout == "rough" and terrain["rough"] >= 0:
         return float(cfg.heightfields[int(terrain["rough"])][1])
