@@ -34,7 +34,7 @@ class JumpTracker:
 
     def __call__(self, state, active):
         qpos = np.asarray(state.frame.qpos)
-        w, x, y = qpos[:, 3], qpos[:, 4], qpos[:, 5]
+        x, y = qpos[:, 4], qpos[:, 5]
         gravity_z = -(1 - 2 * (x * x + y * y))  # R^T (0, 0, -1), z component
         upright = gravity_z < UPRIGHT
         rel_x = qpos[:, 0] - np.asarray(state.origin[:, 0])

@@ -7,8 +7,8 @@ import pytest
 from physics.mjcf import SimOptions
 from physics.scene import SceneConfig
 from physics.sim import BatchedSim, ScanConfig
-from physics.terrain import Obstacle, TerrainParams
-from physics.world import PER_WORLD_FIELDS, WorldSpec, per_world_fields, spawn_qpos, world_model
+from physics.terrain import TerrainParams
+from physics.world import PER_WORLD_FIELDS, WorldSpec, spawn_qpos, world_model
 
 DESIGNS = np.array([[1.0, 1.0, 1.0, 1.0], [0.6, 0.6, 0.6, 0.6], [1.4, 1.4, 1.4, 1.4], [0.6, 1.4, 1.2, 0.8]])
 STEPS = 50

@@ -1,6 +1,5 @@
 """GAE, PPO loss, GRU resets, checkpoints, reproducibility and a learning test on a toy task."""
 
-import dataclasses
 import json
 
 import jax
