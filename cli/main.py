@@ -12,9 +12,12 @@ import sys
 from pathlib import Path
 from typing import Annotated, Literal
 
-# Before jax is imported anywhere: XLA's CPU scheduler deadlocked under vmap with >= 256 worlds.
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+# No XLA_FLAGS here: --xla_cpu_enable_concurrency_optimized_scheduler=false (needed only for
+# jit(vmap(mjx.step)), which this project does not run: physics is MuJoCo-Warp) slowed the PPO
+# update by 20%.
 os.environ.setdefault("WARP_CACHE_PATH", str(Path.home() / ".cache" / "warp"))
+# XLA executables persist too: every env of a search (one per fine-tune) jits the same functions.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path.home() / ".cache" / "jax"))
 
 import tyro  # noqa: E402
 
@@ -168,6 +171,7 @@ def pretrain(
     seed: int = 0,
     checkpoint_every: int = 25,
     resume: Path | None = None,
+    init: Path | None = None,
     device: str = "cpu",
 ) -> None:
     """Pre-train one policy across leg scales (spatial DR over xi ~ U(0.6, 1.4)^4, gamma_reg).
@@ -184,8 +188,10 @@ def pretrain(
         seed: RNG seed.
         checkpoint_every: iterations between checkpoints.
         resume: continue this run folder from its latest checkpoint (its own config).
+        init: start from this policy's weights and normalisers (e.g. walking -> jumping).
         device: Warp device.
     """
+    from learning.checkpoint import load_policy
     from learning.recipes import Recipe
 
     if resume is not None:
@@ -196,7 +202,9 @@ def pretrain(
                     network=network, seed=seed, checkpoint_every=checkpoint_every, device=device)
     if (out / "checkpoint").exists():
         raise UserError(f"{out} already holds a run; pass --resume {out} or another --out")
-    _run_training(recipe, out, False, None, "pretrain")
+    if init is not None:
+        load_policy(init)  # a missing or corrupt checkpoint fails before any world is built
+    _run_training(recipe, out, False, init, "pretrain")
 
 
 def finetune(
@@ -207,6 +215,7 @@ def finetune(
     iterations: int = 400,
     nworld: int = 1024,
     gamma: float = 0.99,
+    size: float | None = None,
     seed: int = 0,
     device: str = "cpu",
 ) -> None:
@@ -220,6 +229,7 @@ def finetune(
         iterations: PPO iterations (seed 000: ~400).
         nworld: parallel worlds, all with this design.
         gamma: discount while fine-tuning.
+        size: obstacle size, m (gap width / box height); default the hardest level.
         seed: RNG seed.
         device: Warp device.
     """
@@ -232,6 +242,7 @@ def finetune(
     recipe = dataclasses.replace(
         base, task=task or base.task, nworld=nworld, iterations=iterations, dr="none",
         xi=tuple(float(v) for v in design), gamma=gamma, seed=seed, hardest=True, device=device,
+        obstacle_size=size,
     )
     out = out or Path("runs") / ("finetune-" + "_".join(f"{v:.3f}" for v in design))
     _run_training(recipe, out, (out / "checkpoint").exists(), checkpoint, "finetune")
@@ -250,8 +261,9 @@ def evaluate(
     xi: str = "1,1,1,1",
     episodes: int = 16,
     command: float = 0.8,
-    episode_s: float = 20.0,
+    episode_s: float | None = None,
     layout: str = "flat",
+    size: float | None = None,
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
     table: bool = False,
     rerun: Path | None = None,
@@ -267,8 +279,9 @@ def evaluate(
         xi: design 'a,b,c,d'.
         episodes: episodes (one world each).
         command: forward velocity command, m/s.
-        episode_s: episode length, s.
+        episode_s: episode length, s (default 20 walking, 8 on an obstacle track, as in training).
         layout: scene layout for walk.
+        size: obstacle size, m (gap width / box height); default the hardest training level.
         json_output: print only the JSON line.
         table: long_jump / high_jump: success rate per gap width (0.3-0.9 m) / box height (0.2-0.7 m).
         rerun: write a Rerun recording (.rrd) of the first two episodes.
@@ -280,8 +293,11 @@ def evaluate(
     from physics.robot import parse_xi
 
     design = parse_xi(xi)
+    if size is not None and not 0.0 < size <= 1.5:
+        raise UserError(f"--size must be in (0, 1.5] m, got {size}")
     cfg = EvalConfig(task=task, xi=tuple(design.tolist()), episodes=episodes, command_vx=command,
-                     episode_s=episode_s, layout=layout, seed=seed, device=device,
+                     episode_s=episode_s or (20.0 if task == "walk" else 8.0), layout=layout,
+                     obstacle_size=size, seed=seed, device=device,
                      rerun=str(rerun) if rerun is not None else None)
     if table:
         from eval.jump import format_table, sweep
@@ -328,9 +344,11 @@ def search(
     finetune_iterations: int = 30,
     finetune_nworld: int = 512,
     eval_robots: int = 64,
+    size: float | None = None,
     grid: int | None = None,
     seed: int = 0,
     device: str = "cpu",
+    result: Path | None = None,
 ) -> None:
     """GP-BO (or random/grid) over leg scales; fitness = mean return after fine-tuning at xi.
 
@@ -343,9 +361,11 @@ def search(
         finetune_iterations: PPO iterations per candidate (seed 000: ~400).
         finetune_nworld: worlds while fine-tuning.
         eval_robots: robots M whose mean cumulative reward is the fitness.
+        size: obstacle size of fine-tuning and fitness, m (gap width / box height); default the hardest level.
         grid: evaluate the full grid^4 designs instead and draw the heatmap (seed 000 Fig. 3).
         seed: RNG seed of the optimiser and the fine-tunes.
         device: Warp device.
+        result: also write the final JSON here with the command (results/NAME.json feeds `cli report`).
     """
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -353,7 +373,7 @@ def search(
 
     cfg = SearchConfig(task=task, budget=budget, out=out, optimizer=optimizer, checkpoint=str(checkpoint),
                        finetune_iterations=finetune_iterations, finetune_nworld=finetune_nworld,
-                       eval_robots=eval_robots, grid=grid, seed=seed, device=device).validate()
+                       eval_robots=eval_robots, obstacle_size=size, grid=grid, seed=seed, device=device).validate()
     with Progress(TextColumn("[bold]search"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn()) as bar:
         job = bar.add_task("search", total=cfg.total(), info="")
@@ -362,6 +382,10 @@ def search(
             bar.update(job, completed=count, info=f"last {entry['fitness']:.2f}  best {summary['best_fitness']:.2f}")
 
         final = run_search(cfg, progress)
+    if result is not None:
+        from eval.report import write_result
+
+        write_result(result, final, command=" ".join(["cli", *sys.argv[1:]]))
     print(json.dumps(final))
 
 

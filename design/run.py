@@ -27,6 +27,7 @@ class SearchConfig:
     finetune_iterations: int = 30
     finetune_nworld: int = 512
     eval_robots: int = 64
+    obstacle_size: float | None = None  # m, the gap/box of fine-tuning and fitness; None: hardest level
     grid: int | None = None  # evaluate the grid^4 designs and draw the heatmap
     seed: int = 0
     device: str = "cpu"
@@ -38,6 +39,8 @@ class SearchConfig:
         """Raises on bad input before any work: unknown task, budget < 1, bad checkpoint, corrupt record."""
         if self.task not in TASK_OBSTACLES:
             raise KeyError(f"unknown task {self.task!r}; known tasks: {sorted(TASK_OBSTACLES)}")
+        if self.obstacle_size is not None and not 0.0 < self.obstacle_size <= 1.5:
+            raise DesignError(f"obstacle size must be in (0, 1.5] m, got {self.obstacle_size}")
         if self.total() < 1:
             raise DesignError(f"budget must be at least 1, got {self.budget}")
         load_policy(self.checkpoint)
@@ -54,7 +57,8 @@ def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
     optimizer = "grid" if cfg.grid is not None else cfg.optimizer
     opt = make(optimizer, space, cfg.seed, **({"levels": cfg.grid} if cfg.grid is not None else {}))
     fit_cfg = FitnessConfig(checkpoint=cfg.checkpoint, task=cfg.task, finetune_iterations=cfg.finetune_iterations,
-                            finetune_nworld=cfg.finetune_nworld, eval_robots=cfg.eval_robots, seed=cfg.seed,
+                            finetune_nworld=cfg.finetune_nworld, eval_robots=cfg.eval_robots,
+                            obstacle_size=cfg.obstacle_size, seed=cfg.seed,
                             device=cfg.device)
 
     def fitness(xi, index):
@@ -66,5 +70,11 @@ def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
     if cfg.grid is not None:
         plots.heatmap(entries, cfg.grid, out / "heatmap.png")
     final = {k: summary[k] for k in ("best_xi", "best_fitness", "default_fitness", "evaluations")}
+    best = next((e for e in entries if e.get("role", "search") == "search" and e["xi"] == summary["best_xi"]), {})
+    default = next((e for e in entries if e.get("role") == "default"), {})
+    for name, entry in (("best", best), ("default", default)):
+        metrics = entry.get("metrics", {})
+        final[f"{name}_success_rate"] = metrics.get("success_rate")
+        final[f"{name}_episodes"] = metrics.get("robots")
     (out / "summary.json").write_text(json.dumps({**final, "task": cfg.task, "optimizer": optimizer}, indent=2))
     return final

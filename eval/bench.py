@@ -111,41 +111,36 @@ def bench_native(world: WorldSpec, nominal, cfg: SimBenchConfig) -> tuple[float,
 @dataclasses.dataclass(frozen=True)
 class TrainBenchConfig:
     nworld: int = 4096
-    iterations: int = 3  # the first (JIT compile) is not timed
+    iterations: int = 4  # the first (JIT compile) is not timed
     device: str = "cpu"
     seed: int = 0
+    # start from this policy (steady-state training: a random policy falls every second and
+    # turns the rollout into a benchmark of resets); None: random initialisation
+    init_policy: str | None = "assets/policies/walk-pretrained"
 
 
 def bench_train(cfg: TrainBenchConfig) -> dict:
-    """End-to-end PPO throughput (rollout with inference + update) and env-only throughput with
-    random actions, on the same env in one run. learning_overhead_ratio = train / env-only."""
+    """End-to-end PPO throughput (rollout with inference + update) and env-only throughput,
+    the time inside env.step (physics, rewards, resets) in the same iterations.
+    learning_overhead_ratio = train / env-only = the share of wall time spent in the env."""
     from learning.recipes import Recipe, env_config, train_config
     from learning.train import train
 
     recipe = Recipe(layout="flat", nworld=cfg.nworld, iterations=cfg.iterations, seed=cfg.seed, device=cfg.device)
     train_cfg = train_config(recipe)
-    rng = np.random.default_rng(cfg.seed)
+    init = cfg.init_policy if cfg.init_policy and Path(cfg.init_policy).is_dir() else None
     with BatchedEnv(env_config(recipe)) as env:
-        state = env.reset(jax.random.PRNGKey(cfg.seed))
-        steps = train_cfg.ppo.unroll
-        for _ in range(3):
-            state = env.step(state, rng.normal(size=(cfg.nworld, 12)).astype(np.float32))
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            state = env.step(state, rng.normal(size=(cfg.nworld, 12)).astype(np.float32))
-        jax.block_until_ready(state.reward)
-        env_only = cfg.nworld * steps / (time.perf_counter() - t0)
-        _, history = train(env, cfg.nworld, train_cfg, run_dir=None)
+        _, history = train(env, cfg.nworld, train_cfg, run_dir=None, init_policy=init)
     timed = history[1:]
-    train_rate = float(np.mean([h["train/steps_per_s"] for h in timed]))
-    collect_rate = float(np.mean([h["train/collect_steps_per_s"] for h in timed]))
+    rate = {k: float(np.mean([h[f"train/{k}"] for h in timed])) for k in ("steps_per_s", "collect_steps_per_s", "env_steps_per_s")}
     return {
-        "train_steps_per_s": round(train_rate, 1),
-        "collect_steps_per_s": round(collect_rate, 1),
-        "env_only_steps_per_s": round(env_only, 1),
-        "learning_overhead_ratio": round(train_rate / env_only, 4),
+        "train_steps_per_s": round(rate["steps_per_s"], 1),
+        "collect_steps_per_s": round(rate["collect_steps_per_s"], 1),
+        "env_only_steps_per_s": round(rate["env_steps_per_s"], 1),
+        "learning_overhead_ratio": round(rate["steps_per_s"] / rate["env_steps_per_s"], 4),
         "nworld": cfg.nworld,
-        "unroll": steps,
+        "unroll": train_cfg.ppo.unroll,
+        "policy": init or "random initialisation",
         "network": f"actor {train_cfg.network.actor_hidden}, critic {train_cfg.network.critic_hidden}",
         "ppo": f"{train_cfg.ppo.epochs} epochs x {train_cfg.ppo.minibatches} minibatches",
         "device": cfg.device,

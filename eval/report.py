@@ -81,16 +81,53 @@ def ship_policy(run_dir: str | Path, dest: str | Path, checkpoint_name: str = "c
         "final_episode_length": rows[-1].get("train/episode_length"),
         "final_level_mean": rows[-1].get("env/level_mean"),
         "network": header["network"],
+        "init": _init_of(config.get("command", [])),
     }
     (dest / "training.json").write_text(json.dumps(training, indent=2) + "\n")
     write_model_card(dest)
     return dest
 
 
+# seed 000 Table 3 (REFERENCE.md): co-designed vs default structure
+PAPER_TABLE3 = {"jump_distance_m": (1.00, 0.87), "jump_height_m": (0.55, 0.47)}
+WALK_TARGET = {"survival_rate": 0.95, "velocity_fraction": 0.75}  # issue 3's walking target
+EVAL_KEYS = ["task", "xi", "episodes", "survival_rate", "forward_velocity_mps", "command_velocity_mps",
+             "success_rate", "mean_return"]
+
+
+def _cell(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.3f}"
+    if isinstance(value, list):
+        return ", ".join(f"{v:g}" for v in value)
+    if isinstance(value, dict):
+        return ", ".join(f"{k} {v:g} m" for k, v in value.items())
+    return "" if value is None else str(value)
+
+
+def _meets_walk_target(r: dict) -> bool:
+    return (r["survival_rate"] >= WALK_TARGET["survival_rate"]
+            and r["forward_velocity_mps"] >= WALK_TARGET["velocity_fraction"] * r["command_velocity_mps"])
+
+
+def _init_of(argv: list[str]) -> dict | None:
+    """The policy a run started from (`--init P`), with that policy's own training figures."""
+    if "--init" not in argv:
+        return None
+    policy = argv[argv.index("--init") + 1]
+    info = {"policy": policy}
+    own = Path(policy) / "training.json"
+    if own.is_file():
+        prior = json.loads(own.read_text())
+        info.update(env_steps=prior["env_steps"], wall_time_h=prior["wall_time_h"])
+    return info
+
+
 def write_model_card(policy_dir: str | Path) -> Path:
     """MODEL_CARD.md from training.json and every eval/*.json beside the policy."""
     policy_dir = Path(policy_dir)
     training = json.loads((policy_dir / "training.json").read_text())
+    net = training["network"]
     lines = [
         f"# {policy_dir.name}",
         "",
@@ -101,25 +138,47 @@ def write_model_card(policy_dir: str | Path) -> Path:
         f"- command: `{training['command']}` (git {training['git_commit']})",
         f"- PPO iterations: {training['iterations']}, env steps: {training['env_steps']:,}",
         f"- wall time: {training['wall_time_h']} h of training iterations on {training['machine']} (CPU, no GPU)",
+    ]
+    if training.get("init"):
+        init = training["init"]
+        lines.append(f"- started from `{init['policy']}` ({init.get('env_steps', 0):,} env steps, "
+                     f"{init.get('wall_time_h')} h before this run)")
+    lines += [
         f"- final training episode return {training['final_episode_return']}, length {training['final_episode_length']} steps, "
         f"curriculum level {training['final_level_mean']}",
-        f"- network: actor {training['network']['actor_obs']} -> {training['network']['actor_hidden']}, "
-        f"critic {training['network']['critic_obs']} -> {training['network']['critic_hidden']}, GRU {training['network']['gru_size']}",
+        f"- network: actor {net['actor_obs']} -> {net['actor_hidden']}, "
+        f"critic {net['critic_obs']} -> {net['critic_hidden']}, GRU {net['gru_size']}",
         "",
         "## Evaluation (`cli eval ... --out eval/<name>.json`)",
         "",
     ]
-    evals = sorted((policy_dir / "eval").glob("*.json")) if (policy_dir / "eval").is_dir() else []
-    if evals:
-        keys = ["xi", "episodes", "survival_rate", "forward_velocity_mps", "command_velocity_mps", "mean_return"]
+    records = [json.loads(p.read_text()) for p in sorted((policy_dir / "eval").glob("*.json"))] if (policy_dir / "eval").is_dir() else []
+    plain = [r for r in records if "table" not in r["result"]]
+    sweeps = [r for r in records if "table" in r["result"]]
+    if plain:
+        keys = [k for k in EVAL_KEYS if any(k in r["result"] for r in plain)]
         lines += ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-        for path in evals:
-            record = json.loads(path.read_text())
-            r = record["result"]
-            cells = [", ".join(f"{v:g}" for v in r["xi"]) if k == "xi" else (f"{r[k]:.3f}" if isinstance(r[k], float) else str(r[k])) for k in keys]
-            lines.append("| " + " | ".join(cells) + " |")
-        lines += ["", f"Commands: {', '.join(sorted({json.loads(p.read_text())['command'] for p in evals}))}."]
-        lines += [f"Machine: {json.loads(evals[0].read_text())['machine']}."]
+        lines += ["| " + " | ".join(_cell(r["result"].get(k)) for k in keys) + " |" for r in plain]
+        walks = [r["result"] for r in plain if r["result"].get("task", "walk") == "walk"]
+        if walks:
+            met = sum(_meets_walk_target(r) for r in walks)
+            lines += ["", f"Walking target (survival >= {WALK_TARGET['survival_rate']:.0%}, forward velocity >= "
+                      f"{WALK_TARGET['velocity_fraction']:.0%} of the command): met at {met} of {len(walks)} designs "
+                      f"by this checkpoint, i.e. within {training['wall_time_h']} h of training on this machine."]
+    for record in sweeps:
+        r = record["result"]
+        key = "jump_distance_m" if r["task"] == "long_jump" else "jump_height_m"
+        label = "gap width (m)" if r["task"] == "long_jump" else "box height (m)"
+        co, default = PAPER_TABLE3[key]
+        lines += ["", f"### {r['task']} at xi = ({_cell(r['xi'])})", "",
+                  f"| {label} | success | episodes | mean return |", "|---|---|---|---|"]
+        lines += [f"| {row['size_m']:.2f} | {100 * row['success_rate']:.1f}% | {row['episodes']} | {row['mean_return']:.2f} |"
+                  for row in r["table"]]
+        lines += ["", f"{key.replace('_m', '').replace('_', ' ')} (largest size with success >= 50%): **{r[key]:.2f} m** "
+                  f"(seed 000 Table 3: {co:.2f} m co-designed, {default:.2f} m default structure)."]
+    if records:
+        lines += ["", f"Commands: {', '.join(sorted({r['command'] for r in records}))}.",
+                  f"Machine: {records[0]['machine']}."]
     else:
         lines.append("No evaluation recorded yet.")
     out = policy_dir / "MODEL_CARD.md"

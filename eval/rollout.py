@@ -13,7 +13,7 @@ import numpy as np
 from learning import checkpoint
 from learning.evaluate import run_episodes
 from learning.recipes import Recipe, env_config
-from physics.env import BatchedEnv, CommandRanges, DomainRandomization
+from physics.env import BatchedEnv, CommandRanges, DomainRandomization, obstacle_sizes
 from physics.robot import validate_xi
 
 
@@ -26,6 +26,7 @@ class EvalConfig:
     episode_s: float = 20.0
     layout: str = "flat"
     difficulty: float | None = None  # obstacle difficulty (jump tasks); None: hardest
+    obstacle_size: float | None = None  # m, overrides the difficulty's size
     seed: int = 0
     device: str = "cpu"
     rerun: str | None = None  # write a Rerun recording of the first worlds here
@@ -39,6 +40,7 @@ def eval_env_config(checkpoint_dir: str, cfg: EvalConfig):
     recipe = dataclasses.replace(
         recipe, task=cfg.task, layout=cfg.layout if cfg.task == "walk" else "parkour", nworld=cfg.episodes, dr="none",
         xi=tuple(float(v) for v in xi), device=cfg.device, nshards=None, hardest=True,
+        obstacle_size=cfg.obstacle_size,
     )
     env_cfg = env_config(recipe)
     v = cfg.command_vx
@@ -66,6 +68,10 @@ def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
         if tracer is not None:
             tracer.close()
     distance = ep.end_x - ep.start_x
+    obstacle = {} if cfg.task == "walk" else {
+        "success_rate": float(ep.success.mean()),
+        "obstacle_size_m": obstacle_sizes(env_cfg),
+    }
     return {
         "task": cfg.task,
         "xi": [float(x) for x in xi],
@@ -78,4 +84,5 @@ def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
         "distance_m": float(distance.mean()),
         "stability": float(np.mean(ep.stability)),
         "energy_efficiency_m_per_j": float(np.sum(np.maximum(distance, 0)) / max(float(np.sum(ep.energy_j)), 1e-9)),
+        **obstacle,
     }

@@ -2,6 +2,10 @@
 
 Lives in `learning` because the design layer's fitness needs it too (eval imports it for the
 richer metrics). Works with any env of the physics.env interface.
+
+Obstacle success (seed 000 Table 3), per world by its obstacle: a gap is crossed when the base
+has passed the far edge by 0.3 m with every foot beyond it and stays upright (tilt < 37 deg) for
+1 s; a box is climbed when every foot stands on its top and the base is upright for 1 s.
 """
 
 from __future__ import annotations
@@ -14,6 +18,36 @@ import jax.numpy as jnp
 import numpy as np
 
 from learning import checkpoint, networks, ppo
+from physics.terrain import Obstacle
+
+HOLD_S = 1.0
+UPRIGHT = -0.8  # gravity z in the base frame
+
+
+class JumpTracker:
+    """on_step callback of run_episodes: obstacle success per world, first episode."""
+
+    def __init__(self, nworld: int, dt: float):
+        self.dt = dt
+        self.held = np.zeros(nworld)
+        self.success = np.zeros(nworld, bool)
+
+    def __call__(self, state, active):
+        qpos = np.asarray(state.frame.qpos)
+        x, y = qpos[:, 4], qpos[:, 5]
+        gravity_z = -(1 - 2 * (x * x + y * y))  # R^T (0, 0, -1), z component
+        upright = gravity_z < UPRIGHT
+        rel_x = qpos[:, 0] - np.asarray(state.origin[:, 0])
+        feet_x = np.asarray(state.frame.foot_pos[..., 0]) - np.asarray(state.origin[:, 0])[:, None]
+        start, size, kind = np.asarray(state.start), np.asarray(state.size), np.asarray(state.obstacle)
+        far = start + size
+        across = (rel_x > far + 0.3) & (feet_x.min(1) > far)
+        ground = np.asarray(state.frame.foot_ground[..., 0])
+        on_top = (ground.min(1) > size - 0.02) & (rel_x > start) & (rel_x < start + 1.5)
+        there = np.where(kind == int(Obstacle.GAP), across, np.where(kind == int(Obstacle.BOX), on_top, False))
+        ok = there & upright & active & ~np.asarray(state.done)
+        self.held = np.where(ok, self.held + self.dt, 0.0)
+        self.success |= self.held >= HOLD_S
 
 
 @dataclasses.dataclass
@@ -27,6 +61,7 @@ class Episodes:
     end_x: np.ndarray
     energy_j: np.ndarray  # integral of sum |tau * qdot|
     stability: np.ndarray  # seed 003: 1 / mean |roll/pitch angular acceleration| (s^2/rad)
+    success: np.ndarray  # crossed / climbed the obstacle (JumpTracker); False on flat ground
 
 
 def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
@@ -45,6 +80,7 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
     start_x = np.asarray(state.frame.qpos[:, 0]).copy()
     end_x = start_x.copy()
     key = jax.random.PRNGKey(seed + 1)
+    tracker = JumpTracker(n, env.dt)
     for _ in range(env.max_steps):
         action, _, _, _, h, _, _ = act(view, env.observe(state), h, key)
         before_x = np.asarray(state.frame.qpos[:, 0])
@@ -52,6 +88,7 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
         state = env.step(state, action)
         done = np.asarray(state.done)
         active = ~finished
+        tracker(state, active)
         if on_step is not None:
             on_step(state, active)
         returns[active] += np.asarray(state.reward)[active]
@@ -68,4 +105,4 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
         if finished.all():
             break
     stability = 1.0 / np.maximum(ang_acc / np.maximum(steps, 1), 1e-9)
-    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability)
+    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability, tracker.success)

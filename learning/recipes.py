@@ -16,6 +16,7 @@ from physics.env import CommandRanges, CurriculumConfig, DomainRandomization, En
 from physics.rewards import RewardScales
 from physics.scene import SceneConfig
 from physics.sim import ScanConfig
+from physics.terrain import ObstacleRanges
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +38,7 @@ class Recipe:
     hardest: bool = False  # every world at the hardest curriculum level (fine-tuning)
     scan_forward: float = 1.2  # m, height-scan range ahead of the base
     episode_s: float | None = None  # None: 20 s walking, 8 s on an obstacle track
+    obstacle_size: float | None = None  # m: one gap width / box height for every world; None: by level
     device: str = "cpu"
     nshards: int | None = None
 
@@ -78,6 +80,7 @@ def env_config(r: Recipe) -> EnvConfig:
         dr=DomainRandomization(mode=r.dr, fixed_xi=tuple(r.xi)),
         curriculum=curriculum,
         difficulty=1.0 if r.hardest else None,
+        obstacles=ObstacleRanges() if r.obstacle_size is None else ObstacleRanges().fixed(r.obstacle_size),
         scan=ScanConfig(x_max=r.scan_forward),
         device=r.device,
         nshards=r.nshards,

@@ -142,11 +142,15 @@ def train(
         key = state.key
         episode_ends = []  # (done, last_return, last_length) per step, read once after the rollout
         term_sums: dict = {}
+        env_time = 0.0  # inside env.step (physics + resets): the env-only share of this iteration
         for _ in range(pcfg.unroll):
             key, sub = jax.random.split(key)
             obs = env.observe(env_state)
             action, log_prob, value, mean, h, actor_x, critic_x = act(state, obs, h, sub)
-            env_state = env.step(env_state, action)
+            action = jax.block_until_ready(action)
+            t_env = time.perf_counter()
+            env_state = jax.block_until_ready(env.step(env_state, action))
+            env_time += time.perf_counter() - t_env
             done = env_state.done
             h = tuple(jnp.where(done[:, None], 0.0, x) for x in h)
             steps.append((actor_x, critic_x, action, log_prob, value, mean, env_state.reward, done, env_state.truncated, prev_done))
@@ -169,6 +173,7 @@ def train(
         row.update({k: float(v) for k, v in metrics.items()})
         row["train/steps_per_s"] = env_steps_per_iter / total_time
         row["train/collect_steps_per_s"] = env_steps_per_iter / collect_time
+        row["train/env_steps_per_s"] = env_steps_per_iter / env_time
         row["train/iteration_s"] = total_time
         ends, returns, lengths = (np.asarray(jnp.stack(c)) for c in zip(*episode_ends))
         if ends.any():

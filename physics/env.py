@@ -370,11 +370,65 @@ def _next_level(cfg: EnvConfig, state: EnvState, mask):
         up = walked > cur.promote_distance
         down = (walked < cur.demote_fraction * target) & ~up
     else:
-        up = base[:, 0] > state.goal[:, 0] - 0.3
+        up = crossed(state, base[:, 0])
         down = base[:, 0] < state.origin[:, 0] + state.start
     level = state.level + up.astype(jnp.int32) - down.astype(jnp.int32)
     level = jnp.clip(level, 0, cur.levels - 1)
     return jnp.where(mask, level, state.level)
+
+
+def obstacle_sizes(cfg: EnvConfig) -> dict[str, float]:
+    """{obstacle kind: size in m} at the config's fixed difficulty (1 when it follows levels)."""
+    d = 1.0 if cfg.difficulty is None else cfg.difficulty
+    kinds = [k for k in TASK_OBSTACLES[cfg.task] if k != Obstacle.FLAT]
+    return {k.name.lower(): round(float(obstacle_size(int(k), d, cfg.obstacles)), 4) for k in kinds}
+
+
+GOAL_AHEAD = 8.0  # m past the obstacle: the waypoint of obstacle tasks stays ahead all episode
+
+
+def crossed(state: EnvState, base_x) -> jnp.ndarray:
+    """(N,) bool: the robot got past its obstacle (gap: 1 m beyond the far edge; box: 1 m onto
+    the 1.5 m platform; others: 2 m past the start)."""
+    rel = base_x - state.origin[:, 0]
+    beyond = jnp.where(state.obstacle == int(Obstacle.GAP), state.size + 1.0,
+                       jnp.where(state.obstacle == int(Obstacle.BOX), 1.0, 2.0))
+    return rel > state.start + beyond
+
+
+def _assemble(cfg: EnvConfig, st: Statics, state: EnvState, new: dict, size, mask, level, frame: Frame) -> EnvState:
+    """State of the worlds in `mask` after their respawn (the new frame); the others unchanged."""
+    n = mask.shape[0]
+    pick = lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+    origin = frame.qpos[:, :2]
+    ahead = 100.0 if cfg.task == "walk" else new["start"] + size + GOAL_AHEAD
+    goal = origin + jnp.stack([jnp.broadcast_to(ahead, (n,)), jnp.zeros(n)], 1)
+    zero_action = jnp.zeros((n, 12))
+    proprio = proprioception(cfg, st, frame, zero_action, new["command"])
+    history = jnp.broadcast_to(proprio[:, None], state.history.shape)
+    return state.replace(
+        frame=frame,
+        xi=pick(new["xi"], state.xi),
+        level=level,
+        obstacle=pick(new["obstacle"], state.obstacle),
+        size=pick(size, state.size),
+        start=pick(new["start"], state.start),
+        rough=pick(new["rough"], state.rough),
+        friction=pick(new["friction"], state.friction),
+        added_mass=pick(new["added_mass"], state.added_mass),
+        com_offset=pick(new["com_offset"], state.com_offset),
+        command=pick(new["command"], state.command),
+        origin=pick(origin, state.origin),
+        goal=pick(goal, state.goal),
+        action=pick(zero_action, state.action),
+        prev_action=pick(zero_action, state.prev_action),
+        prev_joint_vel=pick(jnp.zeros((n, 12)), state.prev_joint_vel),
+        prev_foot_pos=pick(frame.foot_pos, state.prev_foot_pos),
+        air_time=pick(jnp.zeros((n, 4)), state.air_time),
+        history=pick(history, state.history),
+        step=pick(jnp.zeros(n, jnp.int32), state.step),
+        episode_return=pick(jnp.zeros(n), state.episode_return),
+    )
 
 
 class BatchedEnv:
@@ -413,6 +467,7 @@ class BatchedEnv:
         self._observe = jax.jit(functools.partial(observe, cfg, self.statics))
         self._sample = jax.jit(functools.partial(_sample, cfg), static_argnums=(1,))
         self._next_level = jax.jit(functools.partial(_next_level, cfg))
+        self._assemble = jax.jit(functools.partial(_assemble, cfg, self.statics))
 
     # -- public API -----------------------------------------------------------------------
     def reset(self, key, levels=None) -> EnvState:
@@ -510,7 +565,6 @@ class BatchedEnv:
         level = self._next_level(state, mask) if update_curriculum else state.level
         new = self._sample(key, n, level, state.shared_xi)
         size = jnp.asarray(obstacle_size(np.asarray(new["obstacle"]), np.asarray(new["difficulty"]), cfg.obstacles), jnp.float32)
-        pick = lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
         xi = np.asarray(new["xi"])[ids]
         terrain = TerrainParams(
             obstacle=np.asarray(new["obstacle"])[ids],
@@ -523,37 +577,7 @@ class BatchedEnv:
             for f, m, c in zip(np.asarray(new["friction"])[ids], np.asarray(new["added_mass"])[ids], np.asarray(new["com_offset"])[ids])
         ]
         self.sim.respawn(ids, xi, terrain, physics, np.asarray(new["joint_noise"])[ids])
-        frame = self._frame()
-        origin = frame.qpos[:, :2]
-        far = origin + jnp.stack([jnp.full(n, 100.0), jnp.zeros(n)], 1)
-        track_goal = origin + jnp.stack([new["start"] + size + 1.5, jnp.zeros(n)], 1)
-        goal = far if cfg.task == "walk" else track_goal
-        zero_action = jnp.zeros((n, 12))
-        proprio = proprioception(cfg, self.statics, frame, zero_action, new["command"])
-        history = jnp.broadcast_to(proprio[:, None], state.history.shape)
-        return state.replace(
-            frame=frame,
-            xi=pick(new["xi"], state.xi),
-            level=level,
-            obstacle=pick(new["obstacle"], state.obstacle),
-            size=pick(size, state.size),
-            start=pick(new["start"], state.start),
-            rough=pick(new["rough"], state.rough),
-            friction=pick(new["friction"], state.friction),
-            added_mass=pick(new["added_mass"], state.added_mass),
-            com_offset=pick(new["com_offset"], state.com_offset),
-            command=pick(new["command"], state.command),
-            origin=pick(origin, state.origin),
-            goal=pick(goal, state.goal),
-            action=pick(zero_action, state.action),
-            prev_action=pick(zero_action, state.prev_action),
-            prev_joint_vel=pick(jnp.zeros((n, 12)), state.prev_joint_vel),
-            prev_foot_pos=pick(frame.foot_pos, state.prev_foot_pos),
-            air_time=pick(jnp.zeros((n, 4)), state.air_time),
-            history=pick(history, state.history),
-            step=pick(jnp.zeros(n, jnp.int32), state.step),
-            episode_return=pick(jnp.zeros(n), state.episode_return),
-        )
+        return self._assemble(state, new, size, mask, level, self._frame())
 
     def _maybe_push(self, state: EnvState) -> EnvState:
         period = max(1, int(round(self.cfg.dr.push_interval_s / self.dt)))

@@ -272,9 +272,16 @@ class _Shard:
             self.slot_of_body[self.index.contact_bodies] = np.arange(len(self.index.contact_bodies))
             self.write_state(np.arange(lo, hi), True)
 
-    def _upload_fields(self):
+    def _upload_fields(self, rows=None):
+        """Copy host fields to the device model: all worlds, or only `rows` (a reset touches a
+        few worlds; the whole set is ~15 MB at 2048 worlds)."""
         for name, value in self.host.items():
-            getattr(self.m, name).assign(value)
+            array = getattr(self.m, name)
+            if rows is None:
+                array.assign(value)
+            elif value.size:
+                for r in map(int, rows):  # numpy ints break warp's slice pointer
+                    array[r : r + 1].assign(value[r : r + 1])
 
     def configure(self, ids, xi, terrain: TerrainParams, physics):
         for k, world_id in enumerate(ids):
@@ -286,7 +293,7 @@ class _Shard:
             self.buf["spawn"][i] = spawn_qpos(model, self.world, row)
         if len(ids):
             with self.wp.ScopedDevice(self.device):
-                self._upload_fields()
+                self._upload_fields(np.asarray(ids) - self.lo)
 
     def respawn(self, ids, xi, terrain: TerrainParams, physics, joint_noise):
         self.configure(ids, xi, terrain, physics)
@@ -299,7 +306,9 @@ class _Shard:
     def write_state(self, ids, fresh: bool):
         """qpos/qvel rows from the reset buffers; a fresh episode also clears the solver warm
         start and holds the new joint positions as PD targets."""
-        rows = np.asarray(ids) - self.lo
+        rows = np.asarray(ids, dtype=int) - self.lo
+        if rows.size == 0:
+            return
         d = self.d
         with self.wp.ScopedDevice(self.device):
             qpos, qvel = d.qpos.numpy(), d.qvel.numpy()
@@ -315,7 +324,7 @@ class _Shard:
                 ctrl[rows] = qpos[rows][:, self.index.joint_qpos]
                 d.ctrl.assign(ctrl)
             self.mjw.kinematics(self.m, d)
-            self._gather(qpos, qvel)
+            self._gather(qpos, qvel, rows)
             if fresh:
                 self.buf["contact"][rows] = 0
                 self.buf["torque"][rows] = 0
@@ -333,17 +342,21 @@ class _Shard:
                 self.mjw.step(self.m, self.d)
             self._gather(self.d.qpos.numpy(), self.d.qvel.numpy())
 
-    def _gather(self, qpos, qvel):
+    def _gather(self, qpos, qvel, rows=None):
+        """Device state -> shared buffers, for all worlds after a step or `rows` after a reset
+        (contacts and torques of reset worlds are cleared by the caller)."""
         b, d = self.buf, self.d
-        b["qpos"][:] = qpos
-        b["qvel"][:] = qvel
-        xpos = d.xpos.numpy()
-        b["body_pos"][:] = xpos
-        b["body_quat"][:] = d.xquat.numpy()
-        b["foot_pos"][:] = xpos[:, self.index.foot_bodies]
-        b["contact"][:] = self._contacts()
-        b["torque"][:] = d.actuator_force.numpy()
-        self._scan(qpos, b["foot_pos"])
+        rows = slice(None) if rows is None else rows
+        b["qpos"][rows] = qpos[rows]
+        b["qvel"][rows] = qvel[rows]
+        xpos = d.xpos.numpy()[rows]
+        b["body_pos"][rows] = xpos
+        b["body_quat"][rows] = d.xquat.numpy()[rows]
+        b["foot_pos"][rows] = xpos[:, self.index.foot_bodies]
+        if isinstance(rows, slice):
+            b["contact"][:] = self._contacts()
+            b["torque"][:] = d.actuator_force.numpy()
+        self._scan(qpos, rows)
 
     def _contacts(self) -> np.ndarray:
         """(n, 13) flags from the contact list of the last physics step (cheaper than touch
@@ -362,21 +375,23 @@ class _Shard:
             out[world[keep], slot[keep, side]] = 1.0
         return out
 
-    def _scan(self, qpos, foot_pos):
+    def _scan(self, qpos, rows):
+        qpos, foot_pos = qpos[rows], self.buf["foot_pos"][rows]
+        n = len(qpos)
         base = qpos[:, 0:3]
         w, x, y, z = qpos[:, 3], qpos[:, 4], qpos[:, 5], qpos[:, 6]
         yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
         c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
         px = base[:, 0:1] + c * self.scan[None, :, 0] - s * self.scan[None, :, 1]
         py = base[:, 1:2] + s * self.scan[None, :, 0] + c * self.scan[None, :, 1]
-        fx = (foot_pos[..., 0:1] + FOOT_PROBE_XY[:, 0]).reshape(self.n, -1)
-        fy = (foot_pos[..., 1:2] + FOOT_PROBE_XY[:, 1]).reshape(self.n, -1)
+        fx = (foot_pos[..., 0:1] + FOOT_PROBE_XY[:, 0]).reshape(n, -1)
+        fy = (foot_pos[..., 1:2] + FOOT_PROBE_XY[:, 1]).reshape(n, -1)
         px = np.concatenate([px, fx], axis=1)
         py = np.concatenate([py, fy], axis=1)
-        height = surface_height(self.geoms, self.host["geom_pos"], self.host["geom_size"], px, py)
+        height = surface_height(self.geoms, self.host["geom_pos"][rows], self.host["geom_size"][rows], px, py)
         nscan = len(self.scan)
-        self.buf["heights"][:] = height[:, :nscan]
-        self.buf["foot_ground"][:] = height[:, nscan:].reshape(self.n, 4, 5)
+        self.buf["heights"][rows] = height[:, :nscan]
+        self.buf["foot_ground"][rows] = height[:, nscan:].reshape(n, 4, 5)
 
     def release(self):
         for shm in self.shm.values():

@@ -36,6 +36,10 @@ class ObstacleRanges:
     slit: tuple[float, float] = (0.40, 0.26)
     stairs: tuple[float, float] = (0.03, 0.15)  # step rise
 
+    def fixed(self, size: float) -> "ObstacleRanges":
+        """Every obstacle kind at this one size (m), whatever the difficulty."""
+        return ObstacleRanges(**{f.name: (size, size) for f in dataclasses.fields(self)})
+
 
 def obstacle_size(kind: np.ndarray, difficulty: np.ndarray, ranges: ObstacleRanges = ObstacleRanges()) -> np.ndarray:
     """Obstacle size in metres for each world, shape like `kind`; 0 for FLAT."""

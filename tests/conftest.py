@@ -1,10 +1,6 @@
-import os
+import pytest
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
-
-import pytest  # noqa: E402
-
-from physics.robots import get  # noqa: E402
+from physics.robots import get
 
 
 @pytest.fixture(scope="session")

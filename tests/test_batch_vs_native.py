@@ -8,7 +8,7 @@ from physics.mjcf import SimOptions
 from physics.scene import SceneConfig
 from physics.sim import BatchedSim, ScanConfig
 from physics.terrain import TerrainParams
-from physics.world import PER_WORLD_FIELDS, WorldSpec, spawn_qpos, world_model
+from physics.world import PER_WORLD_FIELDS, PhysicsParams, WorldSpec, spawn_qpos, world_model
 
 DESIGNS = np.array([[1.0, 1.0, 1.0, 1.0], [0.6, 0.6, 0.6, 0.6], [1.4, 1.4, 1.4, 1.4], [0.6, 1.4, 1.2, 0.8]])
 STEPS = 50
@@ -66,3 +66,28 @@ def test_trajectories_match_native(flat_sim):
         err = np.abs(batched[i] - data.qpos).max()
         assert err < QPOS_TOL, f"design {xi}: max |qpos - native| = {err:.2e}"
         assert data.qpos[2] > 0.1  # it did not fall through the floor: contacts were active
+
+
+def test_respawn_of_some_worlds_leaves_the_others_alone(flat_sim):
+    """A reset uploads and gathers only its own rows: the respawned world has its new design's
+    fields and native foot positions at the spawn pose; the other worlds keep their state."""
+    world, sim = flat_sim
+    sim.buf["ctrl"][:] = np.tile(world.robot.default_pose, 4)
+    sim.step(2)
+    before = {k: sim.buf[k].copy() for k in ("qpos", "foot_pos", "heights", "foot_ground")}
+    xi = np.array([[1.3, 0.7, 0.9, 1.1]])
+    sim.respawn(np.array([1]), xi, TerrainParams.flat(1), [PhysicsParams()], np.zeros((1, 12)))
+    native = world_model(world, sim.nominal, xi[0])
+    data = mujoco.MjData(native)
+    data.qpos[:] = spawn_qpos(native, world, None)
+    mujoco.mj_kinematics(native, data)
+    feet = [mujoco.mj_name2id(native, mujoco.mjtObj.mjOBJ_BODY, f"{leg}_FOOT") for leg in ("FL", "FR", "HL", "HR")]
+    np.testing.assert_allclose(sim.buf["qpos"][1], data.qpos, atol=1e-6)
+    np.testing.assert_allclose(sim.buf["foot_pos"][1], data.xpos[feet], atol=1e-5)
+    np.testing.assert_allclose(sim.buf["foot_ground"][1], 0.0, atol=1e-6)  # flat floor under every foot probe
+    np.testing.assert_allclose(sim.get_fields(1)["body_mass"], native.body_mass, rtol=1e-6)
+    for k, v in before.items():
+        others = [0, 2, 3]
+        np.testing.assert_array_equal(sim.buf[k][others], v[others], err_msg=k)
+    # restore world 1's design for the module's other tests
+    sim.configure(np.array([1]), DESIGNS[1:2], TerrainParams.flat(1))

@@ -116,3 +116,21 @@ def test_recipes_pick_task_rewards_and_layout():
     assert jump.scene.layout == "parkour" and jump.commands.vx[0] > 0
     with pytest.raises(KeyError, match="known tasks"):
         env_config(Recipe(task="moonwalk"))
+
+
+def test_crossing_an_obstacle_is_judged_from_its_far_side():
+    """Curriculum promotion on obstacle tracks: past a gap only 1 m beyond its far edge, onto a
+    box 1 m along its top."""
+    from types import SimpleNamespace
+
+    import jax.numpy as jnp
+
+    from physics.env import crossed
+    from physics.terrain import Obstacle
+
+    state = SimpleNamespace(
+        origin=jnp.zeros((4, 2)), start=jnp.full(4, 2.0), size=jnp.array([0.6, 0.6, 0.4, 0.4]),
+        obstacle=jnp.array([int(Obstacle.GAP), int(Obstacle.GAP), int(Obstacle.BOX), int(Obstacle.BOX)]),
+    )
+    base_x = jnp.array([3.5, 3.7, 2.9, 3.1])  # gap far edge at 2.6 m: 0.9 / 1.1 m past; box: 0.9 / 1.1 m on
+    assert crossed(state, base_x).tolist() == [False, True, False, True]

@@ -4,21 +4,24 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from eval.jump import HOLD_S, JumpTracker, format_table
+from eval.jump import format_table
+from learning.evaluate import HOLD_S, JumpTracker
+from physics.terrain import Obstacle
 
 
-def _state(base_x, base_z, feet_x, feet_ground, tilt=0.0, done=False):
+def _state(base_x, base_z, feet_x, feet_ground, tilt=0.0, done=False, kind=Obstacle.GAP):
     q = np.array([[base_x, 0.0, base_z, np.cos(tilt / 2), np.sin(tilt / 2), 0.0, 0.0]])
     feet = np.stack([np.array(feet_x), np.zeros(4), np.full(4, 0.02)], -1)[None]
     return SimpleNamespace(
         frame=SimpleNamespace(qpos=q, foot_pos=feet, foot_ground=np.repeat(np.array(feet_ground)[None, :, None], 5, -1)),
         origin=np.zeros((1, 2)), start=np.array([2.0]), size=np.array([0.5]), done=np.array([done]),
+        obstacle=np.array([int(kind)]),
     )
 
 
 def test_long_jump_needs_crossing_and_a_second_upright():
     dt = 0.02
-    t = JumpTracker("long_jump", 1, dt)
+    t = JumpTracker(1, dt)
     steps = int(HOLD_S / dt)
     for _ in range(steps - 1):  # across the gap (far edge 2.5 m) but one step short of 1 s
         t(_state(2.9, 0.3, [2.7, 2.7, 2.6, 2.6], [0, 0, 0, 0]), np.array([True]))
@@ -26,12 +29,12 @@ def test_long_jump_needs_crossing_and_a_second_upright():
     t(_state(2.9, 0.3, [2.7, 2.7, 2.6, 2.6], [0, 0, 0, 0]), np.array([True]))
     assert t.success[0]
     # tipped over after landing: no success
-    t = JumpTracker("long_jump", 1, dt)
+    t = JumpTracker(1, dt)
     for _ in range(2 * steps):
         t(_state(2.9, 0.3, [2.7, 2.7, 2.6, 2.6], [0, 0, 0, 0], tilt=1.2), np.array([True]))
     assert not t.success[0]
     # a hind foot still over the gap: not yet across
-    t = JumpTracker("long_jump", 1, dt)
+    t = JumpTracker(1, dt)
     for _ in range(2 * steps):
         t(_state(2.9, 0.3, [2.7, 2.7, 2.6, 2.4], [0, 0, 0, -1]), np.array([True]))
     assert not t.success[0]
@@ -40,11 +43,19 @@ def test_long_jump_needs_crossing_and_a_second_upright():
 def test_high_jump_needs_all_feet_on_top():
     dt = 0.02
     steps = int(HOLD_S / dt) + 1
-    on_top, one_off = JumpTracker("high_jump", 1, dt), JumpTracker("high_jump", 1, dt)
+    on_top, one_off = JumpTracker(1, dt), JumpTracker(1, dt)
     for _ in range(steps):
-        on_top(_state(2.6, 0.8, [2.8, 2.8, 2.4, 2.4], [0.5, 0.5, 0.5, 0.5]), np.array([True]))
-        one_off(_state(2.6, 0.8, [2.8, 2.8, 2.4, 1.9], [0.5, 0.5, 0.5, 0.0]), np.array([True]))
+        on_top(_state(2.6, 0.8, [2.8, 2.8, 2.4, 2.4], [0.5, 0.5, 0.5, 0.5], kind=Obstacle.BOX), np.array([True]))
+        one_off(_state(2.6, 0.8, [2.8, 2.8, 2.4, 1.9], [0.5, 0.5, 0.5, 0.0], kind=Obstacle.BOX), np.array([True]))
     assert on_top.success[0] and not one_off.success[0]
+
+
+def test_flat_ground_never_counts_as_a_jump():
+    dt = 0.02
+    t = JumpTracker(1, dt)
+    for _ in range(int(3 * HOLD_S / dt)):
+        t(_state(2.9, 0.3, [2.7, 2.7, 2.6, 2.6], [0, 0, 0, 0], kind=Obstacle.FLAT), np.array([True]))
+    assert not t.success[0]
 
 
 def test_table_format():
