@@ -340,11 +340,11 @@ def search(
     budget: int = 20,
     out: Path = Path("runs/search"),
     optimizer: Literal["bo", "random", "grid"] = "bo",
-    checkpoint: Path = Path("assets/policies/walk-pretrained"),
-    finetune_iterations: int = 30,
+    checkpoint: Path = Path("assets/policies/jump-pretrained"),
+    finetune_iterations: int = 5,
     finetune_nworld: int = 512,
-    eval_robots: int = 64,
-    size: float | None = None,
+    eval_robots: int | None = None,
+    size: float | None = 0.6,
     grid: int | None = None,
     seed: int = 0,
     device: str = "cpu",
@@ -358,10 +358,13 @@ def search(
         out: search folder: record.jsonl (durable, resumable), fine-tune runs, plots, summary.json.
         optimizer: bo | random | grid.
         checkpoint: the pre-trained policy.
-        finetune_iterations: PPO iterations per candidate (seed 000: ~400).
+        finetune_iterations: PPO iterations per candidate (seed 000: ~400; the default keeps the
+            whole search under 30 minutes on a 2-core CPU).
         finetune_nworld: worlds while fine-tuning.
-        eval_robots: robots M whose mean cumulative reward is the fitness.
-        size: obstacle size of fine-tuning and fitness, m (gap width / box height); default the hardest level.
+        eval_robots: robots M whose mean cumulative reward is the fitness (default: the
+            fine-tune's worlds, one episode each, on the same env).
+        size: obstacle size of fine-tuning and fitness, m (gap width / box height); 0.6 m is the
+            gap of the co-design target; pass None for the hardest curriculum level.
         grid: evaluate the full grid^4 designs instead and draw the heatmap (seed 000 Fig. 3).
         seed: RNG seed of the optimiser and the fine-tunes.
         device: Warp device.
@@ -373,7 +376,7 @@ def search(
 
     cfg = SearchConfig(task=task, budget=budget, out=out, optimizer=optimizer, checkpoint=str(checkpoint),
                        finetune_iterations=finetune_iterations, finetune_nworld=finetune_nworld,
-                       eval_robots=eval_robots, obstacle_size=size, grid=grid, seed=seed, device=device).validate()
+                       eval_robots=eval_robots or finetune_nworld, obstacle_size=size, grid=grid, seed=seed, device=device).validate()
     with Progress(TextColumn("[bold]search"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn()) as bar:
         job = bar.add_task("search", total=cfg.total(), info="")

@@ -23,11 +23,11 @@ class SearchConfig:
     budget: int = 20
     out: Path = Path("runs/search")
     optimizer: str = "bo"
-    checkpoint: str = "assets/policies/walk-pretrained"
-    finetune_iterations: int = 30
+    checkpoint: str = "assets/policies/jump-pretrained"
+    finetune_iterations: int = 5
     finetune_nworld: int = 512
-    eval_robots: int = 64
-    obstacle_size: float | None = None  # m, the gap/box of fine-tuning and fitness; None: hardest level
+    eval_robots: int = 512
+    obstacle_size: float | None = 0.6  # m, the gap/box of fine-tuning and fitness; None: hardest level
     grid: int | None = None  # evaluate the grid^4 designs and draw the heatmap
     seed: int = 0
     device: str = "cpu"
@@ -48,11 +48,26 @@ class SearchConfig:
         return self
 
 
+def _check_same_search(cfg: SearchConfig, path: Path) -> None:
+    """A rerun must be the same search (a larger budget extends it): its record would otherwise
+    mix two fitness definitions."""
+    settings = {k: str(v) for k, v in dataclasses.asdict(cfg).items() if k not in ("out", "budget", "device")}
+    if path.is_file():
+        stored = json.loads(path.read_text())
+        changed = {k: (stored.get(k), v) for k, v in settings.items() if stored.get(k) != v}
+        if changed:
+            detail = ", ".join(f"{k}: {a} -> {b}" for k, (a, b) in changed.items())
+            raise DesignError(f"{path.parent} holds a search with other settings ({detail}); use another --out")
+    else:
+        path.write_text(json.dumps(settings, indent=2))
+
+
 def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
     cfg.validate()
     out = Path(cfg.out)
     path = out / "record.jsonl"
     out.mkdir(parents=True, exist_ok=True)
+    _check_same_search(cfg, out / "search.json")
     space = DesignSpace()
     optimizer = "grid" if cfg.grid is not None else cfg.optimizer
     opt = make(optimizer, space, cfg.seed, **({"levels": cfg.grid} if cfg.grid is not None else {}))

@@ -51,7 +51,10 @@ class Recipe:
 
 
 # Obstacle tasks (seed 000 / Extreme Parkour): track the waypoint beyond the obstacle at the
-# commanded speed and face it, stay off edges; the walking set minus velocity tracking.
+# commanded speed and face it, stay off edges; the walking set minus velocity tracking. No alive
+# bonus and a small fall penalty: with the walking set's (alive 1, fall -1) the walking policy
+# learned within 40 iterations to stop at the gap edge (measured: 0% success at 0.275 m, down
+# from 22%), since standing paid more than a jump that succeeds one time in five.
 PARKOUR_REWARDS = RewardScales(
     tracking_lin_vel=0.0,
     tracking_ang_vel=0.0,
@@ -61,6 +64,8 @@ PARKOUR_REWARDS = RewardScales(
     feet_edge=-1.0,
     feet_air_time=0.0,
     action_rate=-0.05,
+    alive=0.0,
+    termination=-10.0,
 )
 PARKOUR_COMMANDS = CommandRanges(vx=(0.8, 1.5), vy=(0.0, 0.0), yaw=(0.0, 0.0))
 

@@ -116,3 +116,18 @@ def test_bad_input_loses_no_record(tmp_path):
     path.write_text(before + json.dumps({"index": 9, "xi": [1, 1, 1, 1]}) + "\n")
     with pytest.raises(record.RecordError, match="lacks"):
         record.load(path)
+
+
+def test_rerun_with_other_settings_is_refused(tmp_path):
+    """The record of a search holds one fitness definition: a rerun into the same folder with
+    another fine-tune budget or gap stops before any work and leaves the folder as it was."""
+    from design.run import SearchConfig, _check_same_search, run_search
+
+    cfg = SearchConfig(out=tmp_path, checkpoint="assets/policies/walk-pretrained", budget=3)
+    _check_same_search(cfg, tmp_path / "search.json")
+    (tmp_path / "record.jsonl").write_text(json.dumps({"index": 0, "role": "default", "xi": [1, 1, 1, 1], "fitness": 2.0}) + "\n")
+    before = {p.name: p.read_text() for p in tmp_path.iterdir()}
+    other = SearchConfig(out=tmp_path, checkpoint="assets/policies/walk-pretrained", budget=3, finetune_iterations=7)
+    with pytest.raises(DesignError, match="finetune_iterations: 5 -> 7"):
+        run_search(other)
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == before
