@@ -91,5 +91,6 @@ def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
         metrics = entry.get("metrics", {})
         final[f"{name}_success_rate"] = metrics.get("success_rate")
         final[f"{name}_episodes"] = metrics.get("robots")
+    final["evaluation_wall_min"] = round(sum(e.get("wall_s", 0.0) for e in entries) / 60, 2)  # default included
     (out / "summary.json").write_text(json.dumps({**final, "task": cfg.task, "optimizer": optimizer}, indent=2))
     return final

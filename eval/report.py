@@ -30,7 +30,7 @@ def write_result(path: str | Path, result: dict, command: str) -> Path:
 
 def render(record: dict) -> str:
     """A markdown table of the scalar entries, then the command that made them."""
-    rows = [f"| {k} | {v} |" for k, v in record["result"].items() if not isinstance(v, (dict, list))]
+    rows = [f"| {k} | {_cell(v)} |" for k, v in record["result"].items() if not isinstance(v, dict)]
     return "\n".join(["| key | value |", "|---|---|", *rows, "", f"From `{record['command']}` on {record['machine']}."])
 
 
@@ -61,14 +61,17 @@ def ship_policy(run_dir: str | Path, dest: str | Path, checkpoint_name: str = "c
         if not (source / name).is_file():
             raise FileNotFoundError(f"{source / name} is missing")
     dest.mkdir(parents=True, exist_ok=True)
-    for name in ("network.json", "policy.msgpack"):
-        shutil.copy2(source / name, dest / name)
     from flax import serialization
+
+    shutil.copy2(source / "policy.msgpack", dest / "policy.msgpack")
+    header = json.loads((source / "network.json").read_text())
+    state = serialization.msgpack_restore((source / "train_state.msgpack").read_bytes())
+    header["meta"]["final_learning_rate"] = float(state["learning_rate"])  # checkpoints older than the field
+    (dest / "network.json").write_text(json.dumps(header, indent=2))
 
     config = json.loads((run / "config.json").read_text())
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
-    header = json.loads((source / "network.json").read_text())
-    iteration = int(serialization.msgpack_restore((source / "train_state.msgpack").read_bytes())["iteration"])
+    iteration = int(state["iteration"])
     rows = [r for r in rows if r["iteration"] <= iteration]
     training = {
         "command": " ".join(["cli", *config.get("command", [])[1:]]),
@@ -82,6 +85,7 @@ def ship_policy(run_dir: str | Path, dest: str | Path, checkpoint_name: str = "c
         "final_level_mean": rows[-1].get("env/level_mean"),
         "network": header["network"],
         "init": _init_of(config.get("command", [])),
+        "rewards": {k: v for k, v in config.get("env", {}).get("rewards", {}).items() if v},
     }
     (dest / "training.json").write_text(json.dumps(training, indent=2) + "\n")
     write_model_card(dest)
@@ -97,7 +101,7 @@ EVAL_KEYS = ["task", "xi", "episodes", "survival_rate", "forward_velocity_mps", 
 
 def _cell(value) -> str:
     if isinstance(value, float):
-        return f"{value:.3f}"
+        return f"{value:.3f}" if abs(value) < 1000 else f"{value:.1f}"
     if isinstance(value, list):
         return ", ".join(f"{v:g}" for v in value)
     if isinstance(value, dict):
@@ -148,6 +152,11 @@ def write_model_card(policy_dir: str | Path) -> Path:
         f"curriculum level {training['final_level_mean']}",
         f"- network: actor {net['actor_obs']} -> {net['actor_hidden']}, "
         f"critic {net['critic_obs']} -> {net['critic_hidden']}, GRU {net['gru_size']}",
+    ]
+    if training.get("rewards"):
+        lines.append("- reward scales (per s): " + ", ".join(f"{k} {v:g}" if not isinstance(v, bool) else f"{k} {v}"
+                                                           for k, v in training["rewards"].items()))
+    lines += [
         "",
         "## Evaluation (`cli eval ... --out eval/<name>.json`)",
         "",
@@ -176,6 +185,8 @@ def write_model_card(policy_dir: str | Path) -> Path:
                   for row in r["table"]]
         lines += ["", f"{key.replace('_m', '').replace('_', ' ')} (largest size with success >= 50%): **{r[key]:.2f} m** "
                   f"(seed 000 Table 3: {co:.2f} m co-designed, {default:.2f} m default structure)."]
+        if r[key] and r[key] == max(row["size_m"] for row in r["table"]):
+            lines += ["", "The largest size of the sweep passed: the real figure may be higher."]
     if records:
         lines += ["", f"Commands: {', '.join(sorted({r['command'] for r in records}))}.",
                   f"Machine: {records[0]['machine']}."]

@@ -48,6 +48,9 @@ def save(path: str | Path, state: TrainState, network: NetworkConfig, obs_dims: 
     tmp = path.with_name(path.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
+    # the adapted learning rate travels with the policy: a fine-tune that restarts at the
+    # config's 1e-3 took one step of KL 11.8 and lost the pre-trained gait (measured)
+    meta = {**meta, "final_learning_rate": float(state.learning_rate)}
     header = {"format": FORMAT, "network": dataclasses.asdict(network), "obs_dims": obs_dims, "meta": meta}
     (tmp / "network.json").write_text(json.dumps(header, indent=2))
     policy = {"params": state.params, "actor_stats": state.actor_stats, "critic_stats": state.critic_stats}

@@ -112,6 +112,8 @@ def train(
                 f"this run has {net} on {env.obs_dims}"
             )
         state = state.replace(params=policy.params, actor_stats=policy.actor_stats, critic_stats=policy.critic_stats)
+        if "final_learning_rate" in policy.meta:  # continue at the rate the KL schedule had reached
+            state = state.replace(learning_rate=jnp.asarray(policy.meta["final_learning_rate"], jnp.float32))
     if run is not None:
         run.mkdir(parents=True, exist_ok=True)
         if not resume:

@@ -148,7 +148,7 @@ def test_checkpoint_round_trip_and_bad_checkpoints(tmp_path):
     for a, b in zip(jax.tree.leaves(policy.params), jax.tree.leaves(state.params)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     np.testing.assert_array_equal(np.asarray(policy.actor_stats.mean), np.asarray(state.actor_stats.mean))
-    assert policy.network == TOY_NET and policy.meta == {"task": "toy"}
+    assert policy.network == TOY_NET and policy.meta == {"task": "toy", "final_learning_rate": pytest.approx(float(state.learning_rate))}
     with pytest.raises(checkpoint.CheckpointError, match="not found"):
         checkpoint.load_policy(tmp_path / "missing")
     # another network's config beside these weights
@@ -163,3 +163,16 @@ def test_checkpoint_round_trip_and_bad_checkpoints(tmp_path):
     (path / "network.json").unlink()
     with pytest.raises(checkpoint.CheckpointError, match="network.json is missing"):
         checkpoint.load_policy(path)
+
+
+def test_finetune_starts_at_the_adapted_learning_rate(tmp_path):
+    """A fine-tune from a checkpoint continues at the learning rate the KL schedule had reached
+    (restarting at the config's rate wrecked the pre-trained policy in one step)."""
+    state, _ = _toy_train(tmp_path, 5, name="pre")
+    saved = checkpoint.load_policy(tmp_path / "pre" / "checkpoint")
+    assert saved.meta["final_learning_rate"] == pytest.approx(float(state.learning_rate))
+    env = PointMassEnv()
+    cfg = TrainConfig(iterations=0, network=TOY_NET, ppo=PPOConfig(unroll=50, minibatches=2, learning_rate=5e-2))
+    tuned, _ = train(env, env.nworld, cfg, None, init_policy=tmp_path / "pre" / "checkpoint")
+    assert float(tuned.learning_rate) == pytest.approx(float(state.learning_rate))
+    assert float(state.learning_rate) != pytest.approx(5e-2)
