@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
 
 from learning import checkpoint
 from learning.evaluate import run_episodes
