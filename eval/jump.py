@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 
-
 from learning import checkpoint
 from learning.evaluate import run_episodes
 from physics.env import BatchedEnv, CommandRanges, DomainRandomization
