@@ -345,12 +345,14 @@ def search(
     finetune_nworld: int = 512,
     eval_robots: int | None = None,
     size: float | None = 0.6,
+    objective: Literal["return", "success"] = "return",
+    confirm_episodes: int = 0,
     grid: int | None = None,
     seed: int = 0,
     device: str = "cpu",
     result: Path | None = None,
 ) -> None:
-    """GP-BO (or random/grid) over leg scales; fitness = mean return after fine-tuning at xi.
+    """GP-BO (or random/grid) over leg scales; fitness = mean return (or success rate) after fine-tuning at xi.
 
     Args:
         task: long_jump | high_jump | multi | walk | ...
@@ -365,6 +367,9 @@ def search(
             fine-tune's worlds, one episode each, on the same env).
         size: obstacle size of fine-tuning and fitness, m (gap width / box height); 0.6 m is the
             gap of the co-design target; pass None for the hardest curriculum level.
+        objective: fitness = mean cumulative reward (return, seed 000) or obstacle success rate.
+        confirm_episodes: at the end, re-measure the best and the default design on this many
+            fresh episodes each (the best was picked on noisy scores); 0: skip.
         grid: evaluate the full grid^4 designs instead and draw the heatmap (seed 000 Fig. 3).
         seed: RNG seed of the optimiser and the fine-tunes.
         device: Warp device.
@@ -376,7 +381,8 @@ def search(
 
     cfg = SearchConfig(task=task, budget=budget, out=out, optimizer=optimizer, checkpoint=str(checkpoint),
                        finetune_iterations=finetune_iterations, finetune_nworld=finetune_nworld,
-                       eval_robots=eval_robots or finetune_nworld, obstacle_size=size, grid=grid, seed=seed, device=device).validate()
+                       eval_robots=eval_robots or finetune_nworld, obstacle_size=size, objective=objective,
+                       confirm_episodes=confirm_episodes, grid=grid, seed=seed, device=device).validate()
     with Progress(TextColumn("[bold]search"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn()) as bar:
         job = bar.add_task("search", total=cfg.total(), info="")

@@ -12,7 +12,8 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from physics.env import BatchedEnv, DomainRandomization, EnvConfig
+from physics.env import BatchedEnv
+from physics.env_config import DomainRandomization, EnvConfig
 from physics.scene import SceneConfig
 from physics.sim import ScanConfig, default_nshards
 from physics.world import WorldSpec, spawn_qpos, world_spec

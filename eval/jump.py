@@ -11,7 +11,8 @@ import dataclasses
 
 from learning import checkpoint
 from learning.evaluate import run_episodes
-from physics.env import BatchedEnv, CommandRanges, DomainRandomization
+from physics.env import BatchedEnv
+from physics.env_config import CommandRanges, DomainRandomization
 from physics.robot import validate_xi
 from physics.terrain import ObstacleRanges
 

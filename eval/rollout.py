@@ -13,7 +13,9 @@ import numpy as np
 from learning import checkpoint
 from learning.evaluate import run_episodes
 from learning.recipes import Recipe, env_config
-from physics.env import BatchedEnv, CommandRanges, DomainRandomization, obstacle_sizes
+from physics.env import BatchedEnv
+from physics.env_config import CommandRanges, DomainRandomization
+from physics.episode import obstacle_sizes
 from physics.robot import validate_xi
 
 

@@ -12,7 +12,7 @@ from typing import Literal
 from learning.networks import NetworkConfig
 from learning.ppo import PPOConfig
 from learning.train import TrainConfig
-from physics.env import CommandRanges, CurriculumConfig, DomainRandomization, EnvConfig, TASK_OBSTACLES
+from physics.env_config import TASK_OBSTACLES, CommandRanges, CurriculumConfig, DomainRandomization, EnvConfig
 from physics.rewards import RewardScales
 from physics.scene import SceneConfig
 from physics.sim import ScanConfig

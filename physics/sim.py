@@ -324,7 +324,7 @@ class _Shard:
                 ctrl[rows] = qpos[rows][:, self.index.joint_qpos]
                 d.ctrl.assign(ctrl)
             self.mjw.kinematics(self.m, d)
-            self._gather(qpos, qvel, rows)
+            self._publish(qpos, qvel, rows)
             if fresh:
                 self.buf["contact"][rows] = 0
                 self.buf["torque"][rows] = 0
@@ -340,22 +340,20 @@ class _Shard:
             self.d.ctrl.assign(self.buf["ctrl"])
             for _ in range(substeps):
                 self.mjw.step(self.m, self.d)
-            self._gather(self.d.qpos.numpy(), self.d.qvel.numpy())
+            self._publish(self.d.qpos.numpy(), self.d.qvel.numpy())
+            self.buf["contact"][:] = self._contacts()
+            self.buf["torque"][:] = self.d.actuator_force.numpy()
 
-    def _gather(self, qpos, qvel, rows=None):
-        """Device state -> shared buffers, for all worlds after a step or `rows` after a reset
-        (contacts and torques of reset worlds are cleared by the caller)."""
+    def _publish(self, qpos, qvel, rows=slice(None)):
+        """Device positions and velocities -> shared buffers (with body poses and the height
+        scan), for all worlds after a step or `rows` after a reset."""
         b, d = self.buf, self.d
-        rows = slice(None) if rows is None else rows
         b["qpos"][rows] = qpos[rows]
         b["qvel"][rows] = qvel[rows]
         xpos = d.xpos.numpy()[rows]
         b["body_pos"][rows] = xpos
         b["body_quat"][rows] = d.xquat.numpy()[rows]
         b["foot_pos"][rows] = xpos[:, self.index.foot_bodies]
-        if isinstance(rows, slice):
-            b["contact"][:] = self._contacts()
-            b["torque"][:] = d.actuator_force.numpy()
         self._scan(qpos, rows)
 
     def _contacts(self) -> np.ndarray:

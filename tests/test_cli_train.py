@@ -92,12 +92,21 @@ def test_search_killed_and_rerun_records_each_evaluation_once(killed_and_resumed
     assert [e["role"] for e in entries].count("default") == 1
     assert all({"xi", "fitness", "metrics", "seed", "run", "wall_s"} <= set(e) for e in entries)
     assert (out / "convergence.png").is_file()
+    # fresh episodes re-measure the best and the default once; a rerun reads them back
+    for _ in range(2):
+        result = _cli(*args, "--confirm-episodes", "6")
+        assert result.returncode == 0, result.stderr[-2000:]
+        confirmed = json.loads(result.stdout.strip().splitlines()[-1])
+        assert confirmed["confirm_episodes"] == 8  # two rounds of the 4 evaluation robots
+        assert 0.0 <= confirmed["confirm_best_success_rate"] <= 1.0
+        roles = [json.loads(line)["role"] for line in record.read_text().splitlines()]
+        assert roles.count("confirm") == 2 and len(roles) == 5
     # bad input: budget 0 and a corrupt record keep what is saved
     before = record.read_text()
     assert _cli(*args[:4], "0", *args[5:]).returncode == 2
     record.write_text(before + "{broken\n")
     bad = _cli(*args)
-    assert bad.returncode == 2 and "line 4 is corrupt" in bad.stderr
+    assert bad.returncode == 2 and "line 6 is corrupt" in bad.stderr
     assert record.read_text() == before + "{broken\n"
 
 

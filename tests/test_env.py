@@ -4,7 +4,8 @@ import jax
 import numpy as np
 import pytest
 
-from physics.env import BatchedEnv, DomainRandomization, EnvConfig
+from physics.env import BatchedEnv
+from physics.env_config import DomainRandomization, EnvConfig
 from physics.scene import SceneConfig
 
 N = 6
@@ -125,7 +126,7 @@ def test_crossing_an_obstacle_is_judged_from_its_far_side():
 
     import jax.numpy as jnp
 
-    from physics.env import crossed
+    from physics.episode import crossed
     from physics.terrain import Obstacle
 
     state = SimpleNamespace(

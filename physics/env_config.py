@@ -1,0 +1,86 @@
+"""Configuration of the batched env: tasks, command ranges, domain randomisation, curriculum."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+from physics import rewards
+from physics.mjcf import SimOptions
+from physics.scene import SceneConfig
+from physics.sim import ScanConfig
+from physics.terrain import Obstacle, ObstacleRanges
+
+TASK_OBSTACLES = {
+    "walk": (Obstacle.FLAT,),
+    "long_jump": (Obstacle.GAP,),
+    "high_jump": (Obstacle.BOX,),
+    "multi": (Obstacle.GAP, Obstacle.BOX),
+    "leap": (Obstacle.GAP,),
+    "climb": (Obstacle.BOX,),
+    "crawl": (Obstacle.BAR,),
+    "tilt": (Obstacle.SLIT,),
+    "stairs": (Obstacle.STAIRS,),
+    "run": (Obstacle.FLAT,),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class CommandRanges:
+    """Uniform ranges of the commands sampled at reset (walk); parkour tasks use vx only."""
+
+    vx: tuple[float, float] = (0.0, 1.0)
+    vy: tuple[float, float] = (-0.3, 0.3)
+    yaw: tuple[float, float] = (-0.5, 0.5)
+
+
+@dataclasses.dataclass(frozen=True)
+class DomainRandomization:
+    """Seed 000 Table 1: spatial (each world its own xi, resampled at reset), temporal (one xi
+    for all worlds, redrawn every `temporal_period` policy steps with all worlds reset), none."""
+
+    mode: Literal["spatial", "temporal", "none"] = "spatial"
+    xi_low: float = 0.6
+    xi_high: float = 1.4
+    fixed_xi: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)  # the design when mode == none
+    temporal_period: int = 250
+    friction: tuple[float, float] | None = (0.6, 1.25)  # None: off
+    added_mass: tuple[float, float] | None = (-0.5, 1.5)  # kg on the base
+    com_offset: float = 0.0  # m, uniform per axis
+    push_interval_s: float = 0.0  # 0: no pushes
+    push_velocity: float = 0.5  # m/s, uniform per horizontal axis
+
+
+@dataclasses.dataclass(frozen=True)
+class CurriculumConfig:
+    """legged_gym-style terrain curriculum: promote a world that went far, demote one that did not."""
+
+    enabled: bool = True
+    levels: int = 5  # walk on the rough layout: level 0 flat, k >= 1 heightfield k-1
+    init_max_level: int = 0
+    promote_distance: float = 4.0  # m walked (walk)
+    demote_fraction: float = 0.5  # of the commanded distance (walk)
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    task: str = "walk"
+    robot: str = "lite3"
+    scene: SceneConfig = SceneConfig(layout="flat")
+    nworld: int = 1024
+    substeps: int = 4  # 50 Hz policy over 200 Hz PD
+    episode_s: float = 20.0
+    action_clip: float = 5.0
+    commands: CommandRanges = CommandRanges()
+    dr: DomainRandomization = DomainRandomization()
+    curriculum: CurriculumConfig = CurriculumConfig()
+    obstacles: ObstacleRanges = ObstacleRanges()
+    obstacle_start: tuple[float, float] = (1.5, 2.5)  # m ahead of the spawn
+    difficulty: float | None = None  # fixes obstacle difficulty (eval, fine-tune); None: from level
+    scan: ScanConfig = ScanConfig()
+    history: int = 5  # proprioceptive frames kept
+    rewards: rewards.RewardScales = rewards.RewardScales()
+    options: SimOptions = SimOptions()
+    device: str = "cpu"
+    nshards: int | None = None
+    seed: int = 0

@@ -1,0 +1,137 @@
+"""The env's explicit state (EnvState pytree), the simulator's output Frame, and the
+observations read off them: pure functions, jitted by physics.env.BatchedEnv.
+
+Conventions: N worlds, J = 12 joints in canonical order (FL, FR, HL, HR x hip, thigh, knee).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from physics.env_config import EnvConfig
+from physics.terrain import Obstacle
+
+PROPRIO_DIM = 3 + 3 + 12 + 12 + 12 + 3
+PRIVILEGED_DIM = 1 + 3 + 4 + 1 + 4
+
+
+@struct.dataclass
+class Frame:
+    """Simulator output (see physics.sim), as arrays."""
+
+    qpos: jnp.ndarray
+    qvel: jnp.ndarray
+    foot_pos: jnp.ndarray
+    contact: jnp.ndarray
+    torque: jnp.ndarray
+    heights: jnp.ndarray
+    foot_ground: jnp.ndarray
+
+
+@struct.dataclass
+class EnvState:
+    key: jnp.ndarray
+    frame: Frame
+    xi: jnp.ndarray  # (N, 4)
+    level: jnp.ndarray  # (N,) int
+    obstacle: jnp.ndarray  # (N,) int
+    size: jnp.ndarray  # (N,) m
+    start: jnp.ndarray  # (N,) m
+    rough: jnp.ndarray  # (N,) int
+    friction: jnp.ndarray  # (N,)
+    added_mass: jnp.ndarray  # (N,)
+    com_offset: jnp.ndarray  # (N, 3)
+    command: jnp.ndarray  # (N, 3)
+    origin: jnp.ndarray  # (N, 2) spawn xy
+    goal: jnp.ndarray  # (N, 2) waypoint xy (far ahead for walk)
+    action: jnp.ndarray  # (N, J) last action
+    prev_action: jnp.ndarray  # (N, J)
+    prev_joint_vel: jnp.ndarray  # (N, J)
+    prev_foot_pos: jnp.ndarray  # (N, 4, 3)
+    air_time: jnp.ndarray  # (N, 4)
+    history: jnp.ndarray  # (N, H, PROPRIO_DIM), newest last
+    step: jnp.ndarray  # (N,) int, policy steps into the episode
+    total_steps: jnp.ndarray  # () int
+    shared_xi: jnp.ndarray  # (4,) temporal DR's design
+    reward: jnp.ndarray  # (N,)
+    terms: dict  # name -> (N,) scaled reward terms of the last step
+    done: jnp.ndarray  # (N,) bool
+    truncated: jnp.ndarray  # (N,) bool
+    episode_return: jnp.ndarray  # (N,) running sum of reward
+    last_return: jnp.ndarray  # (N,) return of the last finished episode per world
+    last_length: jnp.ndarray  # (N,) its length in steps
+    last_progress: jnp.ndarray  # (N,) its distance along the track (m)
+
+
+# ---------------------------------------------------------------------------------------------
+# Rigid-body helpers
+
+
+def quat_rotate_inverse(q: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
+    """R(q)^T v for quaternions q (..., 4) as (w, x, y, z)."""
+    w, u = q[..., :1], q[..., 1:]
+    return v * (2 * w**2 - 1) - 2 * w * jnp.cross(u, v) + 2 * u * jnp.sum(u * v, axis=-1, keepdims=True)
+
+
+def yaw_of(q: jnp.ndarray) -> jnp.ndarray:
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def wrap_angle(a):
+    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
+@struct.dataclass
+class Statics:
+    """Per-robot constants the pure functions need (arrays, so they trace as constants)."""
+
+    default_pose: jnp.ndarray  # (J,)
+    joint_qpos: jnp.ndarray  # (J,) int
+    joint_dof: jnp.ndarray  # (J,) int
+    eta_coeffs: jnp.ndarray  # (4,)
+
+
+def base_kinematics(frame: Frame):
+    q = frame.qpos[:, 3:7]
+    lin_vel = quat_rotate_inverse(q, frame.qvel[:, 0:3])
+    ang_vel = frame.qvel[:, 3:6]  # free-joint angular velocity is already in the base frame
+    gravity = quat_rotate_inverse(q, jnp.broadcast_to(jnp.array([0.0, 0.0, -1.0]), lin_vel.shape))
+    return lin_vel, ang_vel, gravity
+
+
+def proprioception(cfg: EnvConfig, st: Statics, frame: Frame, action, command) -> jnp.ndarray:
+    """(N, PROPRIO_DIM): ang vel, gravity, joint pos - default, joint vel, last action, command."""
+    _, ang_vel, gravity = base_kinematics(frame)
+    q = frame.qpos[:, st.joint_qpos] - st.default_pose
+    qd = frame.qvel[:, st.joint_dof]
+    cmd = command * jnp.array([2.0, 2.0, 0.25])
+    return jnp.concatenate([ang_vel * 0.25, gravity, q, qd * 0.05, action, cmd], axis=1)
+
+
+def observe(cfg: EnvConfig, st: Statics, state: EnvState) -> dict[str, jnp.ndarray]:
+    """Named observation groups, each (N, dim)."""
+    frame = state.frame
+    lin_vel, _, _ = base_kinematics(frame)
+    eta = ((st.eta_coeffs[0] * state.xi + st.eta_coeffs[1]) * state.xi + st.eta_coeffs[2]) * state.xi + st.eta_coeffs[3]
+    privileged = jnp.concatenate(
+        [state.added_mass[:, None], state.com_offset * 10.0, state.xi, state.friction[:, None], eta], axis=1
+    )
+    heights = jnp.clip(frame.qpos[:, 2:3] - 0.3 - frame.heights, -1.0, 1.0)
+    goal_rel = state.goal - frame.qpos[:, :2]
+    yaw = yaw_of(frame.qpos[:, 3:7])
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    goal_base = jnp.stack([c * goal_rel[:, 0] + s * goal_rel[:, 1], -s * goal_rel[:, 0] + c * goal_rel[:, 1]], axis=1)
+    obstacle = jax.nn.one_hot(state.obstacle, len(Obstacle))
+    to_obstacle = (state.origin[:, 0] + state.start - frame.qpos[:, 0])[:, None]
+    return {
+        "proprio": state.history[:, -1],
+        "explicit_privileged": lin_vel * 2.0,
+        "privileged": privileged,
+        "height_scan": heights,
+        "history": state.history.reshape(state.history.shape[0], -1),
+        # Teacher inputs of the parkour study: goal, obstacle type, size, distance to it.
+        "obstacle": jnp.concatenate([goal_base / 5.0, obstacle, state.size[:, None], to_obstacle / 5.0], axis=1),
+    }
