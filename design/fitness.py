@@ -94,6 +94,7 @@ def confirm(cfg: FitnessConfig, xi: np.ndarray, run_dir: Path, episodes: int) ->
 def _metrics(eps: list) -> dict:
     """Pooled over episode sets; standard errors treat episodes as independent."""
     returns = np.concatenate([e.returns for e in eps])
+    outcomes = {k: float(np.mean([e.outcomes()[k] for e in eps])) for k in eps[0].outcomes()}
     success = np.concatenate([e.success for e in eps]).astype(float)
     n = len(returns)
     return {
@@ -102,5 +103,6 @@ def _metrics(eps: list) -> dict:
         "success_rate_se": float(np.sqrt(success.mean() * (1 - success.mean()) / n)),
         "survival_rate": float(np.concatenate([e.survived for e in eps]).mean()),
         "distance_m": float(np.mean(np.concatenate([e.end_x - e.start_x for e in eps]))),
+        "outcomes": outcomes,
         "robots": n,
     }

@@ -72,6 +72,7 @@ def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
     distance = ep.end_x - ep.start_x
     obstacle = {} if cfg.task == "walk" else {
         "success_rate": float(ep.success.mean()),
+        "outcomes": ep.outcomes(),
         "obstacle_size_m": obstacle_sizes(env_cfg),
     }
     return {

@@ -31,8 +31,12 @@ class JumpTracker:
         self.dt = dt
         self.held = np.zeros(nworld)
         self.success = np.zeros(nworld, bool)
+        self.obstacle_x = None  # (N, 2) world x of each world's obstacle start and far end
 
     def __call__(self, state, active):
+        if self.obstacle_x is None:  # the first episode's obstacle, fixed until its reset
+            begin = np.asarray(state.origin[:, 0] + state.start)
+            self.obstacle_x = np.stack([begin, begin + np.asarray(state.size)], axis=1)
         qpos = np.asarray(state.frame.qpos)
         x, y = qpos[:, 4], qpos[:, 5]
         gravity_z = -(1 - 2 * (x * x + y * y))  # R^T (0, 0, -1), z component
@@ -62,6 +66,19 @@ class Episodes:
     energy_j: np.ndarray  # integral of sum |tau * qdot|
     stability: np.ndarray  # seed 003: 1 / mean |roll/pitch angular acceleration| (s^2/rad)
     success: np.ndarray  # crossed / climbed the obstacle (JumpTracker); False on flat ground
+    obstacle_x: np.ndarray  # (N, 2) world x of the obstacle's start and far end (start = end on flat)
+
+    def outcomes(self) -> dict[str, float]:
+        """Obstacle episodes by outcome, fractions summing to 1: crossed, fell at the obstacle
+        (ended within 0.5 m of it), fell elsewhere, or survived without crossing (stuck)."""
+        fell = ~self.survived & ~self.success
+        near = (self.end_x > self.obstacle_x[:, 0] - 0.5) & (self.end_x < self.obstacle_x[:, 1] + 0.5)
+        return {
+            "success": float(self.success.mean()),
+            "fell_at_obstacle": float((fell & near).mean()),
+            "fell_elsewhere": float((fell & ~near).mean()),
+            "stuck": float((self.survived & ~self.success).mean()),
+        }
 
 
 def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
@@ -105,4 +122,5 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
         if finished.all():
             break
     stability = 1.0 / np.maximum(ang_acc / np.maximum(steps, 1), 1e-9)
-    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability, tracker.success)
+    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability, tracker.success,
+                    tracker.obstacle_x)

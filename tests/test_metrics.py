@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from eval.jump import format_table
-from learning.evaluate import HOLD_S, JumpTracker
+from learning.evaluate import HOLD_S, Episodes, JumpTracker
 from physics.terrain import Obstacle
 
 
@@ -56,6 +56,20 @@ def test_flat_ground_never_counts_as_a_jump():
     for _ in range(int(3 * HOLD_S / dt)):
         t(_state(2.9, 0.3, [2.7, 2.7, 2.6, 2.6], [0, 0, 0, 0], kind=Obstacle.FLAT), np.array([True]))
     assert not t.success[0]
+
+
+def test_outcomes_split_failures_by_where_they_ended():
+    """Four worlds with a gap from 2.0 to 2.5 m: crossed; fell in it; fell 1 m before it; stood
+    at its edge until the time-out."""
+    n = 4
+    ep = Episodes(returns=np.zeros(n), survived=np.array([True, False, False, True]), duration_s=np.ones(n),
+                  start_x=np.zeros(n), end_x=np.array([4.0, 2.2, 1.0, 1.8]), energy_j=np.ones(n),
+                  stability=np.ones(n), success=np.array([True, False, False, False]),
+                  obstacle_x=np.tile([2.0, 2.5], (n, 1)))
+    assert ep.outcomes() == {"success": 0.25, "fell_at_obstacle": 0.25, "fell_elsewhere": 0.25, "stuck": 0.25}
+    t = JumpTracker(1, 0.02)
+    t(_state(1.0, 0.3, [1.1, 1.1, 0.9, 0.9], [0, 0, 0, 0]), np.array([True]))
+    assert t.obstacle_x.tolist() == [[2.0, 2.5]]  # origin 0 + start 2.0, + size 0.5
 
 
 def test_table_format():
