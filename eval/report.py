@@ -115,7 +115,8 @@ def _meets_walk_target(r: dict) -> bool:
 
 
 def _init_of(argv: list[str]) -> dict | None:
-    """The policy a run started from (`--init P`), with that policy's own training figures."""
+    """The policy a run started from (`--init P`), with the training that produced it, its own
+    starting policies included (walk -> jump -> climb counts all three)."""
     if "--init" not in argv:
         return None
     policy = argv[argv.index("--init") + 1]
@@ -123,7 +124,9 @@ def _init_of(argv: list[str]) -> dict | None:
     own = Path(policy) / "training.json"
     if own.is_file():
         prior = json.loads(own.read_text())
-        info.update(env_steps=prior["env_steps"], wall_time_h=prior["wall_time_h"])
+        before = prior.get("init") or {}
+        info.update(env_steps=prior["env_steps"] + before.get("env_steps", 0),
+                    wall_time_h=round(prior["wall_time_h"] + before.get("wall_time_h", 0.0), 3))
     return info
 
 
