@@ -168,6 +168,7 @@ def pretrain(
     dr: Literal["spatial", "temporal", "none"] = "spatial",
     gamma: float = 0.98,
     network: Literal["mlp", "gru"] = "mlp",
+    actor_design: bool = False,
     seed: int = 0,
     checkpoint_every: int = 25,
     resume: Path | None = None,
@@ -185,6 +186,8 @@ def pretrain(
         dr: spatial | temporal | none (seed 000 Table 1).
         gamma: discount; 0.98 = discount regularisation, 0.99 standard.
         network: mlp | gru.
+        actor_design: the actor observes the leg scales xi too (a design-conditioned policy;
+            with --init from a policy without them, their first-layer weights start at zero).
         seed: RNG seed.
         checkpoint_every: iterations between checkpoints.
         resume: continue this run folder from its latest checkpoint (its own config).
@@ -199,7 +202,7 @@ def pretrain(
         _run_training(recipe, resume, True, None, "pretrain")
         return
     recipe = Recipe(task=task, layout=layout, nworld=nworld, iterations=iterations, dr=dr, gamma=gamma,
-                    network=network, seed=seed, checkpoint_every=checkpoint_every, device=device)
+                    network=network, actor_design=actor_design, seed=seed, checkpoint_every=checkpoint_every, device=device)
     if (out / "checkpoint").exists():
         raise UserError(f"{out} already holds a run; pass --resume {out} or another --out")
     if init is not None:

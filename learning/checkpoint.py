@@ -163,3 +163,46 @@ def policy_as_state(policy: Policy) -> TrainState:
         key=jax.random.PRNGKey(0),
         iteration=jnp.asarray(0),
     )
+
+
+def check_inputs(policy: Policy, obs_dims: dict) -> None:
+    """The env provides every observation group the policy reads, with the same sizes."""
+    wrong = {n: (policy.obs_dims.get(n), obs_dims.get(n)) for n in set(policy.network.actor_obs) | set(policy.network.critic_obs)
+             if policy.obs_dims.get(n) != obs_dims.get(n)}
+    if wrong:
+        detail = ", ".join(f"{n}: {a} -> {b}" for n, (a, b) in sorted(wrong.items()))
+        raise CheckpointError(f"the checkpoint's observation groups differ from this env's ({detail})")
+
+
+def added_actor_groups(policy: Policy, net: NetworkConfig, obs_dims: dict) -> tuple[str, ...]:
+    """Groups `net`'s actor reads beyond the policy's (appended after them); raises unless the
+    policy can start a run of `net`: same architecture otherwise, same input sizes."""
+    old = policy.network
+    extra = net.actor_obs[len(old.actor_obs):]
+    if net.actor_obs[: len(old.actor_obs)] != old.actor_obs or dataclasses.replace(net, actor_obs=old.actor_obs) != old:
+        raise CheckpointError(f"the starting policy was trained with network {old}; this run has {net}")
+    check_inputs(policy, obs_dims)
+    missing = [n for n in extra if n not in obs_dims]
+    if missing:
+        raise CheckpointError(f"observation groups {missing} are not provided; available: {sorted(obs_dims)}")
+    return extra
+
+
+def widen_actor(policy: Policy, net: NetworkConfig, obs_dims: dict, first_obs: dict) -> Policy:
+    """The policy as the start of a run whose actor reads more groups (e.g. "design"): zero
+    first-layer weights for the new inputs, so it acts exactly as before until it learns to
+    use them, and their normaliser statistics from `first_obs` (N, ...) groups."""
+    extra = added_actor_groups(policy, net, obs_dims)
+    if not extra:
+        return policy
+    new_x = networks.concat_groups(first_obs, extra)
+    new_x = new_x.reshape(-1, new_x.shape[-1])
+    first = policy.params["params"]["actor"]["Dense_0"]
+    kernel = jnp.concatenate([first["kernel"], jnp.zeros((new_x.shape[-1], first["kernel"].shape[1]))], axis=0)
+    params = jax.tree_util.tree_map(lambda x: x, policy.params)  # a copy to edit
+    params["params"]["actor"]["Dense_0"] = {**first, "kernel": kernel}
+    stats = policy.actor_stats
+    actor_stats = RunningStats(jnp.concatenate([stats.mean, new_x.mean(0)]),
+                               jnp.concatenate([stats.var, jnp.maximum(new_x.var(0), 1e-6)]), stats.count)
+    dims = {**policy.obs_dims, **{n: obs_dims[n] for n in extra}}
+    return policy.replace(network=net, obs_dims=dims, params=params, actor_stats=actor_stats)

@@ -85,8 +85,7 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
                  on_step: Callable[[object, np.ndarray], None] | None = None) -> Episodes:
     """Rolls every world until its first episode ends (or the env's time-out)."""
     n = env.cfg.nworld
-    if env.obs_dims != policy.obs_dims:
-        raise checkpoint.CheckpointError(f"checkpoint observes {policy.obs_dims}, this env provides {env.obs_dims}")
+    checkpoint.check_inputs(policy, env.obs_dims)
     view = checkpoint.policy_as_state(policy)
     act = jax.jit(lambda s, o, h, k: ppo.act(policy.network, s, o, h, k, deterministic=True))
     state = env.reset(jax.random.PRNGKey(seed))

@@ -33,6 +33,7 @@ class Recipe:
     gamma: float = 0.98
     unroll: int = 24
     network: Literal["mlp", "gru"] = "mlp"
+    actor_design: bool = False  # the actor observes xi too (seed 000's state includes the structure)
     seed: int = 0
     checkpoint_every: int = 25
     hardest: bool = False  # every world at the hardest curriculum level (fine-tuning)
@@ -95,7 +96,8 @@ def env_config(r: Recipe) -> EnvConfig:
 
 def train_config(r: Recipe) -> TrainConfig:
     gru = r.network == "gru"
-    net = NetworkConfig(gru_size=128 if gru else 0, actor_hidden=(128, 64) if gru else (256, 128, 64))
+    net = NetworkConfig(gru_size=128 if gru else 0, actor_hidden=(128, 64) if gru else (256, 128, 64),
+                        actor_obs=("proprio", "height_scan") + (("design",) if r.actor_design else ()))
     return TrainConfig(
         iterations=r.iterations,
         checkpoint_every=r.checkpoint_every,

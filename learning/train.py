@@ -106,12 +106,7 @@ def train(
         _truncate_metrics(run, int(state.iteration))
     elif init_policy is not None:
         policy = checkpoint.load_policy(init_policy)
-        if policy.network != net or policy.obs_dims != env.obs_dims:
-            raise checkpoint.CheckpointError(
-                f"{init_policy} was trained with network {policy.network} on {policy.obs_dims}; "
-                f"this run has {net} on {env.obs_dims}"
-            )
-        state = state.replace(params=policy.params, actor_stats=policy.actor_stats, critic_stats=policy.critic_stats)
+        checkpoint.added_actor_groups(policy, net, env.obs_dims)  # refuse before writing anything
         if "final_learning_rate" in policy.meta:  # continue at the rate the KL schedule had reached
             state = state.replace(learning_rate=jnp.asarray(policy.meta["final_learning_rate"], jnp.float32))
     if run is not None:
@@ -127,6 +122,9 @@ def train(
     start = int(state.iteration)
     env_key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed + 1), start)
     env_state = env.reset(env_key, levels=levels if levels is not None and len(levels) == nworld else None)
+    if not resume and init_policy is not None:
+        policy = checkpoint.widen_actor(policy, net, env.obs_dims, env.observe(env_state))
+        state = state.replace(params=policy.params, actor_stats=policy.actor_stats, critic_stats=policy.critic_stats)
     if not resume and init_policy is None:  # normalisers start from the first observation
         first = env.observe(env_state)
         state = state.replace(

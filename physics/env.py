@@ -60,6 +60,7 @@ class BatchedEnv:
             "privileged": PRIVILEGED_DIM,
             "height_scan": len(cfg.scan.points()),
             "history": PROPRIO_DIM * cfg.history,
+            "design": 4,
             "obstacle": 2 + len(Obstacle) + 2,
         }
         self._transition = jax.jit(functools.partial(episode.transition, cfg, self.statics, self.dt, self.max_steps))

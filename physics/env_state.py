@@ -132,6 +132,7 @@ def observe(cfg: EnvConfig, st: Statics, state: EnvState) -> dict[str, jnp.ndarr
         "privileged": privileged,
         "height_scan": heights,
         "history": state.history.reshape(state.history.shape[0], -1),
+        "design": state.xi,  # the leg scales: known to the controller of a built robot
         # Teacher inputs of the parkour study: goal, obstacle type, size, distance to it.
         "obstacle": jnp.concatenate([goal_base / 5.0, obstacle, state.size[:, None], to_obstacle / 5.0], axis=1),
     }

@@ -176,3 +176,29 @@ def test_finetune_starts_at_the_adapted_learning_rate(tmp_path):
     tuned, _ = train(env, env.nworld, cfg, None, init_policy=tmp_path / "pre" / "checkpoint")
     assert float(tuned.learning_rate) == pytest.approx(float(state.learning_rate))
     assert float(state.learning_rate) != pytest.approx(5e-2)
+
+
+def test_a_policy_starts_a_run_whose_actor_reads_more_groups(tmp_path):
+    """--actor-design from a policy without it: the widened actor acts exactly as the old one
+    (zero weights for the new inputs), the new inputs' normaliser comes from the first
+    observation; any other architecture change is refused."""
+    import dataclasses
+
+    _toy_train(tmp_path, 3, name="pre")
+    old = checkpoint.load_policy(tmp_path / "pre" / "checkpoint")
+    env = PointMassEnv()
+    wide = dataclasses.replace(TOY_NET, actor_obs=("proprio", "privileged"))
+    state, _ = train(env, env.nworld, TrainConfig(iterations=0, network=wide, ppo=PPOConfig(unroll=50, minibatches=2)),
+                     None, init_policy=tmp_path / "pre" / "checkpoint")
+    obs = env.observe(env.reset(jax.random.PRNGKey(3)))
+    h = networks.initial_hidden(TOY_NET, env.nworld)
+    key = jax.random.PRNGKey(0)
+    before = ppo.act(TOY_NET, checkpoint.policy_as_state(old), obs, h, key, deterministic=True)[0]
+    after = ppo.act(wide, state, obs, h, key, deterministic=True)[0]
+    np.testing.assert_allclose(np.asarray(after), np.asarray(before), atol=1e-6)
+    first = np.asarray(env.observe(env.reset(jax.random.fold_in(jax.random.PRNGKey(1), 0)))["privileged"])  # train()'s reset
+    assert float(state.actor_stats.mean[-1]) == pytest.approx(first.mean(), abs=1e-5)
+    assert float(state.actor_stats.var[-1]) == pytest.approx(first.var(), rel=1e-4)  # ~1/3, not the default 1
+    with pytest.raises(checkpoint.CheckpointError, match="trained with network"):
+        other = dataclasses.replace(TOY_NET, actor_hidden=(16, 16))
+        train(env, env.nworld, TrainConfig(iterations=0, network=other), None, init_policy=tmp_path / "pre" / "checkpoint")
