@@ -108,7 +108,7 @@ def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
             final[f"confirm_{name}_mean_return"] = metrics["mean_return"]
         final["confirm_episodes"] = metrics["robots"]
         entries = record.load(path)
-    final["evaluation_wall_min"] = round(sum(e.get("wall_s", 0.0) for e in entries) / 60, 2)  # default included
+    final["evaluation_wall_min"] = round(sum(e.get("wall_s", 0.0) for e in entries) / 60, 2)  # default and confirmations included
     (out / "summary.json").write_text(json.dumps({**final, "task": cfg.task, "optimizer": optimizer}, indent=2))
     return final
 
