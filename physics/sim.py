@@ -62,6 +62,16 @@ class SimError(RuntimeError):
     """A simulation worker failed; the message carries its traceback."""
 
 
+def quat_to_mat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4) as (w, x, y, z)."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
 def default_nshards(device: str) -> int:
     return max(1, len(os.sched_getaffinity(0))) if device == "cpu" else 1
 
@@ -264,6 +274,7 @@ class _Shard:
             self.m = mjw.put_model(template, batch_sizes={f: n for f in PER_WORLD_FIELDS})
             self.m.opt.warn_overflow = 0
             self.d = mjw.make_data(template, nworld=n, nconmax=nconmax, njmax=njmax)
+            self.static_geoms = np.flatnonzero(template.body_weldid[template.geom_bodyid] == 0)
             self._upload_fields()
             self.scan = scan.points()
             self.geoms = WorldGeoms.of(template)
@@ -282,6 +293,27 @@ class _Shard:
             elif value.size:
                 for r in map(int, rows):  # numpy ints break warp's slice pointer
                     array[r : r + 1].assign(value[r : r + 1])
+        self._place_static_geoms(slice(None) if rows is None else np.asarray(rows, dtype=int))
+
+    def _place_static_geoms(self, rows):
+        """World-body geoms' poses in Data from the per-world geom_pos/geom_quat. mujoco_warp
+        computes static geoms' geom_xpos/geom_xmat once, in make_data, from the template, and
+        collides against those: without this every world's obstacles and heightfields would
+        stay where the template has them (a flat floor) for the physics, while the height scan
+        and the native models saw them moved."""
+        g = self.static_geoms
+        xpos = self.d.geom_xpos.numpy()
+        xmat = self.d.geom_xmat.numpy()
+        sel = (rows, g) if isinstance(rows, slice) else np.ix_(rows, g)
+        xpos[sel] = self.host["geom_pos"][rows][:, g]
+        xmat[sel] = quat_to_mat(self.host["geom_quat"][rows][:, g])
+        if isinstance(rows, slice):
+            self.d.geom_xpos.assign(xpos)
+            self.d.geom_xmat.assign(xmat)
+        else:
+            for r in map(int, rows):
+                self.d.geom_xpos[r : r + 1].assign(xpos[r : r + 1])
+                self.d.geom_xmat[r : r + 1].assign(xmat[r : r + 1])
 
     def configure(self, ids, xi, terrain: TerrainParams, physics):
         for k, world_id in enumerate(ids):

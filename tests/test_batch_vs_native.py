@@ -91,3 +91,43 @@ def test_respawn_of_some_worlds_leaves_the_others_alone(flat_sim):
         np.testing.assert_array_equal(sim.buf[k][others], v[others], err_msg=k)
     # restore world 1's design for the module's other tests
     sim.configure(np.array([1]), DESIGNS[1:2], TerrainParams.flat(1))
+
+
+def test_obstacles_are_where_the_physics_collides(lite3):
+    """A robot dropped onto a 0.3 m platform stands on it, one over a 0.8 m gap falls into the
+    pit, in the batched model as in native MuJoCo - also after a world is switched to another
+    obstacle. (mujoco_warp computes world geoms' poses once from the template; before
+    physics.sim placed them per world, every world collided with a flat floor.)"""
+    from physics.terrain import Obstacle
+
+    cfg, _ = lite3
+    world = WorldSpec(cfg, SceneConfig(layout="parkour"))
+    kinds = np.array([int(Obstacle.BOX), int(Obstacle.GAP), int(Obstacle.FLAT)])
+    terrain = TerrainParams(kinds, np.array([0.3, 0.8, 0.0]), np.array([-0.7, -0.4, 2.0]), np.full(3, -1))
+    sim = BatchedSim(world, 3, ScanConfig(), nshards=1)
+    try:
+        sim.configure(np.arange(3), np.ones((3, 4)), terrain)
+        # world 2 switches from flat ground to the platform, as a respawn would
+        sim.configure(np.array([2]), np.ones((1, 4)), terrain.take(np.array([0])))
+        lift = np.array([0.32, 0.0, 0.32])  # start just above the platform top
+        q = sim.buf["spawn"].copy()
+        q[:, 2] += lift
+        sim.buf["reset_qpos"][:] = q
+        sim.buf["reset_qvel"][:] = 0.0
+        sim.reset(np.arange(3))
+        sim.buf["ctrl"][:] = q[:, 7:]
+        for _ in range(100):
+            sim.step(1)
+        batched_z = sim.buf["qpos"][:, 2].copy()
+    finally:
+        sim.close()
+    for i, row in enumerate([terrain.row(0), terrain.row(1), terrain.row(0)]):
+        model = world_model(world, sim.nominal, np.ones(4), row)
+        data = mujoco.MjData(model)
+        data.qpos[:] = q[i]
+        data.ctrl[:] = q[i, 7:]
+        for _ in range(100):
+            mujoco.mj_step(model, data)
+        assert batched_z[i] == pytest.approx(data.qpos[2], abs=0.03), (i, batched_z[i], data.qpos[2])
+    assert batched_z[0] > 0.5 and batched_z[2] > 0.5  # on the platform (top 0.3 m)
+    assert batched_z[1] < -0.5  # in the pit
