@@ -65,7 +65,7 @@ def finetune_fitness(cfg: FitnessConfig, xi: np.ndarray, run_dir: Path) -> dict:
             ep = run_episodes(policy, env, seed=cfg.seed + 1000)
     metrics = _metrics([ep])
     return {
-        "fitness": metrics["success_rate"] if cfg.objective == "success" else metrics["mean_return"],
+        "fitness": objective_value(cfg.objective, metrics),
         "metrics": {
             **metrics,
             "obstacle_size_m": obstacle_sizes(env_config(eval_recipe)),
@@ -74,6 +74,11 @@ def finetune_fitness(cfg: FitnessConfig, xi: np.ndarray, run_dir: Path) -> dict:
         "seed": cfg.seed,
         "run": str(run_dir),
     }
+
+
+def objective_value(objective: str, metrics: dict) -> float:
+    """The fitness a metrics dict (of _metrics) gives under `objective`."""
+    return metrics["success_rate"] if objective == "success" else metrics["mean_return"]
 
 
 def finetuned_policy(cfg: FitnessConfig, run_dir: Path) -> checkpoint.Policy:
@@ -94,7 +99,8 @@ def confirm(cfg: FitnessConfig, xi: np.ndarray, run_dir: Path, episodes: int) ->
 def _metrics(eps: list) -> dict:
     """Pooled over episode sets; standard errors treat episodes as independent."""
     returns = np.concatenate([e.returns for e in eps])
-    outcomes = {k: float(np.mean([e.outcomes()[k] for e in eps])) for k in eps[0].outcomes()}
+    per_set = [e.outcomes() for e in eps]
+    outcomes = {k: float(np.mean([o[k] for o in per_set])) for k in per_set[0]}
     success = np.concatenate([e.success for e in eps]).astype(float)
     n = len(returns)
     return {

@@ -11,7 +11,7 @@ from typing import Callable, Literal
 import numpy as np
 
 from design import plots, record
-from design.fitness import FitnessConfig, confirm, finetune_fitness
+from design.fitness import FitnessConfig, confirm, finetune_fitness, objective_value
 from design.optimizers import make
 from design.search import search
 from design.space import DesignSpace
@@ -122,7 +122,7 @@ def _confirmed(fit_cfg: FitnessConfig, episodes: int, entry: dict, path: Path) -
             return e["metrics"]
     t0 = time.perf_counter()
     metrics = confirm(fit_cfg, np.asarray(entry["xi"], float), Path(entry["run"]), episodes)
-    fitness = metrics["success_rate"] if fit_cfg.objective == "success" else metrics["mean_return"]
-    record.append(path, {"index": len(entries), "role": "confirm", "xi": entry["xi"], "fitness": fitness,
+    record.append(path, {"index": len(entries), "role": "confirm", "xi": entry["xi"],
+                         "fitness": objective_value(fit_cfg.objective, metrics),
                          "metrics": metrics, "of_index": entry["index"], "wall_s": round(time.perf_counter() - t0, 3)})
     return metrics

@@ -300,20 +300,21 @@ class _Shard:
         computes static geoms' geom_xpos/geom_xmat once, in make_data, from the template, and
         collides against those: without this every world's obstacles and heightfields would
         stay where the template has them (a flat floor) for the physics, while the height scan
-        and the native models saw them moved."""
+        and the native models saw them moved. Poses of the robot's geoms are left at zero
+        here: kinematics, which runs before any collision, writes them."""
         g = self.static_geoms
-        xpos = self.d.geom_xpos.numpy()
-        xmat = self.d.geom_xmat.numpy()
-        sel = (rows, g) if isinstance(rows, slice) else np.ix_(rows, g)
-        xpos[sel] = self.host["geom_pos"][rows][:, g]
-        xmat[sel] = quat_to_mat(self.host["geom_quat"][rows][:, g])
+        ngeom = self.host["geom_pos"].shape[1]
+        pos, quat = self.host["geom_pos"][rows][:, g], self.host["geom_quat"][rows][:, g]
+        xpos = np.zeros((len(pos), ngeom, 3), np.float32)
+        xmat = np.zeros((len(pos), ngeom, 3, 3), np.float32)
+        xpos[:, g], xmat[:, g] = pos, quat_to_mat(quat)
         if isinstance(rows, slice):
             self.d.geom_xpos.assign(xpos)
             self.d.geom_xmat.assign(xmat)
         else:
-            for r in map(int, rows):
-                self.d.geom_xpos[r : r + 1].assign(xpos[r : r + 1])
-                self.d.geom_xmat[r : r + 1].assign(xmat[r : r + 1])
+            for k, r in enumerate(map(int, rows)):  # numpy ints break warp's slice pointer
+                self.d.geom_xpos[r : r + 1].assign(xpos[k : k + 1])
+                self.d.geom_xmat[r : r + 1].assign(xmat[k : k + 1])
 
     def configure(self, ids, xi, terrain: TerrainParams, physics):
         for k, world_id in enumerate(ids):
