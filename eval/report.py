@@ -60,20 +60,30 @@ def ship_policy(run_dir: str | Path, dest: str | Path, checkpoint_name: str = "c
     for name in ("network.json", "policy.msgpack"):
         if not (source / name).is_file():
             raise FileNotFoundError(f"{source / name} is missing")
+    training = run_training(source)  # before any copy: `dest` may be the policy this run started from
     dest.mkdir(parents=True, exist_ok=True)
-    from flax import serialization
-
     shutil.copy2(source / "policy.msgpack", dest / "policy.msgpack")
     header = json.loads((source / "network.json").read_text())
-    state = serialization.msgpack_restore((source / "train_state.msgpack").read_bytes())
-    header["meta"]["final_learning_rate"] = float(state["learning_rate"])  # checkpoints older than the field
+    header["meta"]["final_learning_rate"] = training.pop("final_learning_rate")  # checkpoints older than the field
     (dest / "network.json").write_text(json.dumps(header, indent=2))
+    (dest / "training.json").write_text(json.dumps(training, indent=2) + "\n")
+    write_model_card(dest)
+    return dest
 
+
+def run_training(checkpoint: Path) -> dict:
+    """What produced a run's checkpoint folder: command, iterations, env steps, wall time, the
+    starting policy chain, rewards (training.json of a shipped policy)."""
+    from flax import serialization
+
+    run = checkpoint.parent
+    header = json.loads((checkpoint / "network.json").read_text())
+    state = serialization.msgpack_restore((checkpoint / "train_state.msgpack").read_bytes())
     config = json.loads((run / "config.json").read_text())
-    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
     iteration = int(state["iteration"])
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
     rows = [r for r in rows if r["iteration"] <= iteration]
-    training = {
+    return {
         "command": " ".join(["cli", *config.get("command", [])[1:]]),
         "git_commit": config.get("git_commit"),
         "iterations": iteration,
@@ -86,10 +96,8 @@ def ship_policy(run_dir: str | Path, dest: str | Path, checkpoint_name: str = "c
         "network": header["network"],
         "init": _init_of(config.get("command", [])),
         "rewards": {k: v for k, v in config.get("env", {}).get("rewards", {}).items() if v},
+        "final_learning_rate": float(state["learning_rate"]),
     }
-    (dest / "training.json").write_text(json.dumps(training, indent=2) + "\n")
-    write_model_card(dest)
-    return dest
 
 
 # seed 000 Table 3 (REFERENCE.md): co-designed vs default structure
@@ -121,9 +129,14 @@ def _init_of(argv: list[str]) -> dict | None:
         return None
     policy = argv[argv.index("--init") + 1]
     info = {"policy": policy}
-    own = Path(policy) / "training.json"
-    if own.is_file():
+    own, run = Path(policy) / "training.json", Path(policy).parent
+    prior = None
+    if own.is_file():  # a shipped policy
         prior = json.loads(own.read_text())
+    elif (run / "config.json").is_file() and (run / "metrics.jsonl").is_file():  # a run's checkpoint
+        prior = run_training(Path(policy))
+        info["command"] = prior["command"]
+    if prior is not None:
         before = prior.get("init") or {}
         info.update(env_steps=prior["env_steps"] + before.get("env_steps", 0),
                     wall_time_h=round(prior["wall_time_h"] + before.get("wall_time_h", 0.0), 3))
@@ -149,7 +162,8 @@ def write_model_card(policy_dir: str | Path) -> Path:
     if training.get("init"):
         init = training["init"]
         lines.append(f"- started from `{init['policy']}` ({init.get('env_steps', 0):,} env steps, "
-                     f"{init.get('wall_time_h')} h before this run)")
+                     f"{init.get('wall_time_h')} h before this run"
+                     + (f"; made by `{init['command']}`)" if init.get("command") else ")"))
     lines += [
         f"- final training episode return {training['final_episode_return']}, length {training['final_episode_length']} steps, "
         f"curriculum level {training['final_level_mean']}",

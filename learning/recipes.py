@@ -73,8 +73,8 @@ PARKOUR_COMMANDS = CommandRanges(vx=(0.8, 1.5), vy=(0.0, 0.0), yaw=(0.0, 0.0))
 
 def env_config(r: Recipe) -> EnvConfig:
     r = r.validate()
-    levels = 5
-    curriculum = CurriculumConfig(enabled=not r.hardest, levels=levels, init_max_level=0)
+    levels = 5 if r.task == "walk" else 9  # walk: flat + 4 heightfields; gaps 0.1-0.8 m in 8.75 cm steps
+    curriculum = CurriculumConfig(enabled=not r.hardest, levels=levels, init_max_level=0 if r.task == "walk" else levels // 2)
     return EnvConfig(
         task=r.task,
         robot=r.robot,

@@ -53,10 +53,12 @@ class DomainRandomization:
 
 @dataclasses.dataclass(frozen=True)
 class CurriculumConfig:
-    """legged_gym-style terrain curriculum: promote a world that went far, demote one that did not."""
+    """Per-world difficulty levels. Walking (legged_gym): promote a world that went far, demote
+    one that did not. Obstacle tasks: promote a world that crossed, demote one that did not (a
+    world left at a size it always fails gives PPO no success to learn from)."""
 
     enabled: bool = True
-    levels: int = 5  # walk on the rough layout: level 0 flat, k >= 1 heightfield k-1
+    levels: int = 5  # walk on the rough layout: level 0 flat, k >= 1 heightfield k-1; obstacles: sizes evenly spaced
     init_max_level: int = 0
     promote_distance: float = 4.0  # m walked (walk)
     demote_fraction: float = 0.5  # of the commanded distance (walk)

@@ -148,9 +148,9 @@ def next_level(cfg: EnvConfig, state: EnvState, mask):
         target = jnp.linalg.norm(state.command[:, :2], axis=1) * cfg.episode_s
         up = walked > cur.promote_distance
         down = (walked < cur.demote_fraction * target) & ~up
-    else:
+    else:  # a staircase on success: each world settles near the size it crosses half the time
         up = crossed(state, base[:, 0])
-        down = base[:, 0] < state.origin[:, 0] + state.start
+        down = ~up
     level = state.level + up.astype(jnp.int32) - down.astype(jnp.int32)
     level = jnp.clip(level, 0, cur.levels - 1)
     return jnp.where(mask, level, state.level)

@@ -135,3 +135,28 @@ def test_crossing_an_obstacle_is_judged_from_its_far_side():
     )
     base_x = jnp.array([3.5, 3.7, 2.9, 3.1])  # gap far edge at 2.6 m: 0.9 / 1.1 m past; box: 0.9 / 1.1 m on
     assert crossed(state, base_x).tolist() == [False, True, False, True]
+
+
+def test_obstacle_curriculum_is_a_staircase_on_success():
+    """A world that crossed moves one size up, one that did not (fell in, or stopped short) one
+    down, clipped to the levels; worlds still running keep theirs."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    import jax.numpy as jnp
+
+    from physics.env_config import CurriculumConfig
+    from physics.episode import next_level
+    from physics.terrain import Obstacle
+
+    cfg = EnvConfig(task="long_jump", curriculum=CurriculumConfig(levels=9))
+    base_x = jnp.array([3.7, 2.3, 1.0, 3.7, 3.7, 1.0])  # crossed, in the gap, short, crossed (top), crossed, short
+    state = SimpleNamespace(
+        origin=jnp.zeros((6, 2)), start=jnp.full(6, 2.0), size=jnp.full(6, 0.6),
+        obstacle=jnp.full(6, int(Obstacle.GAP)), level=jnp.array([3, 3, 0, 8, 5, 5]),
+        frame=SimpleNamespace(qpos=jnp.stack([base_x, jnp.zeros(6)], 1)),
+    )
+    finished = jnp.array([True, True, True, True, False, False])
+    assert next_level(cfg, state, finished).tolist() == [4, 2, 0, 8, 5, 5]
+    fixed = dataclasses.replace(cfg, difficulty=1.0)  # fine-tuning / evaluation: levels stay put
+    assert next_level(fixed, state, finished).tolist() == [3, 3, 0, 8, 5, 5]

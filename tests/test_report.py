@@ -35,6 +35,25 @@ def test_the_starting_policy_counts_its_own_chain(tmp_path):
     assert _init_of(["cli", "pretrain"]) is None
 
 
+def test_a_run_checkpoint_as_starting_policy_counts_up_to_its_iteration(tmp_path):
+    """`--init runs/X/checkpoint`: the chain is read from the run's config and metrics, up to
+    the checkpoint's iteration (later metrics lines were not in it)."""
+    from flax import serialization
+
+    walk = _policy(tmp_path / "walk", 100, 1.0)
+    run = tmp_path / "runs" / "jump"
+    (run / "checkpoint").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"command": [".venv/bin/cli", "pretrain", "--init", str(walk)]}))
+    rows = [{"iteration": i, "env_steps": 10 * i, "train/iteration_s": 360.0} for i in (1, 2, 3)]
+    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (run / "checkpoint" / "network.json").write_text(json.dumps({"network": {}, "meta": {}}))
+    state = {"iteration": 2, "learning_rate": 1e-3}
+    (run / "checkpoint" / "train_state.msgpack").write_bytes(serialization.msgpack_serialize(state))
+    init = _init_of(["cli", "pretrain", "--init", str(run / "checkpoint")])
+    assert init == {"policy": str(run / "checkpoint"), "command": f"cli pretrain --init {walk}",
+                    "env_steps": 120, "wall_time_h": 1.2}
+
+
 def test_model_card_lists_the_sweep_and_the_paper_figure(tmp_path):
     policy = _policy(tmp_path / "climb", 40, 0.5)
     table = [{"size_m": 0.2, "success_rate": 0.75, "episodes": 8, "mean_return": 3.0},
