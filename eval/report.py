@@ -29,9 +29,20 @@ def write_result(path: str | Path, result: dict, command: str) -> Path:
 
 
 def render(record: dict) -> str:
-    """A markdown table of the scalar entries, then the command that made them."""
-    rows = [f"| {k} | {_cell(v)} |" for k, v in record["result"].items() if not isinstance(v, dict)]
-    return "\n".join(["| key | value |", "|---|---|", *rows, "", f"From `{record['command']}` on {record['machine']}."])
+    """A markdown table of the scalar entries, one table per list of rows (e.g. a size sweep),
+    then the command that made them."""
+    items = record["result"].items()
+    lines = ["| key | value |", "|---|---|"]
+    lines += [f"| {k} | {_cell(v)} |" for k, v in items if not isinstance(v, dict) and not _is_rows(v)]
+    for rows in (v for _, v in items if _is_rows(v)):
+        keys = list(rows[0])
+        lines += ["", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+        lines += ["| " + " | ".join(_cell(row.get(k)) for k in keys) + " |" for row in rows]
+    return "\n".join([*lines, "", f"From `{record['command']}` on {record['machine']}."])
+
+
+def _is_rows(value) -> bool:
+    return isinstance(value, list) and bool(value) and all(isinstance(r, dict) for r in value)
 
 
 def update_readme(readme: str | Path, results: str | Path) -> list[str]:

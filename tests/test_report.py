@@ -9,9 +9,12 @@ def test_readme_block_is_rewritten_from_its_result_file(tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text("intro\n<!-- result:demo -->\nold figure 1.0\n<!-- /result:demo -->\noutro\n"
                       "<!-- result:absent -->\nkept\n<!-- /result:absent -->\n")
-    write_result(tmp_path / "results" / "demo.json", {"best_fitness": 9.957, "best_xi": [1.0, 0.5]}, command="cli demo")
+    table = [{"size_m": 0.3, "success_rate": 1.0}, {"size_m": 0.6, "success_rate": 0.25}]
+    write_result(tmp_path / "results" / "demo.json", {"best_fitness": 9.957, "best_xi": [1.0, 0.5], "table": table},
+                 command="cli demo")
     assert update_readme(readme, tmp_path / "results") == ["demo"]
     text = readme.read_text()
+    assert "| size_m | success_rate |\n|---|---|\n| 0.300 | 1.000 |\n| 0.600 | 0.250 |" in text
     assert "old figure" not in text and "| best_fitness | 9.957 |" in text and "| best_xi | 1, 0.5 |" in text
     assert "From `cli demo` on " in text
     assert text.startswith("intro\n") and "outro\n" in text and "kept" in text  # a block without a file stays
