@@ -1,8 +1,9 @@
 """Results files and the README blocks generated from them.
 
-A result is `results/<name>.json`: {"command": how it was made, "machine": where, "result": {...}}.
-The README holds `<!-- result:<name> -->` ... `<!-- /result:<name> -->`; `cli report` rewrites
-what is between the markers from the JSON, so no figure is typed by hand.
+A result is `results/<name>.json`: {"command": how it was made, "git_commit", "git_dirty": which
+code, "machine": where, "result": {...}}. The README holds `<!-- result:<name> -->` ...
+`<!-- /result:<name> -->`; `cli report` rewrites what is between the markers from the JSON, so no
+figure is typed by hand, and marks a block stale when the code it measured has changed since.
 """
 
 from __future__ import annotations
@@ -13,15 +14,21 @@ import platform
 import re
 from pathlib import Path
 
+from learning.run_folder import git_state, is_ancestor, last_change
+
+# the code a result measures: a change here can move any figure, a change elsewhere (cli, eval) cannot
+CODE_PATHS = ("physics", "learning")
+
 
 def machine() -> str:
     return f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores, {platform.python_implementation()} {platform.python_version()}"
 
 
-def write_result(path: str | Path, result: dict, command: str) -> Path:
+def write_result(path: str | Path, result: dict, command: str, repo: str | Path | None = None) -> Path:
+    """Writes the record atomically, with the git state of `repo` (default: this repository)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    record = {"command": command, "machine": machine(), "result": result}
+    record = {"command": command, **git_state(repo), "machine": machine(), "result": result}
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(record, indent=2) + "\n")
     tmp.replace(path)
@@ -38,14 +45,42 @@ def render(record: dict) -> str:
         keys = list(rows[0])
         lines += ["", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
         lines += ["| " + " | ".join(_cell(row.get(k)) for k in keys) + " |" for row in rows]
-    return "\n".join([*lines, "", f"From `{record['command']}` on {record['machine']}."])
+    return "\n".join([*lines, "", f"From `{record['command']}` at {provenance(record)} on {record['machine']}."])
+
+
+def provenance(record: dict) -> str:
+    """"git abc1234 (clean tree)" from a record's git_commit / git_dirty; records older than the
+    fields say "unknown"."""
+    commit = record.get("git_commit") or "unknown"
+    dirty = record.get("git_dirty")
+    tree = "dirty: unknown" if dirty is None else ("dirty tree" if dirty else "clean tree")
+    return f"git {commit[:7]} ({tree})"
+
+
+def stale_note(record: dict, repo: str | Path | None = None) -> str | None:
+    """Why a result no longer describes the code: its commit is not a descendant of the last
+    commit that changed CODE_PATHS in `repo`, or it records no commit. None where it is current
+    or `repo` has no history to judge by."""
+    code = last_change(CODE_PATHS, repo)
+    if code is None:
+        return None
+    paths = " or ".join(f"{p}/" for p in CODE_PATHS)
+    commit = record.get("git_commit")
+    if not commit or commit == "unknown":
+        return (f"**Stale:** no commit recorded for this measurement; {paths} last changed at {code[:7]}; "
+                "re-run the command.")
+    if is_ancestor(code, commit, repo):
+        return None
+    return f"**Stale:** measured at {commit[:7]}, before the last change of {paths} ({code[:7]}); re-run the command."
 
 
 def _is_rows(value) -> bool:
     return isinstance(value, list) and bool(value) and all(isinstance(r, dict) for r in value)
 
 
-def update_readme(readme: str | Path, results: str | Path) -> list[str]:
+def update_readme(readme: str | Path, results: str | Path, repo: str | Path | None = None) -> list[str]:
+    """Rewrites every block that has a results file; a stale one (`stale_note`, judged in `repo`,
+    default this repository) opens with the note, so no reader takes it for the current code's."""
     readme, results = Path(readme), Path(results)
     text = readme.read_text()
     changed = []
@@ -53,7 +88,9 @@ def update_readme(readme: str | Path, results: str | Path) -> list[str]:
         source = results / f"{name}.json"
         if not source.is_file():
             continue
-        block = render(json.loads(source.read_text()))
+        record = json.loads(source.read_text())
+        note = stale_note(record, repo)
+        block = (f"{note}\n\n" if note else "") + render(record)
         pattern = re.compile(rf"(<!-- result:{name} -->\n).*?(<!-- /result:{name} -->)", re.S)
         text = pattern.sub(lambda m: m.group(1) + block + "\n" + m.group(2), text)
         changed.append(name)
@@ -97,6 +134,7 @@ def run_training(checkpoint: Path) -> dict:
     return {
         "command": " ".join(["cli", *config.get("command", [])[1:]]),
         "git_commit": config.get("git_commit"),
+        "git_dirty": config.get("git_dirty"),  # None for runs older than the field
         "iterations": iteration,
         "env_steps": rows[-1]["env_steps"],
         "wall_time_h": round(sum(r["train/iteration_s"] for r in rows) / 3600, 3),
@@ -166,7 +204,7 @@ def write_model_card(policy_dir: str | Path) -> Path:
         "",
         "## Training",
         "",
-        f"- command: `{training['command']}` (git {training['git_commit']})",
+        f"- command: `{training['command']}` at {provenance(training)}",
         f"- PPO iterations: {training['iterations']}, env steps: {training['env_steps']:,}",
         f"- wall time: {training['wall_time_h']} h of training iterations on {training['machine']} (CPU, no GPU)",
     ]
@@ -194,8 +232,8 @@ def write_model_card(policy_dir: str | Path) -> Path:
     sweeps = [r for r in records if "table" in r["result"]]
     if plain:
         keys = [k for k in EVAL_KEYS if any(k in r["result"] for r in plain)]
-        lines += ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-        lines += ["| " + " | ".join(_cell(r["result"].get(k)) for k in keys) + " |" for r in plain]
+        lines += ["| " + " | ".join([*keys, "measured at"]) + " |", "|" + "---|" * (len(keys) + 1)]
+        lines += ["| " + " | ".join([*(_cell(r["result"].get(k)) for k in keys), provenance(r)]) + " |" for r in plain]
         walks = [r["result"] for r in plain if r["result"].get("task", "walk") == "walk"]
         if walks:
             met = sum(_meets_walk_target(r) for r in walks)
@@ -212,7 +250,8 @@ def write_model_card(policy_dir: str | Path) -> Path:
         lines += [f"| {row['size_m']:.2f} | {100 * row['success_rate']:.1f}% | {row['episodes']} | {row['mean_return']:.2f} |"
                   for row in r["table"]]
         lines += ["", f"{key.replace('_m', '').replace('_', ' ')} (largest size with success >= 50%): **{r[key]:.2f} m** "
-                  f"(seed 000 Table 3: {co:.2f} m co-designed, {default:.2f} m default structure)."]
+                  f"(seed 000 Table 3: {co:.2f} m co-designed, {default:.2f} m default structure); "
+                  f"measured at {provenance(record)}."]
         if r[key] and r[key] == max(row["size_m"] for row in r["table"]):
             lines += ["", "The largest size of the sweep passed: the real figure may be higher."]
     if records:

@@ -1,8 +1,9 @@
 """README result blocks and model cards are generated from result files, never typed."""
 
 import json
+import subprocess
 
-from eval.report import _init_of, update_readme, write_model_card, write_result
+from eval.report import _init_of, render, update_readme, write_model_card, write_result
 
 
 def test_readme_block_is_rewritten_from_its_result_file(tmp_path):
@@ -16,7 +17,7 @@ def test_readme_block_is_rewritten_from_its_result_file(tmp_path):
     text = readme.read_text()
     assert "| size_m | success_rate |\n|---|---|\n| 0.300 | 1.000 |\n| 0.600 | 0.250 |" in text
     assert "old figure" not in text and "| best_fitness | 9.957 |" in text and "| best_xi | 1, 0.5 |" in text
-    assert "From `cli demo` on " in text
+    assert "From `cli demo` at git " in text
     assert text.startswith("intro\n") and "outro\n" in text and "kept" in text  # a block without a file stays
 
 
@@ -67,3 +68,73 @@ def test_model_card_lists_the_sweep_and_the_paper_figure(tmp_path):
     assert "| 0.20 | 75.0% | 8 | 3.00 |" in card and "| 0.30 | 25.0% | 8 | 1.00 |" in card
     assert "**0.20 m** (seed 000 Table 3: 0.55 m co-designed, 0.47 m default structure)" in card
     assert "may be higher" not in card  # 0.3 m was failed, so 0.2 m is the figure
+
+
+def _git(repo, *args) -> str:
+    return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=repo,
+                          capture_output=True, text=True, check=True).stdout.strip()
+
+
+def _commit(repo, path, text) -> str:
+    (repo / path).parent.mkdir(parents=True, exist_ok=True)
+    (repo / path).write_text(text)
+    _git(repo, "add", path)
+    _git(repo, "commit", "-q", "-m", f"change {path}")
+    return _git(repo, "rev-parse", "HEAD")
+
+
+def _repo(tmp_path, monkeypatch):
+    monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path))  # never fall back on an enclosing repo
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    _git(repo, "init", "-q")
+    return repo
+
+
+def test_write_result_records_the_commit_and_whether_the_tree_was_dirty(tmp_path, monkeypatch):
+    repo = _repo(tmp_path, monkeypatch)
+    head = _commit(repo, "physics/sim.py", "a = 1\n")
+    (repo / "notes.txt").write_text("untracked: changes no figure\n")
+    clean = json.loads(write_result(tmp_path / "clean.json", {"x": 1.0}, "cli demo", repo=repo).read_text())
+    assert (clean["git_commit"], clean["git_dirty"]) == (head, False)
+    (repo / "physics" / "sim.py").write_text("a = 2\n")
+    dirty = json.loads(write_result(tmp_path / "dirty.json", {"x": 1.0}, "cli demo", repo=repo).read_text())
+    assert (dirty["git_commit"], dirty["git_dirty"]) == (head, True)
+    assert f"From `cli demo` at git {head[:7]} (dirty tree) on " in render(dirty)
+    (tmp_path / "bare").mkdir()
+    none = json.loads(write_result(tmp_path / "none.json", {"x": 1.0}, "cli demo", repo=tmp_path / "bare").read_text())
+    assert (none["git_commit"], none["git_dirty"]) == ("unknown", None)
+
+
+def test_a_block_measured_before_the_last_physics_change_is_marked_stale(tmp_path, monkeypatch):
+    repo = _repo(tmp_path, monkeypatch)
+    first = _commit(repo, "physics/sim.py", "a = 1\n")
+    write_result(tmp_path / "results" / "old.json", {"x": 1.0}, "cli old", repo=repo)
+    second = _commit(repo, "physics/sim.py", "a = 2\n")
+    write_result(tmp_path / "results" / "new.json", {"x": 2.0}, "cli new", repo=repo)
+    _commit(repo, "eval/report.py", "b = 1\n")  # not code a figure depends on: the new block stays current
+    unrecorded = {"command": "cli u", "machine": "m", "result": {"x": 3.0}}  # a result file older than the fields
+    (tmp_path / "results" / "unrecorded.json").write_text(json.dumps(unrecorded))
+    readme = tmp_path / "README.md"
+    readme.write_text("".join(f"<!-- result:{n} -->\n<!-- /result:{n} -->\n" for n in ("old", "new", "unrecorded")))
+    update_readme(readme, tmp_path / "results", repo=repo)
+    text = readme.read_text()
+    block = {n: text.split(f"<!-- result:{n} -->")[1].split(f"<!-- /result:{n} -->")[0]
+             for n in ("old", "new", "unrecorded")}
+    assert (f"**Stale:** measured at {first[:7]}, before the last change of physics/ or learning/ ({second[:7]}); "
+            "re-run the command.") in block["old"]
+    assert "Stale" not in block["new"] and f"at git {second[:7]} (clean tree)" in block["new"]
+    assert "**Stale:** no commit recorded" in block["unrecorded"]
+    assert "at git unknown (dirty: unknown)" in block["unrecorded"]
+
+
+def test_model_card_shows_the_git_state_of_training_and_of_each_evaluation(tmp_path):
+    policy = _policy(tmp_path / "walk", 40, 0.5)  # training.json older than git_dirty
+    record = {"command": "cli eval", "git_commit": "f" * 40, "git_dirty": True, "machine": "m",
+              "result": {"task": "walk", "xi": [1.0] * 4, "episodes": 8, "survival_rate": 1.0,
+                         "forward_velocity_mps": 1.0, "command_velocity_mps": 1.0}}
+    (policy / "eval").mkdir()
+    (policy / "eval" / "walk.json").write_text(json.dumps(record))
+    card = write_model_card(policy).read_text()
+    assert "- command: `cli pretrain` at git abc (dirty: unknown)" in card
+    assert "| git fffffff (dirty tree) |" in card

@@ -1,0 +1,50 @@
+"""The run folder's provenance: which code made a run, a result file or a model card.
+
+Every record of a measurement carries `git_state()`, so a reader can tell which commit measured
+it and whether uncommitted edits were in the tree at the time (then the commit alone does not
+say what ran). Git runs in the repository of this file, so the answer does not depend on the
+caller's working directory; without git (an unpacked copy) the commit is "unknown".
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _git(args: list[str], path: str | Path | None) -> str | None:
+    """Stdout of `git <args>` in `path` (default: this repository), None where git fails."""
+    try:
+        done = subprocess.run(["git", *args], cwd=Path(path) if path is not None else REPO,
+                              capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return done.stdout.strip()
+
+
+def git_state(path: str | Path | None = None) -> dict:
+    """{"git_commit": HEAD's sha or "unknown", "git_dirty": tracked files differ from HEAD, or None
+    where it cannot be told}. Untracked files do not count: a stray notes file changes no figure."""
+    commit = _git(["rev-parse", "HEAD"], path)
+    if not commit:
+        return {"git_commit": "unknown", "git_dirty": None}
+    status = _git(["status", "--porcelain", "--untracked-files=no"], path)
+    return {"git_commit": commit, "git_dirty": None if status is None else bool(status)}
+
+
+def last_change(paths: list[str] | tuple[str, ...], path: str | Path | None = None) -> str | None:
+    """The sha of the last commit that changed any of `paths` (relative to the repository root),
+    None without git or history."""
+    return _git(["log", "-1", "--format=%H", "--", *paths], path) or None
+
+
+def is_ancestor(ancestor: str, descendant: str, path: str | Path | None = None) -> bool:
+    """Whether `descendant` contains `ancestor` (equal counts); False for a sha git does not know."""
+    try:
+        done = subprocess.run(["git", "merge-base", "--is-ancestor", ancestor, descendant],
+                              cwd=Path(path) if path is not None else REPO, capture_output=True)
+    except OSError:
+        return False
+    return done.returncode == 0
