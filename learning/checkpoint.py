@@ -5,7 +5,9 @@ A checkpoint folder holds
   policy.msgpack      params + observation normalisers (flax.serialization)
   train_state.msgpack optimiser state, learning rate, RNG key, iteration, curriculum levels
                       (only for resuming; inference ignores it)
-Writes go to a temporary folder renamed into place, so a kill never leaves a half checkpoint.
+  collector.msgpack   the env's state, hidden states and episode starts (resuming the same episodes)
+A run's `checkpoint` is a symbolic link to the newest complete `checkpoint-<iteration>` folder,
+swapped in one rename: a kill never leaves a half checkpoint nor a moment without one.
 """
 
 from __future__ import annotations
@@ -43,9 +45,15 @@ class Policy:
     critic_stats: RunningStats
 
 
-def save(path: str | Path, state: TrainState, network: NetworkConfig, obs_dims: dict, meta: dict, env_levels=None) -> Path:
+def save(path: str | Path, state: TrainState, network: NetworkConfig, obs_dims: dict, meta: dict, env_levels=None,
+         extra: dict[str, bytes | None] | None = None, link: bool = True) -> Path:
+    """Writes the checkpoint `path` atomically. link (a run's rolling checkpoint/): a complete
+    folder `path.name + "-<iteration>"` beside it, then `path`, a symbolic link, swapped to it in
+    one rename, so at every moment `path` is a whole checkpoint. Otherwise (a kept snapshot)
+    the complete folder is renamed to `path`. `extra`: more files (name -> bytes; None skips)."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    final = path.with_name(f"{path.name}-{int(state.iteration):06d}") if link else path
+    tmp = final.with_name(final.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     # the adapted learning rate travels with the policy: a fine-tune that restarts at the
@@ -63,12 +71,23 @@ def save(path: str | Path, state: TrainState, network: NetworkConfig, obs_dims: 
         "env_levels": np.asarray(env_levels if env_levels is not None else np.zeros(0, np.int32)),
     }
     (tmp / "train_state.msgpack").write_bytes(serialization.to_bytes(jax.device_get(train)))
-    old = path.with_name(path.name + ".old")
-    if path.exists():
-        shutil.rmtree(old, ignore_errors=True)
-        path.rename(old)
-    tmp.rename(path)
-    shutil.rmtree(old, ignore_errors=True)
+    for name, data in (extra or {}).items():
+        if data is not None:
+            (tmp / name).write_bytes(data)
+    shutil.rmtree(final, ignore_errors=True)
+    tmp.rename(final)
+    if not link:
+        return path
+    previous = path.resolve() if path.is_symlink() else None
+    if path.is_dir() and not path.is_symlink():  # a folder from before links: replaced once, kept aside
+        path.rename(path.with_name(path.name + ".old"))
+    link = path.with_name(path.name + ".link")
+    link.unlink(missing_ok=True)
+    link.symlink_to(final.name)
+    link.replace(path)  # atomic: readers see the old or the new checkpoint, never none
+    if previous is not None and previous != final.resolve():
+        shutil.rmtree(previous, ignore_errors=True)
+    shutil.rmtree(path.with_name(path.name + ".old"), ignore_errors=True)
     return path
 
 

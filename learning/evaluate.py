@@ -3,9 +3,9 @@
 Lives in `learning` because the design layer's fitness needs it too (eval imports it for the
 richer metrics). Works with any env of the physics.env interface.
 
-Obstacle success (seed 000 Table 3), per world by its obstacle: a gap is crossed when the base
-has passed the far edge by 0.3 m with every foot beyond it and stays upright (tilt < 37 deg) for
-1 s; a box is climbed when every foot stands on its top and the base is upright for 1 s.
+Obstacle success is the env's (physics.episode.on_far_side / success_update: on the far side
+of the obstacle, upright, for SUCCESS_HOLD_S), the same definition the curriculum and the
+training metrics use.
 """
 
 from __future__ import annotations
@@ -18,40 +18,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from learning import checkpoint, networks, ppo
-from physics.terrain import Obstacle
-
-HOLD_S = 1.0
-UPRIGHT = -0.8  # gravity z in the base frame
-
-
-class JumpTracker:
-    """on_step callback of run_episodes: obstacle success per world, first episode."""
-
-    def __init__(self, nworld: int, dt: float):
-        self.dt = dt
-        self.held = np.zeros(nworld)
-        self.success = np.zeros(nworld, bool)
-        self.obstacle_x = None  # (N, 2) world x of each world's obstacle start and far end
-
-    def __call__(self, state, active):
-        if self.obstacle_x is None:  # the first episode's obstacle, fixed until its reset
-            begin = np.asarray(state.origin[:, 0] + state.start)
-            self.obstacle_x = np.stack([begin, begin + np.asarray(state.size)], axis=1)
-        qpos = np.asarray(state.frame.qpos)
-        x, y = qpos[:, 4], qpos[:, 5]
-        gravity_z = -(1 - 2 * (x * x + y * y))  # R^T (0, 0, -1), z component
-        upright = gravity_z < UPRIGHT
-        rel_x = qpos[:, 0] - np.asarray(state.origin[:, 0])
-        feet_x = np.asarray(state.frame.foot_pos[..., 0]) - np.asarray(state.origin[:, 0])[:, None]
-        start, size, kind = np.asarray(state.start), np.asarray(state.size), np.asarray(state.obstacle)
-        far = start + size
-        across = (rel_x > far + 0.3) & (feet_x.min(1) > far)
-        ground = np.asarray(state.frame.foot_ground[..., 0])
-        on_top = (ground.min(1) > size - 0.02) & (rel_x > start) & (rel_x < start + 1.5)
-        there = np.where(kind == int(Obstacle.GAP), across, np.where(kind == int(Obstacle.BOX), on_top, False))
-        ok = there & upright & active & ~np.asarray(state.done)
-        self.held = np.where(ok, self.held + self.dt, 0.0)
-        self.success |= self.held >= HOLD_S
 
 
 @dataclasses.dataclass
@@ -65,7 +31,7 @@ class Episodes:
     end_x: np.ndarray
     energy_j: np.ndarray  # integral of sum |tau * qdot|
     stability: np.ndarray  # seed 003: 1 / mean |roll/pitch angular acceleration| (s^2/rad)
-    success: np.ndarray  # crossed / climbed the obstacle (JumpTracker); False on flat ground
+    success: np.ndarray  # cleared the obstacle (the env's last_success); False on flat ground
     obstacle_x: np.ndarray  # (N, 2) world x of the obstacle's start and far end (start = end on flat)
 
     def outcomes(self) -> dict[str, float]:
@@ -96,7 +62,9 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
     start_x = np.asarray(state.frame.qpos[:, 0]).copy()
     end_x = start_x.copy()
     key = jax.random.PRNGKey(seed + 1)
-    tracker = JumpTracker(n, env.dt)
+    success = np.zeros(n, bool)
+    begin = np.asarray(state.origin[:, 0] + state.start)  # the first episode's obstacle
+    obstacle_x = np.stack([begin, begin + np.asarray(state.size)], axis=1)
     for _ in range(env.max_steps):
         action, _, _, _, h, _, _ = act(view, env.observe(state), h, key)
         before_x = np.asarray(state.frame.qpos[:, 0])
@@ -104,7 +72,7 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
         state = env.step(state, action)
         done = np.asarray(state.done)
         active = ~finished
-        tracker(state, active)
+        success[active & done] = np.asarray(state.last_success)[active & done]
         if on_step is not None:
             on_step(state, active)
         returns[active] += np.asarray(state.reward)[active]
@@ -121,5 +89,4 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
         if finished.all():
             break
     stability = 1.0 / np.maximum(ang_acc / np.maximum(steps, 1), 1e-9)
-    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability, tracker.success,
-                    tracker.obstacle_x)
+    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability, success, obstacle_x)

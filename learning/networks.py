@@ -51,21 +51,25 @@ class _ResetGRU(nn.Module):
 
     @nn.compact
     def __call__(self, carry, inputs):
-        x, done = inputs
+        x, first = inputs
+        # zero the carry *before* the step that starts an episode: the same rule as collection,
+        # which zeroes h after a done, so the update sees exactly what the policy saw
+        carry = jnp.where(first[:, None], 0.0, carry)
         carry, y = nn.GRUCell(features=self.size)(carry, x)
-        return jnp.where(done[:, None], 0.0, carry), y
+        return carry, y
 
 
 class Recurrent(nn.Module):
-    """GRU over time with resets: x [T, B, D], done [T, B] (done[t]: the episode ended after
-    step t, so the carry entering step t + 1 is zero), h0 [B, H] -> (features [T, B, H], h_T)."""
+    """GRU over time with resets: x [T, B, D], first [T, B] (first[t]: step t is the first of an
+    episode, i.e. the previous step ended one, so the carry entering step t is zero), h0 [B, H]
+    -> (features [T, B, H], h_T)."""
 
     size: int
 
     @nn.compact
-    def __call__(self, x, done, h0):
+    def __call__(self, x, first, h0):
         scan = nn.scan(_ResetGRU, variable_broadcast="params", split_rngs={"params": False})
-        h, ys = scan(self.size)(h0, (x, done))
+        h, ys = scan(self.size)(h0, (x, first))
         return ys, h
 
 
@@ -81,12 +85,12 @@ class ActorCritic(nn.Module):
             self.actor_rnn = Recurrent(c.gru_size)
             self.critic_rnn = Recurrent(c.gru_size)
 
-    def __call__(self, actor_x, critic_x, done, h0):
-        """actor_x [T, B, Da], critic_x [T, B, Dc], done [T, B], h0 (actor [B, H], critic [B, H])
-        -> mean [T, B, A], value [T, B], h_T."""
+    def __call__(self, actor_x, critic_x, first, h0):
+        """actor_x [T, B, Da], critic_x [T, B, Dc], first [T, B] (step t starts an episode),
+        h0 (actor [B, H], critic [B, H]) -> mean [T, B, A], value [T, B], h_T."""
         if self.cfg.gru_size:
-            actor_x, ha = self.actor_rnn(actor_x, done, h0[0])
-            critic_x, hc = self.critic_rnn(critic_x, done, h0[1])
+            actor_x, ha = self.actor_rnn(actor_x, first, h0[0])
+            critic_x, hc = self.critic_rnn(critic_x, first, h0[1])
             h = (ha, hc)
         else:
             h = h0

@@ -38,6 +38,9 @@ class PPOConfig:
     unroll: int = 24  # steps per world per iteration
 
 
+NORMALIZE_CLIP = 5.0  # sigma
+
+
 @struct.dataclass
 class RunningStats:
     """Welford running mean/variance of an input vector."""
@@ -61,7 +64,7 @@ class RunningStats:
         return RunningStats(new_mean, m2 / total, total)
 
     def normalize(self, x: jnp.ndarray) -> jnp.ndarray:
-        return jnp.clip((x - self.mean) / jnp.sqrt(self.var + 1e-8), -5.0, 5.0)
+        return jnp.clip((x - self.mean) / jnp.sqrt(self.var + 1e-8), -NORMALIZE_CLIP, NORMALIZE_CLIP)
 
 
 @struct.dataclass
@@ -88,7 +91,7 @@ class Rollout:
     reward: jnp.ndarray
     done: jnp.ndarray
     truncated: jnp.ndarray
-    prev_done: jnp.ndarray  # done of the step before (resets the GRU carry entering step t)
+    prev_done: jnp.ndarray  # done of the step before: step t starts an episode (GRU carry zeroed)
     h0: tuple  # hidden state entering the rollout, ([B, H], [B, H])
     log_std: jnp.ndarray  # (A,) the policy's log std while collecting
 
@@ -138,11 +141,17 @@ def gae(reward, value, done, truncated, last_value, gamma: float, lam: float):
     return adv, adv + value
 
 
+def recompute(params, model: ActorCritic, batch: Rollout):
+    """The policy's log-prob of the collected actions, its value and mean, [T, b] each, on the
+    stored inputs with the GRU reset where collection reset it (a step after a done)."""
+    mean, value, _ = model.apply(params, batch.actor_x, batch.critic_x, batch.prev_done, batch.h0)
+    return networks.gaussian_log_prob(mean, params["params"]["log_std"], batch.action), value, mean
+
+
 def ppo_loss(params, model: ActorCritic, cfg: PPOConfig, batch: Rollout, advantages, returns):
     """Returns (loss, metrics) over a minibatch of whole sequences [T, b]."""
-    mean, value, _ = model.apply(params, batch.actor_x, batch.critic_x, batch.prev_done, batch.h0)
+    log_prob, value, mean = recompute(params, model, batch)
     log_std = params["params"]["log_std"]
-    log_prob = networks.gaussian_log_prob(mean, log_std, batch.action)
     ratio = jnp.exp(log_prob - batch.log_prob)
     surrogate = -advantages * ratio
     clipped = -advantages * jnp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip)
@@ -169,7 +178,8 @@ def ppo_loss(params, model: ActorCritic, cfg: PPOConfig, batch: Rollout, advanta
 
 
 def act(net: NetworkConfig, state: TrainState, obs: dict, h, key, deterministic: bool = False):
-    """One policy step for B worlds: returns action, log_prob, value, mean, h', actor_x, critic_x."""
+    """One policy step for B worlds: returns action, log_prob, value, mean, h', actor_x, critic_x.
+    h must already be zero for worlds starting an episode."""
     model = ActorCritic(net)
     actor_x = state.actor_stats.normalize(networks.concat_groups(obs, net.actor_obs))
     critic_x = state.critic_stats.normalize(networks.concat_groups(obs, net.critic_obs))
@@ -180,6 +190,23 @@ def act(net: NetworkConfig, state: TrainState, obs: dict, h, key, deterministic:
     noise = jax.random.normal(key, mean.shape)
     action = mean if deterministic else mean + jnp.exp(log_std) * noise
     return action, networks.gaussian_log_prob(mean, log_std, action), value, mean, h, actor_x, critic_x
+
+
+def observe_and_act(net: NetworkConfig, state: TrainState, obs: dict, h, key):
+    """Training-time `act`: the normalisers first take in this step's raw inputs (rsl_rl's
+    empirical normalisation), then the policy acts on them normalised. Normalising with stats
+    seeded by one reset frame (joint velocities all zero) clipped ~99% of those inputs at 5
+    sigma for the first iterations. Returns (state with new stats, act's outputs)."""
+    state = state.replace(
+        actor_stats=state.actor_stats.update(networks.concat_groups(obs, net.actor_obs)),
+        critic_stats=state.critic_stats.update(networks.concat_groups(obs, net.critic_obs)),
+    )
+    return state, act(net, state, obs, h, key)
+
+
+def clip_fraction(x: jnp.ndarray, limit: float = NORMALIZE_CLIP) -> jnp.ndarray:
+    """The largest, over input dimensions, fraction of samples of x [..., D] at the clip."""
+    return jnp.max(jnp.mean(jnp.abs(x.reshape(-1, x.shape[-1])) >= limit * (1 - 1e-6), axis=0))
 
 
 def update(cfg: PPOConfig, net: NetworkConfig, state: TrainState, rollout: Rollout, last_value):
@@ -231,5 +258,7 @@ def update(cfg: PPOConfig, net: NetworkConfig, state: TrainState, rollout: Rollo
     metrics["train/learning_rate"] = lr
     metrics["train/action_std"] = jnp.mean(jnp.exp(params["params"]["log_std"]))
     metrics["train/value_mean"] = rollout.value.mean()
+    metrics["train/actor_input_clip_fraction"] = clip_fraction(rollout.actor_x)
+    metrics["train/critic_input_clip_fraction"] = clip_fraction(rollout.critic_x)
     state = state.replace(params=params, opt_state=opt_state, learning_rate=lr, key=key, iteration=state.iteration + 1)
     return state, metrics

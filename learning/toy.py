@@ -77,5 +77,12 @@ class PointMassEnv:
             last_length=jnp.where(done, step, s.last_length),
         )
 
+    def snapshot(self, s: ToyState) -> ToyState:
+        """The whole env state is the pytree: saved as it is with a checkpoint."""
+        return s
+
+    def restore(self, s: ToyState) -> ToyState:
+        return s
+
     def observe(self, s: ToyState) -> dict:
         return {"proprio": jnp.stack([s.target - s.pos, s.vel], 1), "privileged": s.target[:, None]}

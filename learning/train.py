@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -27,7 +26,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from flax import serialization, struct
+
 from learning import checkpoint, networks, ppo
+from learning.run_folder import git_state
 from learning.networks import NetworkConfig
 from learning.ppo import PPOConfig, TrainState
 
@@ -58,13 +60,6 @@ def _machine() -> str:
     return f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores, {platform.processor() or 'cpu'}"
 
 
-def git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def to_jsonable(x):
     if dataclasses.is_dataclass(x):
         return {f.name: to_jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
@@ -77,6 +72,52 @@ def to_jsonable(x):
     if isinstance(x, (np.generic, np.ndarray)):
         return x.tolist()
     return x
+
+
+@struct.dataclass
+class Collector:
+    """What carries from one rollout to the next: the env's state, the policy's hidden state and
+    which worlds start an episode at the next step. Saved with every checkpoint, so a resumed run
+    continues the same episodes (an env without `snapshot`/`restore` restarts them)."""
+
+    env_state: object
+    h: tuple  # ([B, H], [B, H]), zero where an episode starts
+    prev_done: jnp.ndarray  # [B] the last step ended an episode
+
+
+def collect(env: BatchedEnvLike, net: NetworkConfig, unroll: int, act, state: TrainState, c: Collector):
+    """One rollout of `unroll` steps of every world with the training-time policy (its
+    normalisers follow every step). Returns (state, rollout, last_value, collector, info) with
+    info = per-step episode ends, summed reward terms and the time spent inside env.step."""
+    steps, episode_ends, term_sums = [], [], {}
+    env_state, h, prev_done, h0 = c.env_state, c.h, c.prev_done, c.h
+    key = state.key
+    env_time = 0.0  # inside env.step (physics + resets): the env-only share of this iteration
+    for _ in range(unroll):
+        key, sub = jax.random.split(key)
+        state, (action, log_prob, value, mean, h, actor_x, critic_x) = act(state, env.observe(env_state), h, sub)
+        action = jax.block_until_ready(action)
+        t_env = time.perf_counter()
+        env_state = jax.block_until_ready(env.step(env_state, action))
+        env_time += time.perf_counter() - t_env
+        done = env_state.done
+        h = tuple(jnp.where(done[:, None], 0.0, x) for x in h)  # the next step starts an episode
+        steps.append((actor_x, critic_x, action, log_prob, value, mean, env_state.reward, done, env_state.truncated, prev_done))
+        prev_done = done
+        episode_ends.append((done, env_state.last_return, env_state.last_length,
+                             getattr(env_state, "last_success", jnp.zeros_like(done))))
+        for name, v in env_state.terms.items():
+            term_sums[name] = term_sums.get(name, 0.0) + jnp.mean(v)
+    # the bootstrap value uses the statistics the last step was normalised with, no update
+    _, _, last_value, _, _, _, _ = ppo.act(net, state, env.observe(env_state), h, key)
+    rollout = ppo.Rollout(*[jnp.stack(col) for col in zip(*steps)], h0=h0, log_std=state.params["params"]["log_std"])
+    info = {"episode_ends": episode_ends, "term_sums": term_sums, "env_time": env_time}
+    return state.replace(key=key), rollout, last_value, Collector(env_state, h, prev_done), info
+
+
+def _start_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, key, levels=None) -> Collector:
+    return Collector(env.reset(key, levels=levels if levels is not None and len(levels) == nworld else None),
+                     networks.initial_hidden(net, nworld), jnp.zeros(nworld, bool))
 
 
 def train(
@@ -98,89 +139,59 @@ def train(
     run = Path(run_dir) if run_dir is not None else None
     net, pcfg = cfg.network, cfg.ppo
     state = ppo.init_state(pcfg, net, env.obs_dims, jax.random.PRNGKey(cfg.seed))
-    levels = None
+    start_key = jax.random.PRNGKey(cfg.seed + 1)
     if resume:
         if run is None or not (run / "checkpoint").is_dir():
             raise checkpoint.CheckpointError(f"nothing to resume in {run}: no checkpoint/ folder")
         state, levels = checkpoint.load_train_state(run / "checkpoint", state)
         _truncate_metrics(run, int(state.iteration))
-    elif init_policy is not None:
-        policy = checkpoint.load_policy(init_policy)
-        checkpoint.added_actor_groups(policy, net, env.obs_dims)  # refuse before writing anything
-        if "final_learning_rate" in policy.meta:  # continue at the rate the KL schedule had reached
-            state = state.replace(learning_rate=jnp.asarray(policy.meta["final_learning_rate"], jnp.float32))
+        collector = _resume_collector(env, nworld, net, run / "checkpoint", start_key, int(state.iteration), levels)
+    else:
+        if init_policy is not None:
+            policy = checkpoint.load_policy(init_policy)
+            checkpoint.added_actor_groups(policy, net, env.obs_dims)  # refuse before writing anything
+            if "final_learning_rate" in policy.meta:  # continue at the rate the KL schedule had reached
+                state = state.replace(learning_rate=jnp.asarray(policy.meta["final_learning_rate"], jnp.float32))
+        collector = _start_collector(env, nworld, net, jax.random.fold_in(start_key, 0))
+        if init_policy is not None:
+            policy = checkpoint.widen_actor(policy, net, env.obs_dims, env.observe(collector.env_state))
+            state = state.replace(params=policy.params, actor_stats=policy.actor_stats, critic_stats=policy.critic_stats)
     if run is not None:
         run.mkdir(parents=True, exist_ok=True)
         if not resume:
-            record = {"train": to_jsonable(cfg), "git_commit": git_commit(), "command": sys.argv, "machine": _machine(),
+            record = {"train": to_jsonable(cfg), **git_state(), "command": sys.argv, "machine": _machine(),
                       **(config_record or {})}
             (run / "config.json").write_text(json.dumps(record, indent=2))
+            _truncate_metrics(run, 0)  # rows of an earlier start that never reached a checkpoint
 
-    act = jax.jit(functools.partial(ppo.act, net))
+    act = jax.jit(functools.partial(ppo.observe_and_act, net))
     update = jax.jit(functools.partial(ppo.update, pcfg, net))
-    stats_update = jax.jit(lambda s, x: s.update(x))
-    start = int(state.iteration)
-    env_key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed + 1), start)
-    env_state = env.reset(env_key, levels=levels if levels is not None and len(levels) == nworld else None)
-    if not resume and init_policy is not None:
-        policy = checkpoint.widen_actor(policy, net, env.obs_dims, env.observe(env_state))
-        state = state.replace(params=policy.params, actor_stats=policy.actor_stats, critic_stats=policy.critic_stats)
-    if not resume and init_policy is None:  # normalisers start from the first observation
-        first = env.observe(env_state)
-        state = state.replace(
-            actor_stats=stats_update(state.actor_stats, networks.concat_groups(first, net.actor_obs)),
-            critic_stats=stats_update(state.critic_stats, networks.concat_groups(first, net.critic_obs)),
-        )
-    h = networks.initial_hidden(net, nworld)
-    prev_done = jnp.zeros(nworld, bool)
     history = []
     env_steps_per_iter = nworld * pcfg.unroll
-    for it in range(start, cfg.iterations):
+    for it in range(int(state.iteration), cfg.iterations):
         t0 = time.perf_counter()
-        steps = []
-        h0 = h
-        key = state.key
-        episode_ends = []  # (done, last_return, last_length) per step, read once after the rollout
-        term_sums: dict = {}
-        env_time = 0.0  # inside env.step (physics + resets): the env-only share of this iteration
-        for _ in range(pcfg.unroll):
-            key, sub = jax.random.split(key)
-            obs = env.observe(env_state)
-            action, log_prob, value, mean, h, actor_x, critic_x = act(state, obs, h, sub)
-            action = jax.block_until_ready(action)
-            t_env = time.perf_counter()
-            env_state = jax.block_until_ready(env.step(env_state, action))
-            env_time += time.perf_counter() - t_env
-            done = env_state.done
-            h = tuple(jnp.where(done[:, None], 0.0, x) for x in h)
-            steps.append((actor_x, critic_x, action, log_prob, value, mean, env_state.reward, done, env_state.truncated, prev_done))
-            prev_done = done
-            episode_ends.append((done, env_state.last_return, env_state.last_length))
-            for name, v in env_state.terms.items():
-                term_sums[name] = term_sums.get(name, 0.0) + jnp.mean(v)
+        state, rollout, last_value, collector, info = collect(env, net, pcfg.unroll, act, state, collector)
         collect_time = time.perf_counter() - t0
-        last_obs = env.observe(env_state)
-        _, _, last_value, _, _, _, _ = act(state, last_obs, h, key)
-        cols = [jnp.stack(c) for c in zip(*steps)]
-        rollout = ppo.Rollout(*cols, h0=h0, log_std=state.params["params"]["log_std"])
-        state = state.replace(key=key)
         state, metrics = update(state, rollout, last_value)
-        # normalisers follow the data; the next rollout uses the new statistics
-        state = _update_stats(state, rollout, stats_update)
         jax.block_until_ready(state.params)
         total_time = time.perf_counter() - t0
+        env_state = collector.env_state
         row = {"iteration": it + 1, "env_steps": (it + 1) * env_steps_per_iter}
         row.update({k: float(v) for k, v in metrics.items()})
         row["train/steps_per_s"] = env_steps_per_iter / total_time
         row["train/collect_steps_per_s"] = env_steps_per_iter / collect_time
-        row["train/env_steps_per_s"] = env_steps_per_iter / env_time
+        row["train/env_steps_per_s"] = env_steps_per_iter / info["env_time"]
         row["train/iteration_s"] = total_time
-        ends, returns, lengths = (np.asarray(jnp.stack(c)) for c in zip(*episode_ends))
+        ends, returns, lengths, success = (np.asarray(jnp.stack(c)) for c in zip(*info["episode_ends"]))
         if ends.any():
             row["train/episode_return"] = float(returns[ends].mean())
             row["train/episode_length"] = float(lengths[ends].mean())
-        for name, total in term_sums.items():
+            if getattr(env, "cfg", None) is not None and env.cfg.task != "walk":
+                row["env/success_rate"] = float(success[ends].mean())  # physics.episode's one definition
+        for name, total in info["term_sums"].items():
             row[f"reward/{name}"] = float(total) / pcfg.unroll
+        if hasattr(env, "rollout_metrics"):
+            row.update(env.rollout_metrics())
         if hasattr(env_state, "level"):
             row["env/level_mean"] = float(jnp.mean(env_state.level))
         history.append(row)
@@ -190,23 +201,38 @@ def train(
             last = it + 1 == cfg.iterations
             if (it + 1) % cfg.checkpoint_every == 0 or last:
                 levels = np.asarray(env_state.level) if hasattr(env_state, "level") else None
-                checkpoint.save(run / "checkpoint", state, net, env.obs_dims, meta or {}, levels)
+                extra = {"collector.msgpack": _collector_bytes(env, collector)}
+                checkpoint.save(run / "checkpoint", state, net, env.obs_dims, meta or {}, levels, extra)
                 if (it + 1) % cfg.keep_every == 0 or last:
-                    checkpoint.save(run / "checkpoints" / f"iter_{it + 1:06d}", state, net, env.obs_dims, meta or {}, levels)
+                    checkpoint.save(run / "checkpoints" / f"iter_{it + 1:06d}", state, net, env.obs_dims, meta or {}, levels,
+                                    link=False)
                 plot_curve(run)
         if progress is not None:
             progress(it + 1, row)
     return state, history
 
 
-def _update_stats(state: TrainState, rollout: ppo.Rollout, stats_update) -> TrainState:
-    """Update the running normalisers with this rollout's raw inputs (recovered from the stored
-    normalised ones with the statistics they were normalised with; clipping at 5 sigma loses
-    only outliers)."""
-    a, c = state.actor_stats, state.critic_stats
-    raw_actor = rollout.actor_x * jnp.sqrt(a.var + 1e-8) + a.mean
-    raw_critic = rollout.critic_x * jnp.sqrt(c.var + 1e-8) + c.mean
-    return state.replace(actor_stats=stats_update(a, raw_actor), critic_stats=stats_update(c, raw_critic))
+def _collector_bytes(env: BatchedEnvLike, c: Collector) -> bytes | None:
+    """The collector as bytes, or None for an env that cannot snapshot its state."""
+    if not hasattr(env, "snapshot"):
+        return None
+    return serialization.to_bytes(jax.device_get({"env": env.snapshot(c.env_state), "h": c.h, "prev_done": c.prev_done}))
+
+
+def _resume_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, ckpt: Path, start_key, iteration: int,
+                      levels) -> Collector:
+    """The saved collector when the checkpoint has one of this many worlds; otherwise fresh
+    episodes (with the saved curriculum levels) from a key of the iteration."""
+    file = ckpt / "collector.msgpack"
+    if hasattr(env, "restore") and file.is_file():
+        template = _start_collector(env, nworld, net, start_key, levels)
+        target = {"env": env.snapshot(template.env_state), "h": template.h, "prev_done": template.prev_done}
+        try:
+            raw = serialization.from_bytes(target, file.read_bytes())
+        except (ValueError, KeyError, TypeError):  # another number of worlds or an older format
+            return template
+        return Collector(env.restore(raw["env"]), tuple(jnp.asarray(x) for x in raw["h"]), jnp.asarray(raw["prev_done"]))
+    return _start_collector(env, nworld, net, jax.random.fold_in(start_key, iteration), levels)
 
 
 def _truncate_metrics(run: Path, iteration: int) -> None:

@@ -108,6 +108,11 @@ class BatchedEnv:
             terms={k: zeros for k in cfg.rewards.active()},
             done=jnp.ones(n, bool),
             truncated=jnp.zeros(n, bool),
+            cut=jnp.zeros(n, bool),
+            pushed=jnp.zeros(n, bool),
+            success_hold=zeros,
+            succeeded=jnp.zeros(n, bool),
+            last_success=jnp.zeros(n, bool),
             episode_return=zeros,
             last_return=zeros,
             last_length=jnp.zeros(n, jnp.int32),
@@ -129,18 +134,36 @@ class BatchedEnv:
         self.sim.step(self.cfg.substeps)
         state = self._transition(state, self._frame(), action)
         done = np.asarray(state.done)
-        temporal = self.cfg.dr.mode == "temporal" and int(state.total_steps) % self.cfg.dr.temporal_period == 0
-        if temporal:  # a new shared design: every world restarts with it
+        if bool(np.asarray(state.cut).any()):  # temporal DR: the next episodes share a new design
             key, sub = jax.random.split(state.key)
             shared = jax.random.uniform(sub, (4,), minval=self.cfg.dr.xi_low, maxval=self.cfg.dr.xi_high)
             state = state.replace(key=key, shared_xi=shared)
-            done = np.ones_like(done)
         ids = np.flatnonzero(done)
         if ids.size:
             key, sub = jax.random.split(state.key)
             state = self._reset_worlds(state.replace(key=key), ids, sub)
-        elif self.cfg.dr.push_interval_s > 0:
-            state = self._maybe_push(state)
+        if self.cfg.dr.push_interval_s > 0:  # worlds mid-episode; a world that just reset is not pushed
+            state = self._maybe_push(state, done)
+        return state
+
+    def snapshot(self, state: EnvState) -> dict:
+        """What a checkpoint saves to continue these episodes: the state (every world's design,
+        terrain, physical parameters, qpos and qvel) and the solver's warm start."""
+        return {"state": state, "warmstart": self.sim.warmstart()}
+
+    def restore(self, snapshot: dict) -> EnvState:
+        """The simulator set to a snapshot's worlds; returns the env state."""
+        state, n = snapshot["state"], self.cfg.nworld
+        ids = np.arange(n)
+        terrain = TerrainParams(obstacle=np.asarray(state.obstacle), size=np.asarray(state.size),
+                                start=np.asarray(state.start), rough=np.asarray(state.rough))
+        physics = [PhysicsParams(float(f), float(m), tuple(float(v) for v in c)) for f, m, c in
+                   zip(np.asarray(state.friction), np.asarray(state.added_mass), np.asarray(state.com_offset))]
+        self.sim.configure(ids, np.asarray(state.xi), terrain, physics)
+        self.sim.buf["reset_qpos"][:] = np.asarray(state.frame.qpos)
+        self.sim.buf["reset_qvel"][:] = np.asarray(state.frame.qvel)
+        self.sim.reset(ids)
+        self.sim.set_warmstart(np.asarray(snapshot["warmstart"]))
         return state
 
     def close(self) -> None:
@@ -179,15 +202,21 @@ class BatchedEnv:
         self.sim.respawn(ids, xi, terrain, physics, np.asarray(new["joint_noise"])[ids])
         return self._assemble(state, new, size, mask, level, self._frame())
 
-    def _maybe_push(self, state: EnvState) -> EnvState:
+    def _maybe_push(self, state: EnvState, reset: np.ndarray) -> EnvState:
+        """Every push_interval_s of its episode a world gets a random horizontal velocity kick
+        (legged_gym's push_robots), unless it reset in this step."""
         period = max(1, int(round(self.cfg.dr.push_interval_s / self.dt)))
-        due = np.flatnonzero((np.asarray(state.step) % period) == 0)
+        step = np.asarray(state.step)
+        due = np.flatnonzero((step % period == 0) & (step > 0) & ~reset)
         if due.size == 0:
             return state
-        rng = np.random.default_rng(int(state.total_steps))
+        key, sub = jax.random.split(state.key)
+        kick = np.asarray(jax.random.uniform(sub, (due.size, 2), minval=-1.0, maxval=1.0)) * self.cfg.dr.push_velocity
         b = self.sim.buf
         b["reset_qpos"][due] = b["qpos"][due]
         b["reset_qvel"][due] = b["qvel"][due]
-        b["reset_qvel"][due, 0:2] += rng.uniform(-1, 1, (due.size, 2)) * self.cfg.dr.push_velocity
+        b["reset_qvel"][due, 0:2] += kick
         self.sim.set_state(due)
-        return state.replace(frame=self._frame())
+        pushed = np.zeros(self.cfg.nworld, bool)
+        pushed[due] = True
+        return state.replace(key=key, frame=self._frame(), pushed=jnp.asarray(pushed))

@@ -37,9 +37,12 @@ class CommandRanges:
 @dataclasses.dataclass(frozen=True)
 class DomainRandomization:
     """Seed 000 Table 1: spatial (each world its own xi, resampled at reset), temporal (one xi
-    for all worlds, redrawn every `temporal_period` policy steps with all worlds reset), none."""
+    for all worlds at a time, redrawn every `temporal_period` policy steps), none (fixed_xi)."""
 
     mode: Literal["spatial", "temporal", "none"] = "spatial"
+    # temporal: every `temporal_period` policy steps all worlds take a new shared design; the
+    # change ends every episode as a time-out (done and truncated: GAE bootstraps, the GRU
+    # resets, the episode counts in the metrics, the curriculum does not demote for it)
     xi_low: float = 0.6
     xi_high: float = 1.4
     fixed_xi: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)  # the design when mode == none
@@ -52,10 +55,28 @@ class DomainRandomization:
 
 
 @dataclasses.dataclass(frozen=True)
+class Terminations:
+    """What ends an episode as a fall (not a time-out). The default is the walking set (legged_gym
+    style: base contact, tilt, base too low). Parkour tasks use PARKOUR_TERMINATIONS."""
+
+    max_tilt_deg: float | None = 60.0  # base z axis from vertical; None: off
+    max_roll_pitch: float | None = None  # rad, |roll| or |pitch| beyond it (Extreme Parkour: 1.5)
+    base_contact: bool = True  # the base touching the world
+    min_base_height: float | None = 0.08  # m above the lowest ground under the feet; None: off
+    pit_z: float = -0.25  # m, world z below which the base is in a pit (both sets)
+
+
+# Extreme Parkour's check_termination: roll or pitch beyond 1.5 rad, or below the floor. Knees,
+# shanks or the base touching a box edge is part of climbing and must not end the episode.
+PARKOUR_TERMINATIONS = Terminations(max_tilt_deg=None, max_roll_pitch=1.5, base_contact=False, min_base_height=None)
+
+
+@dataclasses.dataclass(frozen=True)
 class CurriculumConfig:
     """Per-world difficulty levels. Walking (legged_gym): promote a world that went far, demote
-    one that did not. Obstacle tasks: promote a world that crossed, demote one that did not (a
-    world left at a size it always fails gives PPO no success to learn from)."""
+    one that did not. Obstacle tasks: promote a world that succeeded (physics.episode.
+    success_update), demote one that did not (a world left at a size it always fails gives PPO
+    no success to learn from). An episode cut by a temporal-DR design change never demotes."""
 
     enabled: bool = True
     levels: int = 5  # walk on the rough layout: level 0 flat, k >= 1 heightfield k-1; obstacles: sizes evenly spaced
@@ -78,6 +99,7 @@ class EnvConfig:
     curriculum: CurriculumConfig = CurriculumConfig()
     obstacles: ObstacleRanges = ObstacleRanges()
     obstacle_start: tuple[float, float] = (1.5, 2.5)  # m ahead of the spawn
+    terminations: Terminations = Terminations()
     difficulty: float | None = None  # fixes obstacle difficulty (eval, fine-tune); None: from level
     scan: ScanConfig = ScanConfig()
     history: int = 5  # proprioceptive frames kept

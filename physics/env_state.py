@@ -59,6 +59,11 @@ class EnvState:
     terms: dict  # name -> (N,) scaled reward terms of the last step
     done: jnp.ndarray  # (N,) bool
     truncated: jnp.ndarray  # (N,) bool
+    cut: jnp.ndarray  # (N,) bool, the episode was ended by a temporal-DR design change (a time-out)
+    pushed: jnp.ndarray  # (N,) bool, pushed at this step (DR pushes)
+    success_hold: jnp.ndarray  # (N,) s the success condition has held without a break
+    succeeded: jnp.ndarray  # (N,) bool, this episode cleared its obstacle (latched)
+    last_success: jnp.ndarray  # (N,) bool, the last finished episode per world succeeded
     episode_return: jnp.ndarray  # (N,) running sum of reward
     last_return: jnp.ndarray  # (N,) return of the last finished episode per world
     last_length: jnp.ndarray  # (N,) its length in steps
@@ -78,6 +83,14 @@ def quat_rotate_inverse(q: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
 def yaw_of(q: jnp.ndarray) -> jnp.ndarray:
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def roll_pitch(q: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Roll and pitch (rad, ZYX Euler angles) of quaternions (..., 4) as (w, x, y, z)."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    roll = jnp.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = jnp.arcsin(jnp.clip(2 * (w * y - z * x), -1.0, 1.0))
+    return roll, pitch
 
 
 def wrap_angle(a):

@@ -13,8 +13,65 @@ import jax.numpy as jnp
 
 from physics import rewards
 from physics.env_config import TASK_OBSTACLES, EnvConfig
-from physics.env_state import EnvState, Frame, Statics, base_kinematics, proprioception, wrap_angle, yaw_of
+from physics.env_state import EnvState, Frame, Statics, base_kinematics, proprioception, roll_pitch, wrap_angle, yaw_of
 from physics.terrain import Obstacle, obstacle_size
+
+# Obstacle success, the one definition (curriculum, training metrics, evaluation tables, search):
+# the robot is on the far side of its obstacle, upright, for SUCCESS_HOLD_S without a break.
+SUCCESS_HOLD_S = 0.5  # s; all four feet on the 1.5 m platform lasts ~0.7 s at 1.5 m/s, the top command
+SUCCESS_UPRIGHT = -0.8  # gravity z in the base frame (tilt < 37 deg)
+GAP_BASE_BEYOND = 0.3  # m past the far edge, every foot beyond it too
+BOX_TOP_TOLERANCE = 0.02  # m: ground under each foot within this of the box top
+PLATFORM_LENGTH = 1.5  # m (physics.scene)
+OTHER_BEYOND = 2.0  # m past the obstacle start (bar, slit, stairs)
+
+
+def on_far_side(kind, start, size, rel_x, feet_rel_x, feet_ground, gravity_z):
+    """(N,) bool: the success condition at one instant. kind, start, size (N,) of the world's
+    obstacle, rel_x (N,) base x from the spawn, feet_rel_x / feet_ground (N, 4) feet x from the
+    spawn and ground height under them, gravity_z (N,). Gap: base GAP_BASE_BEYOND past the far
+    edge and every foot beyond it; box: every foot over the top; others: OTHER_BEYOND past the
+    start; never on flat ground. Always upright."""
+    far = start + size
+    across = (rel_x > far + GAP_BASE_BEYOND) & (feet_rel_x.min(axis=1) > far)
+    feet_on_platform = (feet_rel_x.min(axis=1) > start) & (feet_rel_x.max(axis=1) < start + PLATFORM_LENGTH)
+    on_top = (feet_ground.min(axis=1) > size - BOX_TOP_TOLERANCE) & feet_on_platform
+    past = rel_x > start + OTHER_BEYOND
+    there = jnp.where(kind == int(Obstacle.GAP), across,
+                      jnp.where(kind == int(Obstacle.BOX), on_top, (kind != int(Obstacle.FLAT)) & past))
+    return there & (gravity_z < SUCCESS_UPRIGHT)
+
+
+def success_update(there, fell, hold, succeeded, dt: float):
+    """(hold, succeeded) after one step: the time the condition `there` (N,) has held without a
+    break (a fall breaks it), and the episode's latched success."""
+    hold = jnp.where(there & ~fell, hold + dt, 0.0)
+    return hold, succeeded | (hold >= SUCCESS_HOLD_S - 1e-6)
+
+
+def temporal_cut(cfg: EnvConfig, total_steps) -> jnp.ndarray:
+    """() bool: temporal DR changes the shared design after this many env steps in total."""
+    if cfg.dr.mode != "temporal":
+        return jnp.asarray(False)
+    return total_steps % cfg.dr.temporal_period == 0
+
+
+def fell_over(cfg: EnvConfig, frame: Frame, gravity, base_ground) -> jnp.ndarray:
+    """(N,) bool: the episode ends in a fall under cfg.terminations."""
+    term = cfg.terminations
+    base = frame.qpos[:, 0:3]
+    fell = base[:, 2] < term.pit_z  # into a pit
+    if term.max_tilt_deg is not None:
+        fell |= gravity[:, 2] > -jnp.cos(jnp.deg2rad(term.max_tilt_deg))
+    if term.max_roll_pitch is not None:
+        roll, pitch = roll_pitch(frame.qpos[:, 3:7])
+        fell |= (jnp.abs(roll) > term.max_roll_pitch) | (jnp.abs(pitch) > term.max_roll_pitch)
+    if term.base_contact:
+        fell |= frame.contact[:, 4] > 0.5
+    if term.min_base_height is not None:
+        fell |= base[:, 2] - base_ground < term.min_base_height
+    return fell
+
 
 def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: EnvState, frame: Frame, action):
     """Reward, termination and bookkeeping of one policy step (before any reset)."""
@@ -35,16 +92,16 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
     # ground under the robot: the lowest of the four feet's ground heights, so a box ahead or
     # a foot already on a platform never counts as the base being low
     base_ground = ground.min(axis=1)
-    fell = (
-        (gravity[:, 2] > -0.5)
-        | (frame.contact[:, 4] > 0.5)  # base touches the world
-        | (base[:, 2] < -0.25)  # into a pit
-        | (base[:, 2] - base_ground < 0.08)
-    )
+    fell = fell_over(cfg, frame, gravity, base_ground)
     step = state.step + 1
-    timeout = step >= max_steps
+    total_steps = state.total_steps + 1
+    cut = temporal_cut(cfg, total_steps) & jnp.ones_like(fell)
+    timeout = (step >= max_steps) | cut  # a design change ends the episode as a time-out
     terminated = fell
     truncated = timeout & ~fell
+    there = on_far_side(state.obstacle, state.start, state.size, base[:, 0] - state.origin[:, 0],
+                        frame.foot_pos[..., 0] - state.origin[:, 0:1], ground, gravity[:, 2])
+    success_hold, succeeded = success_update(there, fell, state.success_hold, state.succeeded, dt)
 
     goal_vec = state.goal - base[:, :2]
     goal_dir = goal_vec / jnp.maximum(jnp.linalg.norm(goal_vec, axis=1, keepdims=True), 1e-6)
@@ -87,11 +144,16 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
         air_time=air_time,
         history=history,
         step=step,
-        total_steps=state.total_steps + 1,
+        total_steps=total_steps,
         reward=reward,
         terms=terms,
         done=done,
         truncated=truncated,
+        cut=cut & ~fell,
+        pushed=jnp.zeros_like(done),
+        success_hold=success_hold,
+        succeeded=succeeded,
+        last_success=jnp.where(done, succeeded, state.last_success),
         episode_return=episode_return,
         last_return=jnp.where(done, episode_return, state.last_return),
         last_length=jnp.where(done, step, state.last_length),
@@ -148,9 +210,10 @@ def next_level(cfg: EnvConfig, state: EnvState, mask):
         target = jnp.linalg.norm(state.command[:, :2], axis=1) * cfg.episode_s
         up = walked > cur.promote_distance
         down = (walked < cur.demote_fraction * target) & ~up
-    else:  # a staircase on success: each world settles near the size it crosses half the time
-        up = crossed(state, base[:, 0])
+    else:  # a staircase on success: each world settles near the size it clears half the time
+        up = state.succeeded
         down = ~up
+    down &= ~state.cut  # an episode cut short by a design change says nothing against its level
     level = state.level + up.astype(jnp.int32) - down.astype(jnp.int32)
     level = jnp.clip(level, 0, cur.levels - 1)
     return jnp.where(mask, level, state.level)
@@ -164,15 +227,6 @@ def obstacle_sizes(cfg: EnvConfig) -> dict[str, float]:
 
 
 GOAL_AHEAD = 8.0  # m past the obstacle: the waypoint of obstacle tasks stays ahead all episode
-
-
-def crossed(state: EnvState, base_x) -> jnp.ndarray:
-    """(N,) bool: the robot got past its obstacle (gap: 1 m beyond the far edge; box: 1 m onto
-    the 1.5 m platform; others: 2 m past the start)."""
-    rel = base_x - state.origin[:, 0]
-    beyond = jnp.where(state.obstacle == int(Obstacle.GAP), state.size + 1.0,
-                       jnp.where(state.obstacle == int(Obstacle.BOX), 1.0, 2.0))
-    return rel > state.start + beyond
 
 
 def assemble(cfg: EnvConfig, st: Statics, state: EnvState, new: dict, size, mask, level, frame: Frame) -> EnvState:
@@ -206,5 +260,7 @@ def assemble(cfg: EnvConfig, st: Statics, state: EnvState, new: dict, size, mask
         air_time=pick(jnp.zeros((n, 4)), state.air_time),
         history=pick(history, state.history),
         step=pick(jnp.zeros(n, jnp.int32), state.step),
+        success_hold=pick(jnp.zeros(n), state.success_hold),
+        succeeded=pick(jnp.zeros(n, bool), state.succeeded),
         episode_return=pick(jnp.zeros(n), state.episode_return),
     )

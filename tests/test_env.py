@@ -1,5 +1,7 @@
 """Batched env: domain-randomisation modes, resets, terminations, observation groups, rewards."""
 
+from types import SimpleNamespace
+
 import jax
 import numpy as np
 import pytest
@@ -80,16 +82,38 @@ def test_timeout_truncates():
         assert (np.asarray(state.last_length) == env.max_steps).all()
 
 
-def test_temporal_dr_shares_one_design_that_changes():
+def test_temporal_dr_shares_one_design_that_changes_at_an_episode_boundary():
+    """Seed 000's temporal DR: one design for every world at a time; its change ends every
+    episode as a time-out (done + truncated, so GAE bootstraps and the GRU resets), the episode
+    reaches last_return/last_length (the metrics) and flags `cut` (the curriculum skips it)."""
     with make(DomainRandomization(mode="temporal", temporal_period=3)) as env:
         state = env.reset(jax.random.PRNGKey(0))
         first = np.asarray(state.xi)
         assert np.allclose(first, first[0])
-        for _ in range(3):
+        for k in range(3):
             state = env.step(state, np.zeros((N, 12)))
+            if k < 2:
+                assert not np.asarray(state.done).any()
+        assert np.asarray(state.done).all() and np.asarray(state.truncated).all() and np.asarray(state.cut).all()
+        assert (np.asarray(state.last_length) == 3).all()
         second = np.asarray(state.xi)
         assert np.allclose(second, second[0]) and not np.allclose(second[0], first[0])
         assert (np.asarray(state.step) == 0).all()  # everyone restarted with the new design
+        state = env.step(state, np.zeros((N, 12)))
+        assert not np.asarray(state.cut).any()
+
+
+def test_a_cut_episode_is_not_demoted():
+    import jax.numpy as jnp
+
+    from physics.env_config import CurriculumConfig
+    from physics.episode import next_level
+
+    cfg = EnvConfig(task="long_jump", curriculum=CurriculumConfig(levels=9))
+    state = SimpleNamespace(level=jnp.array([3, 3, 3]), succeeded=jnp.array([False, False, True]),
+                            cut=jnp.array([True, False, True]), origin=jnp.zeros((3, 2)),
+                            frame=SimpleNamespace(qpos=jnp.zeros((3, 7))))
+    assert next_level(cfg, state, jnp.ones(3, bool)).tolist() == [3, 2, 4]
 
 
 def test_unknown_task():
@@ -105,7 +129,67 @@ def test_pushes_change_the_base_velocity():
         calm = np.abs(np.asarray(state.frame.qvel[:, :2])).max()
         state = env.step(state, np.zeros((N, 12)))  # step 2: every world is pushed
         pushed = np.abs(np.asarray(state.frame.qvel[:, :2])).max(axis=1)
-        assert calm < 0.2 and (pushed > 0.05).all()
+        assert calm < 0.2 and (pushed > 0.05).all() and np.asarray(state.pushed).all()
+
+
+@pytest.mark.slow
+def test_pushes_fire_in_a_realistic_batch_while_other_worlds_reset():
+    """4096 worlds: some world resets in nearly every step of a real run; pushes must still fire
+    for the worlds whose time has come (they were skipped on any step with a reset)."""
+    n = 4096
+    dr = DomainRandomization(mode="none", push_interval_s=0.04, push_velocity=1.0, friction=None, added_mass=None)
+    with BatchedEnv(EnvConfig(nworld=n, nshards=2, scene=SceneConfig(layout="flat"), dr=dr)) as env:
+        state = env.reset(jax.random.PRNGKey(0))
+        for k in range(2):
+            qpos = env.sim.buf["qpos"].copy()  # world 0 upside down: it falls and resets this step
+            qpos[0, 2] += 0.3
+            qpos[0, 3:7] = [0.0, 1.0, 0.0, 0.0]
+            env.sim.buf["reset_qpos"][0] = qpos[0]
+            env.sim.buf["reset_qvel"][0] = 0
+            env.sim.reset([0])
+            state = env.step(state, np.zeros((n, 12)))
+            assert bool(np.asarray(state.done)[0])
+        pushed = np.asarray(state.pushed)
+        assert not pushed[0] and pushed[1:].mean() > 0.99
+        speed = np.abs(np.asarray(state.frame.qvel[1:, :2])).max(axis=1)
+        assert np.median(speed) > 0.3
+
+
+def test_parkour_terminations_allow_what_climbing_needs():
+    """Walking ends an episode when the base touches the world or tilts past 60 deg; parkour
+    tasks (Extreme Parkour) only at |roll| or |pitch| > 1.5 rad or in a pit."""
+    import dataclasses
+
+    import jax.numpy as jnp
+
+    from learning.recipes import Recipe, env_config
+    from physics.env_config import PARKOUR_TERMINATIONS
+    from physics.env_state import Frame, base_kinematics
+    from physics.episode import fell_over
+
+    def frame(z, tilt, base_contact):
+        q = jnp.array([[0.0, 0.0, z, np.cos(tilt / 2), np.sin(tilt / 2), 0.0, 0.0]])
+        contact = jnp.zeros((1, 13)).at[0, 4].set(float(base_contact))
+        f = Frame(q, jnp.zeros((1, 18)), jnp.zeros((1, 4, 3)), contact, jnp.zeros((1, 12)), jnp.zeros((1, 1)),
+                  jnp.zeros((1, 4, 5)))
+        return f, base_kinematics(f)[2]
+
+    walk, jump = env_config(Recipe(task="walk")), env_config(Recipe(task="long_jump"))
+    assert jump.terminations == PARKOUR_TERMINATIONS and env_config(Recipe(task="climb")).terminations == PARKOUR_TERMINATIONS
+    cases = {  # (base z, roll, base contact): (walk fell, parkour fell)
+        (0.3, 0.0, False): (False, False),
+        (0.3, 0.0, True): (True, False),  # base on a box edge
+        (0.3, np.deg2rad(70), False): (True, False),  # strongly tilted while climbing
+        (0.3, 1.6, False): (True, True),
+        (-0.3, 0.0, False): (True, True),  # into the pit
+    }
+    for (z, tilt, contact), expected in cases.items():
+        f, gravity = frame(z, tilt, contact)
+        got = tuple(bool(fell_over(cfg, f, gravity, jnp.zeros(1))[0]) for cfg in (walk, jump))
+        assert got == expected, ((z, tilt, contact), got)
+    low = dataclasses.replace(walk.terminations, min_base_height=0.5)
+    f, gravity = frame(0.3, 0.0, False)
+    assert bool(fell_over(dataclasses.replace(walk, terminations=low), f, gravity, jnp.zeros(1))[0])
 
 
 def test_recipes_pick_task_rewards_and_layout():
@@ -119,42 +203,22 @@ def test_recipes_pick_task_rewards_and_layout():
         env_config(Recipe(task="moonwalk"))
 
 
-def test_crossing_an_obstacle_is_judged_from_its_far_side():
-    """Curriculum promotion on obstacle tracks: past a gap only 1 m beyond its far edge, onto a
-    box 1 m along its top."""
-    from types import SimpleNamespace
-
-    import jax.numpy as jnp
-
-    from physics.episode import crossed
-    from physics.terrain import Obstacle
-
-    state = SimpleNamespace(
-        origin=jnp.zeros((4, 2)), start=jnp.full(4, 2.0), size=jnp.array([0.6, 0.6, 0.4, 0.4]),
-        obstacle=jnp.array([int(Obstacle.GAP), int(Obstacle.GAP), int(Obstacle.BOX), int(Obstacle.BOX)]),
-    )
-    base_x = jnp.array([3.5, 3.7, 2.9, 3.1])  # gap far edge at 2.6 m: 0.9 / 1.1 m past; box: 0.9 / 1.1 m on
-    assert crossed(state, base_x).tolist() == [False, True, False, True]
-
-
 def test_obstacle_curriculum_is_a_staircase_on_success():
-    """A world that crossed moves one size up, one that did not (fell in, or stopped short) one
-    down, clipped to the levels; worlds still running keep theirs."""
+    """A world that succeeded (physics.episode's one definition) moves one size up, one that
+    did not (fell in, or stopped short) one down, clipped to the levels; worlds still running
+    keep theirs."""
     import dataclasses
-    from types import SimpleNamespace
 
     import jax.numpy as jnp
 
     from physics.env_config import CurriculumConfig
     from physics.episode import next_level
-    from physics.terrain import Obstacle
 
     cfg = EnvConfig(task="long_jump", curriculum=CurriculumConfig(levels=9))
-    base_x = jnp.array([3.7, 2.3, 1.0, 3.7, 3.7, 1.0])  # crossed, in the gap, short, crossed (top), crossed, short
     state = SimpleNamespace(
-        origin=jnp.zeros((6, 2)), start=jnp.full(6, 2.0), size=jnp.full(6, 0.6),
-        obstacle=jnp.full(6, int(Obstacle.GAP)), level=jnp.array([3, 3, 0, 8, 5, 5]),
-        frame=SimpleNamespace(qpos=jnp.stack([base_x, jnp.zeros(6)], 1)),
+        origin=jnp.zeros((6, 2)), level=jnp.array([3, 3, 0, 8, 5, 5]),
+        succeeded=jnp.array([True, False, False, True, True, False]), cut=jnp.zeros(6, bool),
+        frame=SimpleNamespace(qpos=jnp.zeros((6, 7))),
     )
     finished = jnp.array([True, True, True, True, False, False])
     assert next_level(cfg, state, finished).tolist() == [4, 2, 0, 8, 5, 5]

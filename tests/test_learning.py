@@ -1,5 +1,6 @@
 """GAE, PPO loss, GRU resets, checkpoints, reproducibility and a learning test on a toy task."""
 
+import dataclasses
 import json
 
 import jax
@@ -90,14 +91,36 @@ def test_gru_state_resets_on_done():
     model = ActorCritic(net)
     x = jax.random.normal(jax.random.PRNGKey(2), (3, 2, 3))
     h0 = networks.initial_hidden(net, 2)
-    done = jnp.array([[False, False], [True, False], [False, False]])
-    mean, _, _ = model.apply(params, x, x, done, h0)
-    # world 0 ended after step 1, so step 2 must equal a fresh run on x[2] from a zero carry
+    first = jnp.array([[False, False], [False, False], [True, False]])  # world 0: a new episode at step 2
+    mean, _, _ = model.apply(params, x, x, first, h0)
+    # world 0 starts an episode at step 2, so step 2 must equal a fresh run on x[2] from a zero carry
     fresh, _, _ = model.apply(params, x[2:, :1], x[2:, :1], jnp.zeros((1, 1), bool), networks.initial_hidden(net, 1))
     np.testing.assert_allclose(np.asarray(mean[2, 0]), np.asarray(fresh[0, 0]), rtol=1e-5)
     # world 1 did not reset: its step 2 depends on its history
     cont, _, _ = model.apply(params, x[2:, 1:], x[2:, 1:], jnp.zeros((1, 1), bool), networks.initial_hidden(net, 1))
     assert not np.allclose(np.asarray(mean[2, 1]), np.asarray(cont[0, 0]))
+
+
+GRU_NET = NetworkConfig(actor_obs=("proprio",), critic_obs=("proprio", "privileged"), actor_hidden=(16,),
+                        critic_hidden=(16,), gru_size=8, action_dim=1)
+
+
+def test_update_recomputes_what_a_gru_policy_collected():
+    """Before any update, the log-probs and values that the PPO loss recomputes over a collected
+    rollout equal the ones recorded while acting, episode resets included (a GRU reset one step
+    late in the update fails this at the steps after each reset)."""
+    from learning.train import Collector, collect
+
+    env = PointMassEnv(nworld=8, horizon=7)  # episodes end inside the 20-step rollout
+    state = ppo.init_state(PPOConfig(), GRU_NET, env.obs_dims, jax.random.PRNGKey(0))
+    c = Collector(env.reset(jax.random.PRNGKey(1)), networks.initial_hidden(GRU_NET, env.nworld), jnp.zeros(env.nworld, bool))
+    act = jax.jit(lambda s, o, h, k: ppo.observe_and_act(GRU_NET, s, o, h, k))
+    for _ in range(2):  # the second rollout starts mid-episode, with a carried hidden state
+        state, rollout, _, c, _ = collect(env, GRU_NET, 20, act, state, c)
+    assert np.asarray(rollout.prev_done).sum() >= env.nworld * 2
+    log_prob, value, _ = ppo.recompute(state.params, ActorCritic(GRU_NET), rollout)
+    np.testing.assert_allclose(np.asarray(log_prob), np.asarray(rollout.log_prob), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(value), np.asarray(rollout.value), atol=1e-5)
 
 
 def _toy_train(tmp_path, iterations, seed=0, name="run", **kw):
@@ -125,20 +148,54 @@ def test_seeded_runs_reproduce(tmp_path):
     assert [h[key] for h in a] != [h[key] for h in c]
 
 
+def test_normaliser_clips_almost_nothing_after_the_first_iteration(tmp_path):
+    """Reset frames have zero velocity: normalisers seeded from one of them (sigma ~1e-4) and
+    updated from already-clipped inputs kept ~all velocity inputs at the 5-sigma clip."""
+    _, history = _toy_train(tmp_path, 3)
+    for row in history[1:]:
+        assert row["train/actor_input_clip_fraction"] < 0.03, row
+        assert row["train/critic_input_clip_fraction"] < 0.03, row
+
+
+RESUME_TOL = 1e-6  # float32 on one CPU: a resumed run is the same computation
+
+
 def test_resume_continues_exactly(tmp_path):
+    """A run killed after its iteration-5 checkpoint and resumed equals the uninterrupted run:
+    metrics of every iteration and the final parameters (the env's episodes, the policy's
+    hidden state, the optimiser, normalisers and RNG all continue)."""
     _, straight = _toy_train(tmp_path, 10, name="straight")
-    _toy_train(tmp_path, 5, name="split")
+    _, first = _toy_train(tmp_path, 5, name="split")
     env = PointMassEnv()
     cfg = TrainConfig(iterations=10, checkpoint_every=5, network=TOY_NET,
                       ppo=PPOConfig(unroll=50, gamma=0.98, minibatches=2, epochs=5, learning_rate=3e-3))
     state, resumed = train(env, env.nworld, cfg, tmp_path / "split", resume=True)
     assert int(state.iteration) == 10
     assert [r["iteration"] for r in read_metrics(tmp_path / "split")] == list(range(1, 11))
-    # the optimiser, normaliser and policy RNG continue; the env restarts its episodes, so
-    # returns differ, but the policy's parameters evolve from the same saved state
-    assert resumed[0]["train/learning_rate"] == pytest.approx(resumed[0]["train/learning_rate"])
-    saved = checkpoint.load_policy(tmp_path / "split" / "checkpoint")
-    assert np.isfinite(np.asarray(saved.params["params"]["log_std"])).all()
+    timing = ("train/steps_per_s", "train/collect_steps_per_s", "train/env_steps_per_s", "train/iteration_s")
+    for a, b in zip(straight, first + resumed):
+        assert set(a) == set(b)
+        for k in set(a) - set(timing):
+            assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k)
+    end_straight = checkpoint.load_policy(tmp_path / "straight" / "checkpoint")
+    end_split = checkpoint.load_policy(tmp_path / "split" / "checkpoint")
+    for a, b in zip(jax.tree.leaves(end_straight.params), jax.tree.leaves(end_split.params)):
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=RESUME_TOL, atol=RESUME_TOL)
+
+
+def test_checkpoint_is_never_missing_and_a_fresh_start_drops_stale_rows(tmp_path):
+    """`checkpoint` is a link swapped in one rename to the newest complete folder (the old one
+    removed); a fresh start in a folder whose earlier run died before any checkpoint does not
+    append to its metric rows."""
+    run = tmp_path / "run"
+    _toy_train(tmp_path, 10)
+    assert (run / "checkpoint").is_symlink() and (run / "checkpoint").resolve().name == "checkpoint-000010"
+    assert sorted(p.name for p in run.iterdir() if p.name.startswith("checkpoint-") or p.name == "checkpoint") == ["checkpoint", "checkpoint-000010"]
+    run2 = tmp_path / "run2"
+    run2.mkdir()
+    (run2 / "metrics.jsonl").write_text(json.dumps({"iteration": 1, "env_steps": 1}) + "\n")
+    _toy_train(tmp_path, 2, name="run2")
+    assert [r["iteration"] for r in read_metrics(run2)] == [1, 2]
 
 
 def test_checkpoint_round_trip_and_bad_checkpoints(tmp_path):
@@ -202,3 +259,26 @@ def test_a_policy_starts_a_run_whose_actor_reads_more_groups(tmp_path):
     with pytest.raises(checkpoint.CheckpointError, match="trained with network"):
         other = dataclasses.replace(TOY_NET, actor_hidden=(16, 16))
         train(env, env.nworld, TrainConfig(iterations=0, network=other), None, init_policy=tmp_path / "pre" / "checkpoint")
+
+
+@pytest.mark.slow
+def test_resume_on_the_physics_continues_the_same_episodes(tmp_path):
+    """On the batched MuJoCo-Warp env a resumed run continues the saved episodes (designs,
+    terrains, qpos/qvel, the solver's warm start, hidden state): its metrics equal the
+    uninterrupted run's (measured bit-identical on the CPU; without the warm start the value
+    loss differed by 4% one iteration after the resume)."""
+    from learning.recipes import Recipe, env_config, train_config
+    from physics.env import BatchedEnv
+
+    recipe = Recipe(layout="flat", nworld=16, iterations=4, checkpoint_every=2, unroll=8, nshards=2)
+    cfg = train_config(recipe)
+    with BatchedEnv(env_config(recipe)) as env:
+        _, straight = train(env, 16, cfg, tmp_path / "straight")
+    with BatchedEnv(env_config(recipe)) as env:
+        train(env, 16, dataclasses.replace(cfg, iterations=2), tmp_path / "split")
+    with BatchedEnv(env_config(recipe)) as env:  # a new process's env: nothing carried over but the files
+        _, resumed = train(env, 16, cfg, tmp_path / "split", resume=True)
+    for a, b in zip(straight[2:], resumed):
+        for k in ("train/episode_return", "loss/value", "reward/tracking_lin_vel"):
+            if k in a:
+                assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k, a[k], b[k])

@@ -1,61 +1,59 @@
-"""Jump success tracking on hand-made states (no simulation)."""
+"""The one obstacle-success definition (physics.episode) on hand-made states, and outcomes."""
 
-from types import SimpleNamespace
-
+import jax.numpy as jnp
 import numpy as np
 
 from eval.jump import format_table
-from learning.evaluate import HOLD_S, Episodes, JumpTracker
+from learning.evaluate import Episodes
+from physics.episode import SUCCESS_HOLD_S, on_far_side, success_update
 from physics.terrain import Obstacle
 
-
-def _state(base_x, base_z, feet_x, feet_ground, tilt=0.0, done=False, kind=Obstacle.GAP):
-    q = np.array([[base_x, 0.0, base_z, np.cos(tilt / 2), np.sin(tilt / 2), 0.0, 0.0]])
-    feet = np.stack([np.array(feet_x), np.zeros(4), np.full(4, 0.02)], -1)[None]
-    return SimpleNamespace(
-        frame=SimpleNamespace(qpos=q, foot_pos=feet, foot_ground=np.repeat(np.array(feet_ground)[None, :, None], 5, -1)),
-        origin=np.zeros((1, 2)), start=np.array([2.0]), size=np.array([0.5]), done=np.array([done]),
-        obstacle=np.array([int(kind)]),
-    )
+DT = 0.02
+START, SIZE = 2.0, 0.5  # obstacle from 2.0 m; gap far edge / box top at 2.5 m / 0.5 m
 
 
-def test_long_jump_needs_crossing_and_a_second_upright():
-    dt = 0.02
-    t = JumpTracker(1, dt)
-    steps = int(HOLD_S / dt)
-    for _ in range(steps - 1):  # across the gap (far edge 2.5 m) but one step short of 1 s
-        t(_state(2.9, 0.3, [2.7, 2.7, 2.6, 2.6], [0, 0, 0, 0]), np.array([True]))
-    assert not t.success[0]
-    t(_state(2.9, 0.3, [2.7, 2.7, 2.6, 2.6], [0, 0, 0, 0]), np.array([True]))
-    assert t.success[0]
-    # tipped over after landing: no success
-    t = JumpTracker(1, dt)
-    for _ in range(2 * steps):
-        t(_state(2.9, 0.3, [2.7, 2.7, 2.6, 2.6], [0, 0, 0, 0], tilt=1.2), np.array([True]))
-    assert not t.success[0]
-    # a hind foot still over the gap: not yet across
-    t = JumpTracker(1, dt)
-    for _ in range(2 * steps):
-        t(_state(2.9, 0.3, [2.7, 2.7, 2.6, 2.4], [0, 0, 0, -1]), np.array([True]))
-    assert not t.success[0]
+def _there(base_x, feet_x, feet_ground, kind=Obstacle.GAP, gravity_z=-1.0):
+    a = lambda v: jnp.asarray([v], jnp.float32)  # noqa: E731
+    return on_far_side(jnp.asarray([int(kind)]), a(START), a(SIZE), a(base_x), jnp.asarray([feet_x], jnp.float32),
+                       jnp.asarray([feet_ground], jnp.float32), a(gravity_z))
 
 
-def test_high_jump_needs_all_feet_on_top():
-    dt = 0.02
-    steps = int(HOLD_S / dt) + 1
-    on_top, one_off = JumpTracker(1, dt), JumpTracker(1, dt)
-    for _ in range(steps):
-        on_top(_state(2.6, 0.8, [2.8, 2.8, 2.4, 2.4], [0.5, 0.5, 0.5, 0.5], kind=Obstacle.BOX), np.array([True]))
-        one_off(_state(2.6, 0.8, [2.8, 2.8, 2.4, 1.9], [0.5, 0.5, 0.5, 0.0], kind=Obstacle.BOX), np.array([True]))
-    assert on_top.success[0] and not one_off.success[0]
+def _run(conditions, fell=False):
+    hold, succeeded = jnp.zeros(1), jnp.zeros(1, bool)
+    for there in conditions:
+        hold, succeeded = success_update(there, jnp.asarray([fell]), hold, succeeded, DT)
+    return bool(succeeded[0])
 
 
-def test_flat_ground_never_counts_as_a_jump():
-    dt = 0.02
-    t = JumpTracker(1, dt)
-    for _ in range(int(3 * HOLD_S / dt)):
-        t(_state(2.9, 0.3, [2.7, 2.7, 2.6, 2.6], [0, 0, 0, 0], kind=Obstacle.FLAT), np.array([True]))
-    assert not t.success[0]
+def test_long_jump_needs_every_foot_across_and_a_held_landing():
+    across = _there(2.9, [2.7, 2.7, 2.6, 2.6], [0, 0, 0, 0])
+    steps = round(SUCCESS_HOLD_S / DT)
+    assert bool(across[0])
+    assert not _run([across] * (steps - 1)) and _run([across] * steps)
+    assert not bool(_there(2.9, [2.7, 2.7, 2.6, 2.4], [0, 0, 0, -1])[0])  # a hind foot over the gap
+    assert not bool(_there(2.9, [2.7, 2.7, 2.6, 2.6], [0, 0, 0, 0], gravity_z=-0.5)[0])  # tipped over
+    assert not _run([across] * (2 * steps), fell=True)  # a fall breaks the hold
+    gone = _there(1.0, [1.1, 1.1, 0.9, 0.9], [0, 0, 0, 0])  # before the gap
+    assert not _run([across] * (steps - 2) + [gone] + [across] * (steps - 2))  # the hold must be unbroken
+
+
+def test_high_jump_needs_all_feet_on_top_and_is_reachable_at_the_top_command():
+    """The old rule (every foot on the 1.5 m platform for 1 s) could not be met above ~1.15 m/s;
+    at 1.5 m/s, feet spread 0.45 m along x, a robot walking over the top now succeeds."""
+    assert bool(_there(2.6, [2.8, 2.8, 2.4, 2.4], [0.5] * 4, kind=Obstacle.BOX)[0])
+    assert not bool(_there(2.6, [2.8, 2.8, 2.4, 1.9], [0.5, 0.5, 0.5, 0.0], kind=Obstacle.BOX)[0])
+    speed, spread = 1.5, 0.45
+    walk = []
+    for t in np.arange(0.0, 4.0, DT):
+        hind = 1.0 + speed * t
+        feet = [hind + spread, hind + spread, hind, hind]
+        ground = [SIZE if START < f < START + 1.5 else 0.0 for f in feet]
+        walk.append(_there(hind + spread / 2, feet, ground, kind=Obstacle.BOX))
+    assert _run(walk)
+
+
+def test_flat_ground_never_counts_as_a_success():
+    assert not bool(_there(9.0, [9.1, 9.1, 8.9, 8.9], [0, 0, 0, 0], kind=Obstacle.FLAT)[0])
 
 
 def test_outcomes_split_failures_by_where_they_ended():
@@ -67,9 +65,6 @@ def test_outcomes_split_failures_by_where_they_ended():
                   stability=np.ones(n), success=np.array([True, False, False, False]),
                   obstacle_x=np.tile([2.0, 2.5], (n, 1)))
     assert ep.outcomes() == {"success": 0.25, "fell_at_obstacle": 0.25, "fell_elsewhere": 0.25, "stuck": 0.25}
-    t = JumpTracker(1, 0.02)
-    t(_state(1.0, 0.3, [1.1, 1.1, 0.9, 0.9], [0, 0, 0, 0]), np.array([True]))
-    assert t.obstacle_x.tolist() == [[2.0, 2.5]]  # origin 0 + start 2.0, + size 0.5
 
 
 def test_table_format():
