@@ -21,6 +21,8 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path.home() / ".cache" / 
 
 import tyro  # noqa: E402
 
+from learning.conditions import CODESIGN_CONDITION, EvalCondition  # noqa: E402  (light: the flags' defaults)
+
 
 class UserError(Exception):
     """Bad input: printed as one line, exit status 2."""
@@ -43,12 +45,16 @@ def export(
         names: JSON name map for --urdf ({"base": ..., "legs": {"FL": {...}, ...}}).
     """
     from physics.robot import NameMap, load_urdf, parse_xi
-    from physics.robots import get
+    from physics.robots import registry
     from physics.scene import SceneConfig
     from physics.world import WorldSpec, export as write
 
     design = parse_xi(xi)
-    cfg = get(robot)
+    if Path(out).suffix not in (".xml", ".urdf"):
+        raise UserError(f"--out must end in .xml (MJCF) or .urdf, got {Path(out).name!r}")
+    if robot not in registry():
+        raise UserError(f"unknown robot {robot!r}; known robots: {sorted(registry())}")
+    cfg = registry()[robot]
     if urdf is not None:
         if names is None:
             raise UserError("--urdf needs --names, a JSON name map")
@@ -111,11 +117,14 @@ def report(readme: Path = Path("README.md"), results: Path = Path("results")) ->
     """
     from eval.report import update_readme
 
+    if not Path(readme).is_file():
+        raise UserError(f"{readme} not found")
     changed = update_readme(readme, results)
     print(json.dumps({"updated": changed}))
 
 
-def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, label: str) -> None:
+def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, label: str,
+                  record: dict | None = None) -> None:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from learning.recipes import env_config, train_config
@@ -139,7 +148,7 @@ def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, lab
 
         state, _ = train(
             env, recipe.nworld, train_cfg, out,
-            config_record={"recipe": to_jsonable(recipe), "env": to_jsonable(env_cfg)},
+            config_record={"recipe": to_jsonable(recipe), "env": to_jsonable(env_cfg), **(record or {})},
             resume=resume, init_policy=init_policy, progress=progress,
             meta={"recipe": to_jsonable(recipe)},
         )
@@ -156,7 +165,7 @@ def _recipe_of_run(run: Path):
         stored = json.loads(config.read_text())["recipe"]
     except (json.JSONDecodeError, KeyError) as err:
         raise UserError(f"cannot resume {run}: {config} is corrupt ({err})") from None
-    return Recipe(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items()})
+    return Recipe.from_record(stored)
 
 
 def pretrain(
@@ -215,9 +224,9 @@ def finetune(
     xi: str,
     out: Path | None = None,
     task: str | None = None,
-    iterations: int = 400,
+    iterations: int | None = None,
     nworld: int = 1024,
-    gamma: float = 0.99,
+    gamma: float | None = None,
     size: float | None = None,
     seed: int = 0,
     device: str = "cpu",
@@ -229,33 +238,32 @@ def finetune(
         xi: the design 'a,b,c,d'.
         out: run folder (default runs/finetune-<xi>).
         task: task (default: the checkpoint's).
-        iterations: PPO iterations (seed 000: ~400).
+        iterations: PPO iterations (default: seed 000's ~400, learning.recipes.PAPER_FINETUNE_ITERATIONS).
         nworld: parallel worlds, all with this design.
-        gamma: discount while fine-tuning.
+        gamma: discount while fine-tuning (default learning.recipes.FINETUNE_GAMMA, 0.99).
         size: obstacle size, m (gap width / box height); default the hardest level.
         seed: RNG seed.
         device: Warp device.
     """
+    from design.fitness import check_finetune_folder, finetune_identity
     from learning.checkpoint import load_policy
+    from learning.recipes import FINETUNE_GAMMA, PAPER_FINETUNE_ITERATIONS, Recipe, finetune_recipe
     from physics.robot import parse_xi
 
     design = parse_xi(xi)
+    if size is not None and not 0.0 < size <= 1.5:
+        raise UserError(f"--size must be in (0, 1.5] m, got {size}")
     policy = load_policy(checkpoint)
-    base = _recipe_from_meta(policy.meta)
-    recipe = dataclasses.replace(
-        base, task=task or base.task, nworld=nworld, iterations=iterations, dr="none",
-        xi=tuple(float(v) for v in design), gamma=gamma, seed=seed, hardest=True, device=device,
-        obstacle_size=size,
-    )
+    recipe = finetune_recipe(Recipe.from_record(policy.meta.get("recipe", {})), design,
+                             nworld, PAPER_FINETUNE_ITERATIONS if iterations is None else iterations,
+                             obstacle_size=size, task=task, gamma=FINETUNE_GAMMA if gamma is None else gamma,
+                             seed=seed, device=device)
     out = out or Path("runs") / ("finetune-" + "_".join(f"{v:.3f}" for v in design))
-    _run_training(recipe, out, (out / "checkpoint").exists(), checkpoint, "finetune")
-
-
-def _recipe_from_meta(meta: dict):
-    from learning.recipes import Recipe
-
-    stored = meta.get("recipe", {})
-    return Recipe(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items() if k in Recipe.__dataclass_fields__})
+    identity = finetune_identity(recipe, checkpoint)
+    resume = (out / "checkpoint").exists()
+    if resume:
+        check_finetune_folder(out, identity)  # only the same fine-tune continues
+    _run_training(recipe, out, resume, checkpoint, "finetune", record={"finetune_of": identity})
 
 
 def evaluate(
@@ -263,10 +271,12 @@ def evaluate(
     task: str = "walk",
     xi: str = "1,1,1,1",
     episodes: int = 16,
-    command: float = 0.8,
+    command: float = EvalCondition.command_vx,
     episode_s: float | None = None,
-    layout: str = "flat",
+    layout: Literal["flat", "rough", "parkour"] = "flat",
     size: float | None = None,
+    friction_dr: bool = False,
+    mass_dr: bool = False,
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
     table: bool = False,
     rerun: Path | None = None,
@@ -281,10 +291,12 @@ def evaluate(
         task: walk | long_jump | high_jump | ...
         xi: design 'a,b,c,d'.
         episodes: episodes (one world each).
-        command: forward velocity command, m/s.
+        command: forward velocity command of every episode, m/s (the table's rows too).
         episode_s: episode length, s (default 20 walking, 8 on an obstacle track, as in training).
         layout: scene layout for walk.
         size: obstacle size, m (gap width / box height); default the hardest training level.
+        friction_dr: draw each world's friction from the training range (default: nominal).
+        mass_dr: draw each world's added base mass from the training range (default: none).
         json_output: print only the JSON line.
         table: long_jump / high_jump: success rate per gap width (0.3-0.9 m) / box height (0.2-0.7 m).
         rerun: write a Rerun recording (.rrd) of the first two episodes.
@@ -293,21 +305,21 @@ def evaluate(
         device: Warp device.
     """
     from eval.rollout import EvalConfig, evaluate as run_eval
+    from learning.recipes import check_task
     from physics.robot import parse_xi
 
     design = parse_xi(xi)
-    if size is not None and not 0.0 < size <= 1.5:
-        raise UserError(f"--size must be in (0, 1.5] m, got {size}")
-    cfg = EvalConfig(task=task, xi=tuple(design.tolist()), episodes=episodes, command_vx=command,
-                     episode_s=episode_s or (20.0 if task == "walk" else 8.0), layout=layout,
-                     obstacle_size=size, seed=seed, device=device,
-                     rerun=str(rerun) if rerun is not None else None)
+    check_task(task)
+    condition = EvalCondition(command_vx=command, episode_s=episode_s, friction_dr=friction_dr, mass_dr=mass_dr,
+                              obstacle_size=size, layout=layout).validate()
+    cfg = EvalConfig(task=task, xi=tuple(design.tolist()), episodes=episodes, condition=condition, seed=seed,
+                     device=device, rerun=str(rerun) if rerun is not None else None)
     if table:
-        from eval.jump import format_table, sweep
-        from eval.rollout import eval_env_config
+        from eval.jump import TABLE_TASKS, format_table, sweep
 
-        _, env_cfg = eval_env_config(str(checkpoint), cfg)
-        result = sweep(str(checkpoint), task, design, episodes, env_cfg, seed)
+        if task not in TABLE_TASKS:
+            raise UserError(f"--table is for --task {' or '.join(TABLE_TASKS)}, got {task!r}")
+        result = sweep(str(checkpoint), cfg)
         if not json_output:
             print(format_table(result))
     else:
@@ -334,7 +346,10 @@ def ship(run: Path, name: str, dest: Path = Path("assets/policies")) -> None:
     """
     from eval.report import ship_policy
 
-    path = ship_policy(run, dest / name)
+    try:
+        path = ship_policy(run, dest / name)
+    except FileNotFoundError as err:  # the run folder lacks a file a shipped policy needs
+        raise UserError(f"cannot ship {run}: {err}") from None
     print(json.dumps({"policy": str(path)}))
 
 
@@ -344,12 +359,16 @@ def search(
     out: Path = Path("runs/search"),
     optimizer: Literal["bo", "random", "grid"] = "bo",
     checkpoint: Path = Path("assets/policies/jump-pretrained"),
-    finetune_iterations: int = 5,
-    finetune_nworld: int = 512,
+    finetune_iterations: int | None = None,
+    finetune_nworld: int | None = None,
     eval_robots: int | None = None,
-    size: float | None = 0.6,
+    size: float | None = CODESIGN_CONDITION.obstacle_size,
+    command: float | None = CODESIGN_CONDITION.command_vx,
+    episode_s: float | None = CODESIGN_CONDITION.episode_s,
+    friction_dr: bool = CODESIGN_CONDITION.friction_dr,
+    mass_dr: bool = CODESIGN_CONDITION.mass_dr,
     objective: Literal["return", "success"] = "return",
-    confirm_episodes: int = 0,
+    confirm_episodes: int | None = None,
     grid: int | None = None,
     seed: int = 0,
     device: str = "cpu",
@@ -363,16 +382,25 @@ def search(
         out: search folder: record.jsonl (durable, resumable), fine-tune runs, plots, summary.json.
         optimizer: bo | random | grid.
         checkpoint: the pre-trained policy.
-        finetune_iterations: PPO iterations per candidate (seed 000: ~400; the default keeps the
-            whole search under 30 minutes on a 2-core CPU).
-        finetune_nworld: worlds while fine-tuning.
-        eval_robots: robots M whose mean cumulative reward is the fitness (default: the
-            fine-tune's worlds, one episode each, on the same env).
+        finetune_iterations: PPO iterations per candidate (default design.run.SearchConfig's, 5:
+            the whole search stays under 30 minutes on a 2-core CPU; seed 000: ~400).
+        finetune_nworld: worlds while fine-tuning (default SearchConfig's, 512).
+        eval_robots: robots M whose mean cumulative reward is the fitness, one episode each
+            (default: the fine-tune's worlds).
         size: obstacle size of fine-tuning and fitness, m (gap width / box height); 0.6 m is the
             gap of the co-design target; pass None for the hardest curriculum level.
+        command: one forward command for every scored episode, m/s; None (default): the
+            fine-tune's training range (0.8-1.5 m/s), and the fine-tune's env scores the design
+            (learning.conditions.CODESIGN_CONDITION says why). `--command 0.8 --no-friction-dr
+            --no-mass-dr` scores under `cli eval --table`'s condition (a second env per design).
+        episode_s: length of the scored episodes, s (default: the task's training length).
+        friction_dr: scored episodes draw friction from the training range, as fine-tuning does.
+        mass_dr: scored episodes draw added base mass from the training range, as fine-tuning does.
         objective: fitness = mean cumulative reward (return, seed 000) or obstacle success rate.
         confirm_episodes: at the end, re-measure the best and the default design on this many
-            fresh episodes each (the best was picked on noisy scores); 0: skip.
+            fresh episodes each, with the fine-tuned and with the pre-trained policy on the same
+            episodes (the best was picked on noisy scores; what fine-tuning adds); 0: skip
+            (default SearchConfig's, 256).
         grid: evaluate the full grid^4 designs instead and draw the heatmap (seed 000 Fig. 3).
         seed: RNG seed of the optimiser and the fine-tunes.
         device: Warp device.
@@ -382,10 +410,13 @@ def search(
 
     from design.run import SearchConfig, run_search
 
+    condition = dataclasses.replace(CODESIGN_CONDITION, command_vx=command, obstacle_size=size, episode_s=episode_s,
+                                    friction_dr=friction_dr, mass_dr=mass_dr)
+    given = {"finetune_iterations": finetune_iterations, "finetune_nworld": finetune_nworld,
+             "eval_robots": eval_robots, "confirm_episodes": confirm_episodes}
     cfg = SearchConfig(task=task, budget=budget, out=out, optimizer=optimizer, checkpoint=str(checkpoint),
-                       finetune_iterations=finetune_iterations, finetune_nworld=finetune_nworld,
-                       eval_robots=eval_robots or finetune_nworld, obstacle_size=size, objective=objective,
-                       confirm_episodes=confirm_episodes, grid=grid, seed=seed, device=device).validate()
+                       condition=condition, objective=objective, grid=grid, seed=seed, device=device,
+                       **{k: v for k, v in given.items() if v is not None}).validate()  # None: SearchConfig's default
     with Progress(TextColumn("[bold]search"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn()) as bar:
         job = bar.add_task("search", total=cfg.total(), info="")
@@ -413,15 +444,23 @@ COMMANDS = {
 }
 
 
-def main(argv: list[str] | None = None) -> int:
+def user_errors() -> tuple[type[Exception], ...]:
+    """Bad input, printed as `error: ...` with exit status 2; anything else is a bug and raises
+    with its traceback."""
     from design.record import RecordError
     from learning.checkpoint import CheckpointError
+    from learning.conditions import ConditionError
+    from learning.recipes import UnknownTaskError
     from physics.robot import DesignError, RobotDescriptionError
 
+    return UserError, DesignError, RobotDescriptionError, CheckpointError, RecordError, UnknownTaskError, ConditionError
+
+
+def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
         tyro.extras.subcommand_cli_from_dict(COMMANDS, args=argv, prog="cli")
-    except (UserError, DesignError, RobotDescriptionError, CheckpointError, RecordError, KeyError, ValueError, FileNotFoundError) as err:
+    except user_errors() as err:
         message = err.args[0] if err.args else str(err)
         print(f"error: {message}", file=sys.stderr)
         return 2

@@ -1,12 +1,15 @@
 """fitness(xi) = fine-tune the pre-trained policy at xi, then the mean cumulative reward of M
-robots with that design (seed 000), or their obstacle success rate. Every evaluation has its own
-fine-tune run folder, so a search killed mid-evaluation resumes that fine-tune instead of
-starting it again.
+robots with that design (seed 000), or their obstacle success rate, measured under the search's
+evaluation condition (learning.conditions.EvalCondition). Every evaluation has its own fine-tune
+run folder, so a search killed mid-evaluation resumes that fine-tune instead of starting it
+again, and only a folder that fine-tunes the same starting policy for the same design.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 from pathlib import Path
 from typing import Literal
@@ -14,63 +17,124 @@ from typing import Literal
 import numpy as np
 
 from learning import checkpoint
+from learning.conditions import EvalCondition
 from learning.evaluate import run_episodes
-from learning.recipes import Recipe, env_config, train_config
+from learning.recipes import Recipe, condition_env, env_config, finetune_recipe, stated_condition, train_config
 from learning.train import to_jsonable, train
 from physics.env import BatchedEnv
 from physics.episode import obstacle_sizes
+from physics.robot import DesignError
+
+CHECKPOINT_EVERY = 10  # fine-tune iterations between checkpoints: what a kill can cost
+FITNESS_SEED = 1000  # episode seeds offset from cfg.seed: the scoring episodes
+FRESH_SEED = 5000  # fresh episodes (confirmation, zero-shot): seeds the scoring never used
 
 
 @dataclasses.dataclass(frozen=True)
 class FitnessConfig:
-    checkpoint: str
-    task: str = "long_jump"
-    finetune_iterations: int = 30
-    finetune_nworld: int = 512
-    eval_robots: int = 64
-    obstacle_size: float | None = None  # m; None: the hardest level of the task's range
-    objective: Literal["return", "success"] = "return"  # return: seed 000; success: crossed/climbed
-    seed: int = 0
-    device: str = "cpu"
+    """How one design is scored. No defaults: design.run.SearchConfig.fitness_config() holds the
+    search's, once."""
+
+    checkpoint: str  # the pre-trained policy every fine-tune starts from
+    task: str
+    finetune_iterations: int  # 0: score the pre-trained policy itself
+    finetune_nworld: int
+    eval_robots: int  # M robots, one episode each
+    condition: EvalCondition  # of the scoring episodes; its obstacle size is the fine-tune's too
+    objective: Literal["return", "success"]  # return: seed 000; success: crossed/climbed
+    seed: int
+    device: str
 
 
-def recipe_for(cfg: FitnessConfig, xi, nworld: int, iterations: int) -> Recipe:
-    policy_meta = checkpoint.load_policy(cfg.checkpoint).meta
-    stored = {k: tuple(v) if isinstance(v, list) else v for k, v in policy_meta.get("recipe", {}).items()}
-    base = Recipe(**{k: v for k, v in stored.items() if k in Recipe.__dataclass_fields__})
-    return dataclasses.replace(
-        base, task=cfg.task, nworld=nworld, iterations=iterations, dr="none", xi=tuple(float(v) for v in xi),
-        gamma=0.99, hardest=True, seed=cfg.seed, device=cfg.device, nshards=None, checkpoint_every=10,
-        obstacle_size=cfg.obstacle_size,
-    ).validate()
+def checkpoint_sha256(path: str | Path) -> str:
+    """The content identity of a policy: sha256 of its network.json and policy.msgpack (a folder
+    can be moved or overwritten; a search must know which weights it started from)."""
+    digest = hashlib.sha256()
+    for name in ("network.json", "policy.msgpack"):
+        file = Path(path) / name
+        if not file.is_file():
+            raise checkpoint.CheckpointError(f"{file} is missing: not a checkpoint folder")
+        digest.update(name.encode() + b"\0" + file.read_bytes())
+    return digest.hexdigest()
+
+
+def recipe_for(cfg: FitnessConfig, xi, iterations: int | None = None) -> Recipe:
+    """The fine-tune recipe of design xi: the pre-trained policy's recipe, fine-tuned at the
+    condition's obstacle size (learning.recipes.finetune_recipe)."""
+    base = Recipe.from_record(checkpoint.load_policy(cfg.checkpoint).meta.get("recipe", {}))
+    return finetune_recipe(base, xi, cfg.finetune_nworld, cfg.finetune_iterations if iterations is None else iterations,
+                           obstacle_size=cfg.condition.obstacle_size, task=cfg.task, seed=cfg.seed, device=cfg.device,
+                           checkpoint_every=CHECKPOINT_EVERY)
+
+
+def scoring_condition(cfg: FitnessConfig) -> dict:
+    """The condition the scores are measured under, its defaults resolved, as records state it."""
+    return stated_condition(recipe_for(cfg, (1.0, 1.0, 1.0, 1.0)), cfg.condition)
+
+
+def finetune_identity(recipe: Recipe, init_checkpoint: str | Path) -> dict:
+    """What a fine-tune folder must match to be resumed: the starting policy's content and the
+    recipe (design, task, size, ...) but not its length, device or checkpoint interval."""
+    ignored = ("iterations", "device", "nshards", "checkpoint_every")
+    return {"init_sha256": checkpoint_sha256(init_checkpoint),
+            "recipe": {k: v for k, v in to_jsonable(recipe).items() if k not in ignored}}
+
+
+def check_finetune_folder(run_dir: Path, identity: dict) -> None:
+    """Raises DesignError unless `run_dir` holds a fine-tune with this identity (its config.json
+    `finetune_of`): a folder of another design, task or starting policy is never resumed."""
+    config = Path(run_dir) / "config.json"
+    try:
+        stored = json.loads(config.read_text()).get("finetune_of")
+    except (OSError, json.JSONDecodeError):
+        stored = None
+    if not isinstance(stored, dict) or "recipe" not in stored:
+        raise DesignError(f"{run_dir} holds a checkpoint but {config} does not say what it fine-tunes; "
+                          "remove the folder or use another --out")
+    was, now = stored["recipe"], identity["recipe"]
+    if was.get("xi") != now["xi"]:
+        raise DesignError(f"{run_dir} holds a fine-tune of xi = {tuple(was.get('xi') or ())}, not of xi = "
+                          f"{tuple(now['xi'])}; remove the folder or use another --out")
+    if stored.get("init_sha256") != identity["init_sha256"]:
+        raise DesignError(f"{run_dir} was fine-tuned from a checkpoint with sha256 {stored.get('init_sha256')}, "
+                          f"not from this one ({identity['init_sha256']}); remove the folder or use another --out")
+    changed = {k: (was.get(k), v) for k, v in now.items() if was.get(k) != v}
+    if changed:
+        detail = ", ".join(f"{k}: {a} -> {b}" for k, (a, b) in changed.items())
+        raise DesignError(f"{run_dir} holds a fine-tune with other settings ({detail}); remove it or use another --out")
 
 
 def finetune_fitness(cfg: FitnessConfig, xi: np.ndarray, run_dir: Path) -> dict:
-    """Fine-tune at xi in `run_dir` (resumed if it holds a checkpoint), then one episode per
-    robot; the fine-tune env serves the episodes too when eval_robots == finetune_nworld."""
+    """Fine-tune at xi in `run_dir` (resumed if it holds a checkpoint of the same fine-tune),
+    then one episode per robot under cfg.condition."""
     run_dir = Path(run_dir)
-    recipe = recipe_for(cfg, xi, cfg.finetune_nworld, cfg.finetune_iterations)
-    eval_recipe = dataclasses.replace(recipe, nworld=cfg.eval_robots)
+    recipe = recipe_for(cfg, xi)
+    train_env, score_env = env_config(recipe), condition_env(recipe, cfg.condition, xi, cfg.eval_robots)
     ep = None
-    with BatchedEnv(env_config(recipe)) as env:
-        if cfg.finetune_iterations > 0:
-            resume = (run_dir / "checkpoint").is_dir()
-            train(env, recipe.nworld, train_config(recipe), run_dir, config_record={"recipe": to_jsonable(recipe)},
-                  resume=resume, init_policy=None if resume else cfg.checkpoint, meta={"recipe": to_jsonable(recipe)})
-        policy = finetuned_policy(cfg, run_dir)
-        if eval_recipe.nworld == recipe.nworld:
-            ep = run_episodes(policy, env, seed=cfg.seed + 1000)
+    if cfg.finetune_iterations > 0:
+        identity = finetune_identity(recipe, cfg.checkpoint)
+        resume = (run_dir / "checkpoint").is_dir()
+        if resume:
+            check_finetune_folder(run_dir, identity)  # before any world is built
+        record = {"recipe": to_jsonable(recipe), "finetune_of": identity}
+        with BatchedEnv(train_env) as env:  # trains with the recipe's commands and DR
+            train(env, recipe.nworld, train_config(recipe), run_dir, config_record=record, resume=resume,
+                  init_policy=None if resume else cfg.checkpoint, meta={"recipe": to_jsonable(recipe)})
+            if score_env == train_env:  # the condition is the training one: no second env to build
+                ep = run_episodes(checkpoint.load_policy(finetuned_checkpoint(cfg, run_dir)), env,
+                                  seed=cfg.seed + FITNESS_SEED)
     if ep is None:
-        with BatchedEnv(env_config(eval_recipe)) as env:
-            ep = run_episodes(policy, env, seed=cfg.seed + 1000)
+        with BatchedEnv(score_env) as env:
+            ep = run_episodes(checkpoint.load_policy(finetuned_checkpoint(cfg, run_dir)), env, seed=cfg.seed + FITNESS_SEED)
     metrics = _metrics([ep])
     return {
         "fitness": objective_value(cfg.objective, metrics),
         "metrics": {
             **metrics,
-            "obstacle_size_m": obstacle_sizes(env_config(eval_recipe)),
+            "obstacle_size_m": obstacle_sizes(score_env),
             "finetune_env_steps": cfg.finetune_iterations * recipe.nworld * train_config(recipe).ppo.unroll,
         },
+        "condition": stated_condition(recipe, cfg.condition),
         "seed": cfg.seed,
         "run": str(run_dir),
     }
@@ -81,19 +145,30 @@ def objective_value(objective: str, metrics: dict) -> float:
     return metrics["success_rate"] if objective == "success" else metrics["mean_return"]
 
 
-def finetuned_policy(cfg: FitnessConfig, run_dir: Path) -> checkpoint.Policy:
-    return checkpoint.load_policy(Path(run_dir) / "checkpoint" if cfg.finetune_iterations > 0 else cfg.checkpoint)
+def finetuned_checkpoint(cfg: FitnessConfig, run_dir: Path) -> Path:
+    """The policy a design was scored with: its fine-tune's, or the pre-trained one (0 iterations)."""
+    return Path(run_dir) / "checkpoint" if cfg.finetune_iterations > 0 else Path(cfg.checkpoint)
 
 
-def confirm(cfg: FitnessConfig, xi: np.ndarray, run_dir: Path, episodes: int) -> dict:
-    """Fresh episodes (seeds the search never used) of the policy fine-tuned in `run_dir`: the
-    search picks its best on noisy scores, so its comparison with the default is re-measured."""
-    recipe = recipe_for(cfg, xi, cfg.eval_robots, 0)
-    policy = finetuned_policy(cfg, run_dir)
-    rounds = max(1, math.ceil(episodes / cfg.eval_robots))
-    with BatchedEnv(env_config(recipe)) as env:
-        eps = [run_episodes(policy, env, seed=cfg.seed + 5000 + 17 * r) for r in range(rounds)]
-    return _metrics(eps)
+def fresh_seeds(cfg: FitnessConfig, episodes: int) -> tuple[int, list[int]]:
+    """(worlds, one seed per round) of `episodes` fresh episodes: rounds of at most eval_robots
+    worlds, seeds the scoring never used; the same for every policy and design."""
+    nworld = max(1, min(episodes, cfg.eval_robots))
+    rounds = max(1, math.ceil(episodes / nworld))
+    return nworld, [cfg.seed + FRESH_SEED + 17 * r for r in range(rounds)]
+
+
+def fresh_episodes(cfg: FitnessConfig, xi: np.ndarray, policies: dict[str, str | Path], episodes: int) -> dict[str, dict]:
+    """Each policy (name -> checkpoint folder) on the same fresh episodes at xi under
+    cfg.condition: one env, the same seeds, so the differences are the policies'. The search
+    picks its best on noisy scores, so its comparisons are re-measured here. name -> metrics."""
+    nworld, seeds = fresh_seeds(cfg, episodes)
+    out = {}
+    with BatchedEnv(condition_env(recipe_for(cfg, xi, 0), cfg.condition, xi, nworld)) as env:
+        for name, path in policies.items():
+            policy = checkpoint.load_policy(path)
+            out[name] = {**_metrics([run_episodes(policy, env, seed=s) for s in seeds]), "seeds": seeds}
+    return out
 
 
 def _metrics(eps: list) -> dict:
@@ -105,7 +180,8 @@ def _metrics(eps: list) -> dict:
     n = len(returns)
     return {
         "mean_return": float(returns.mean()),
-        "success_rate": float(success.mean()),  # crossed / climbed (learning.evaluate.JumpTracker)
+        "mean_return_se": float(returns.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0,
+        "success_rate": float(success.mean()),  # crossed / climbed (learning.evaluate)
         "success_rate_se": float(np.sqrt(success.mean() * (1 - success.mean()) / n)),
         "survival_rate": float(np.concatenate([e.survived for e in eps]).mean()),
         "distance_m": float(np.mean(np.concatenate([e.end_x - e.start_x for e in eps]))),

@@ -1,4 +1,10 @@
-"""`cli search` as a function: optimiser + fine-tune fitness + record + plots in one folder."""
+"""`cli search` as a function: optimiser + fine-tune fitness + record + plots in one folder.
+
+At the end the best and the default design are re-measured on fresh episodes under the search's
+condition, each with its fine-tuned policy (role "confirm" in the record) and with the
+pre-trained policy itself (role "zero_shot"), on the same episodes: what fine-tuning adds. A
+rerun reads these back instead of measuring again.
+"""
 
 from __future__ import annotations
 
@@ -11,28 +17,40 @@ from typing import Callable, Literal
 import numpy as np
 
 from design import plots, record
-from design.fitness import FitnessConfig, confirm, finetune_fitness, objective_value
+from design.fitness import (FitnessConfig, checkpoint_sha256, finetune_fitness, finetuned_checkpoint, fresh_episodes,
+                            fresh_seeds, objective_value, scoring_condition)
 from design.optimizers import make
 from design.search import search
 from design.space import DesignSpace
 from learning.checkpoint import load_policy
-from physics.env_config import TASK_OBSTACLES
+from learning.conditions import CODESIGN_CONDITION, EvalCondition
+from learning.recipes import PAPER_FINETUNE_ITERATIONS, check_task
 from physics.robot import DesignError
+
+# role of a fresh-episode measurement in the record -> which policy it measures
+FRESH_ROLES = {"zero_shot": "pre-trained policy, no fine-tune", "confirm": "the design's fine-tuned policy"}
 
 
 @dataclasses.dataclass(frozen=True)
 class SearchConfig:
+    """The search's settings and their defaults (the one place for them: `cli search` passes
+    only what it is given)."""
+
     task: str = "long_jump"
     budget: int = 20
     out: Path = Path("runs/search")
     optimizer: str = "bo"
     checkpoint: str = "assets/policies/jump-pretrained"
+    # PPO iterations per candidate; seed 000 fine-tunes PAPER_FINETUNE_ITERATIONS (400), 5 keep
+    # the main job (21 fine-tunes) under 30 minutes on a 2-core CPU
     finetune_iterations: int = 5
     finetune_nworld: int = 512
-    eval_robots: int = 512
-    obstacle_size: float | None = 0.6  # m, the gap/box of fine-tuning and fitness; None: hardest level
+    eval_robots: int | None = None  # robots scoring each design, one episode each; None: finetune_nworld
+    condition: EvalCondition = CODESIGN_CONDITION  # of every scored episode; its obstacle size is the fine-tune's
     objective: Literal["return", "success"] = "return"
-    confirm_episodes: int = 0  # fresh episodes re-measuring the best and the default design at the end
+    # fresh episodes re-measuring the best and the default design, fine-tuned and zero-shot, at
+    # the end (0: skip); 256 cost ~2 minutes of the main job and give a standard error of <= 3%
+    confirm_episodes: int = 256
     grid: int | None = None  # evaluate the grid^4 designs and draw the heatmap
     seed: int = 0
     device: str = "cpu"
@@ -40,12 +58,16 @@ class SearchConfig:
     def total(self) -> int:
         return self.grid**4 if self.grid is not None else self.budget
 
+    def fitness_config(self) -> FitnessConfig:
+        return FitnessConfig(checkpoint=self.checkpoint, task=self.task, finetune_iterations=self.finetune_iterations,
+                             finetune_nworld=self.finetune_nworld, eval_robots=self.eval_robots or self.finetune_nworld,
+                             condition=self.condition, objective=self.objective, seed=self.seed, device=self.device)
+
     def validate(self) -> "SearchConfig":
-        """Raises on bad input before any work: unknown task, budget < 1, bad checkpoint, corrupt record."""
-        if self.task not in TASK_OBSTACLES:
-            raise KeyError(f"unknown task {self.task!r}; known tasks: {sorted(TASK_OBSTACLES)}")
-        if self.obstacle_size is not None and not 0.0 < self.obstacle_size <= 1.5:
-            raise DesignError(f"obstacle size must be in (0, 1.5] m, got {self.obstacle_size}")
+        """Raises on bad input before any work: unknown task, budget < 1, bad condition or
+        checkpoint, corrupt record."""
+        check_task(self.task)
+        self.condition.validate()
         if self.confirm_episodes < 0:
             raise DesignError(f"confirm episodes must be >= 0, got {self.confirm_episodes}")
         if self.total() < 1:
@@ -55,20 +77,40 @@ class SearchConfig:
         return self
 
 
+def search_identity(cfg: SearchConfig) -> dict:
+    """What a search's record means: the starting policy's content, the task, the objective, the
+    scoring condition (obstacle size included) and every other setting of the fitness or the
+    optimiser. A rerun into the same folder must match it (a larger budget extends the search)."""
+    fit = cfg.fitness_config()
+    return {
+        "checkpoint_sha256": checkpoint_sha256(cfg.checkpoint),
+        "task": cfg.task,
+        "objective": cfg.objective,
+        "condition": scoring_condition(fit),
+        "finetune_iterations": cfg.finetune_iterations,
+        "finetune_nworld": cfg.finetune_nworld,
+        "eval_robots": fit.eval_robots,
+        "optimizer": "grid" if cfg.grid is not None else cfg.optimizer,
+        "grid": cfg.grid,
+        "seed": cfg.seed,
+    }
+
+
 def _check_same_search(cfg: SearchConfig, path: Path) -> None:
-    """A rerun must be the same search (a larger budget extends it): its record would otherwise
-    mix two fitness definitions."""
-    ignored = ("out", "budget", "device", "confirm_episodes")
-    settings = {k: str(v) for k, v in dataclasses.asdict(cfg).items() if k not in ignored}
-    if path.is_file():
-        defaults = {f.name: str(f.default) for f in dataclasses.fields(SearchConfig)}
-        stored = {**defaults, **json.loads(path.read_text())}  # a setting added later had its default
-        changed = {k: (stored.get(k), v) for k, v in settings.items() if stored.get(k) != v}
-        if changed:
-            detail = ", ".join(f"{k}: {a} -> {b}" for k, (a, b) in changed.items())
-            raise DesignError(f"{path.parent} holds a search with other settings ({detail}); use another --out")
-    else:
-        path.write_text(json.dumps(settings, indent=2))
+    """A rerun must be the same search: its record would otherwise mix two fitness definitions.
+    The first run writes search.json (the identity, and the checkpoint's path for the reader)."""
+    identity = json.loads(json.dumps(search_identity(cfg)))  # as JSON reads it back
+    if not path.is_file():
+        path.write_text(json.dumps({**identity, "checkpoint": str(cfg.checkpoint)}, indent=2))
+        return
+    stored = json.loads(path.read_text())
+    if "checkpoint_sha256" not in stored:
+        raise DesignError(f"{path.parent} holds a search recorded before its starting checkpoint's content and "
+                          "evaluation condition were (its fitness may be another); use another --out")
+    changed = {k: (stored.get(k), v) for k, v in identity.items() if stored.get(k) != v}
+    if changed:
+        detail = ", ".join(f"{k}: {a} -> {b}" for k, (a, b) in changed.items())
+        raise DesignError(f"{path.parent} holds a search with other settings ({detail}); use another --out")
 
 
 def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
@@ -80,10 +122,8 @@ def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
     space = DesignSpace()
     optimizer = "grid" if cfg.grid is not None else cfg.optimizer
     opt = make(optimizer, space, cfg.seed, **({"levels": cfg.grid} if cfg.grid is not None else {}))
-    fit_cfg = FitnessConfig(checkpoint=cfg.checkpoint, task=cfg.task, finetune_iterations=cfg.finetune_iterations,
-                            finetune_nworld=cfg.finetune_nworld, eval_robots=cfg.eval_robots,
-                            obstacle_size=cfg.obstacle_size, objective=cfg.objective, seed=cfg.seed,
-                            device=cfg.device)
+    fit_cfg = cfg.fitness_config()
+    condition = scoring_condition(fit_cfg)
 
     def fitness(xi, index):
         return finetune_fitness(fit_cfg, xi, out / "finetunes" / f"eval_{index:03d}")
@@ -100,29 +140,43 @@ def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
         metrics = entry.get("metrics", {})
         final[f"{name}_success_rate"] = metrics.get("success_rate")
         final[f"{name}_episodes"] = metrics.get("robots")
+    final["condition"] = condition
+    final["finetune_iterations"] = cfg.finetune_iterations
+    final["paper_finetune_iterations"] = PAPER_FINETUNE_ITERATIONS
     if cfg.confirm_episodes > 0:
         for name, entry in (("best", best), ("default", default)):
-            metrics = _confirmed(fit_cfg, cfg.confirm_episodes, entry, path)
-            final[f"confirm_{name}_success_rate"] = metrics["success_rate"]
-            final[f"confirm_{name}_success_rate_se"] = metrics["success_rate_se"]
-            final[f"confirm_{name}_mean_return"] = metrics["mean_return"]
-        final["confirm_episodes"] = metrics["robots"]
+            measured = _fresh(fit_cfg, cfg.confirm_episodes, entry, path, condition)
+            for role, label in (("zero_shot", "zero_shot"), ("confirm", "finetuned")):
+                for key in ("success_rate", "success_rate_se", "mean_return", "mean_return_se"):
+                    final[f"{name}_{label}_{key}"] = measured[role][key]
+        final["confirm_episodes"] = measured["confirm"]["robots"]  # the same episodes for all four
         entries = record.load(path)
-    final["evaluation_wall_min"] = round(sum(e.get("wall_s", 0.0) for e in entries) / 60, 2)  # default and confirmations included
+    final["evaluation_wall_min"] = round(sum(e.get("wall_s", 0.0) for e in entries) / 60, 2)  # fresh episodes included
     (out / "summary.json").write_text(json.dumps({**final, "task": cfg.task, "optimizer": optimizer}, indent=2))
     return final
 
 
-def _confirmed(fit_cfg: FitnessConfig, episodes: int, entry: dict, path: Path) -> dict:
-    """The re-measured metrics of one evaluated design, recorded with role "confirm" (a rerun
-    reads them back instead of measuring again)."""
+def _fresh(fit_cfg: FitnessConfig, episodes: int, entry: dict, path: Path, condition: dict) -> dict[str, dict]:
+    """role -> metrics of one evaluated design on fresh episodes: "confirm" its fine-tuned policy,
+    "zero_shot" the pre-trained one, the same episodes for both; each recorded with its role
+    (a rerun reads them back instead of measuring again)."""
+    _, seeds = fresh_seeds(fit_cfg, episodes)
     entries = record.load(path)
+    found = {}
     for e in entries:
-        if e.get("role") == "confirm" and e["xi"] == entry["xi"] and e["metrics"]["robots"] >= episodes:
-            return e["metrics"]
+        if (e.get("role") in FRESH_ROLES and e["xi"] == entry["xi"] and e.get("condition") == condition
+                and e["metrics"].get("seeds") == seeds):
+            found.setdefault(e["role"], e["metrics"])
+    missing = [role for role in FRESH_ROLES if role not in found]
+    if not missing:
+        return found
+    policies = {"zero_shot": Path(fit_cfg.checkpoint), "confirm": finetuned_checkpoint(fit_cfg, Path(entry["run"]))}
     t0 = time.perf_counter()
-    metrics = confirm(fit_cfg, np.asarray(entry["xi"], float), Path(entry["run"]), episodes)
-    record.append(path, {"index": len(entries), "role": "confirm", "xi": entry["xi"],
-                         "fitness": objective_value(fit_cfg.objective, metrics),
-                         "metrics": metrics, "of_index": entry["index"], "wall_s": round(time.perf_counter() - t0, 3)})
-    return metrics
+    measured = fresh_episodes(fit_cfg, np.asarray(entry["xi"], float), {r: policies[r] for r in missing}, episodes)
+    wall = round((time.perf_counter() - t0) / len(missing), 3)
+    for role in missing:
+        index = len(record.load(path))
+        record.append(path, {"index": index, "role": role, "xi": entry["xi"], "of_index": entry["index"],
+                             "fitness": objective_value(fit_cfg.objective, measured[role]), "metrics": measured[role],
+                             "condition": condition, "policy": str(policies[role]), "wall_s": wall})
+    return {**found, **measured}

@@ -2,7 +2,8 @@
 
 `fitness(xi, index) -> dict` must return at least {"fitness": float}; anything else it returns
 (metrics, run path, seed) is recorded. The default design (1, 1, 1, 1) is evaluated with the
-same budget as a reference, recorded with role "default".
+same budget as a reference, recorded with role "default". Entries of other roles (design.run's
+fresh-episode re-measurements "confirm" and "zero_shot") are neither searched nor the default.
 """
 
 from __future__ import annotations

@@ -1,7 +1,11 @@
-"""Named training recipes: the env + PPO + network configs of pre-training and fine-tuning.
+"""Named training recipes: the env + PPO + network configs of pre-training and fine-tuning, and
+the env of an evaluation condition.
 
-The CLI records the recipe arguments in the run's config.json; `--resume` rebuilds the same
-configs from them, so a resumed run is the run that was started.
+The CLI records the recipe arguments in the run's config.json (and a checkpoint's meta);
+`Recipe.from_record` rebuilds the same recipe from them, so a resumed run is the run that was
+started and an evaluation sees the env its policy was trained on. `finetune_recipe` is the one
+fine-tuning recipe (`cli finetune` and the search's fitness); `condition_env` the one env of an
+evaluation condition (`cli eval`, its size tables, the search's fitness and re-measurements).
 """
 
 from __future__ import annotations
@@ -9,14 +13,36 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+from learning.conditions import EvalCondition
 from learning.networks import NetworkConfig
 from learning.ppo import PPOConfig
 from learning.train import TrainConfig
 from physics.env_config import TASK_OBSTACLES, CommandRanges, CurriculumConfig, DomainRandomization, EnvConfig
 from physics.rewards import RewardScales
+from physics.robot import validate_xi
 from physics.scene import SceneConfig
 from physics.sim import ScanConfig
 from physics.terrain import ObstacleRanges
+
+
+# seed 000 fine-tunes each design for ~400 PPO iterations: `cli finetune`'s default (the search's
+# own, shorter budget is design.run.SearchConfig.finetune_iterations)
+PAPER_FINETUNE_ITERATIONS = 400
+FINETUNE_GAMMA = 0.99  # fine-tuning drops pre-training's discount regularisation (0.98)
+
+
+class UnknownTaskError(KeyError):
+    """A task name that is not in physics.env_config.TASK_OBSTACLES: bad input, which the CLI
+    prints as one line. A KeyError, as the lookup it stands for, so callers catching that work."""
+
+    def __str__(self) -> str:  # KeyError's would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+def check_task(task: str) -> str:
+    if task not in TASK_OBSTACLES:
+        raise UnknownTaskError(f"unknown task {task!r}; known tasks: {sorted(TASK_OBSTACLES)}")
+    return task
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,11 +70,18 @@ class Recipe:
     nshards: int | None = None
 
     def validate(self) -> "Recipe":
-        if self.task not in TASK_OBSTACLES:
-            raise KeyError(f"unknown task {self.task!r}; known tasks: {sorted(TASK_OBSTACLES)}")
+        check_task(self.task)
         if self.task != "walk" and self.layout != "parkour":
             return dataclasses.replace(self, layout="parkour")
         return self
+
+    @classmethod
+    def from_record(cls, stored: dict) -> "Recipe":
+        """The recipe a run's config.json or a checkpoint's meta recorded (`to_jsonable(recipe)`):
+        JSON lists become tuples again; keys this version does not know (a recipe written by
+        another version) are dropped, and fields it lacks take their defaults."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items() if k in known})
 
 
 # Obstacle tasks (seed 000 / Extreme Parkour): track the waypoint beyond the obstacle at the
@@ -92,6 +125,53 @@ def env_config(r: Recipe) -> EnvConfig:
         nshards=r.nshards,
         seed=r.seed,
     )
+
+
+def finetune_recipe(base: Recipe, xi, nworld: int, iterations: int, obstacle_size: float | None = None,
+                    task: str | None = None, gamma: float = FINETUNE_GAMMA, seed: int = 0, device: str = "cpu",
+                    checkpoint_every: int | None = None) -> Recipe:
+    """Fine-tuning of the policy trained with `base` for one design (seed 000): design DR off
+    (every world xi), the hardest curriculum level or one obstacle size, gamma 0.99. The env's
+    other training randomisation (commands, friction, added mass) stays as it was."""
+    return dataclasses.replace(
+        base, task=task or base.task, nworld=nworld, iterations=iterations, dr="none",
+        xi=tuple(float(v) for v in validate_xi(xi)), gamma=gamma, hardest=True, obstacle_size=obstacle_size,
+        seed=seed, device=device, nshards=None, checkpoint_every=checkpoint_every or base.checkpoint_every,
+    ).validate()
+
+
+def condition_env(recipe: Recipe, condition: EvalCondition, xi, nworld: int) -> EnvConfig:
+    """The env that measures a policy trained with `recipe` (its task, robot, rewards, scan) under
+    `condition` at design xi (4,), with `nworld` worlds, one episode each: every world has xi
+    (no design DR), the hardest level or the condition's obstacle size, the condition's command
+    for every world (or the training ranges), friction / added mass drawn from the training
+    ranges only where the condition says so, its episode length and obstacle start where it
+    sets them. A condition that leaves everything to the recipe gives `env_config(recipe)` of
+    a fine-tune recipe exactly (design.fitness then scores on the fine-tune's env)."""
+    c = condition.validate()
+    r = dataclasses.replace(
+        recipe, nworld=nworld, dr="none", xi=tuple(float(v) for v in validate_xi(xi)), hardest=True,
+        obstacle_size=c.obstacle_size, episode_s=c.episode_s or recipe.episode_s, layout=c.layout or recipe.layout,
+    ).validate()
+    env = env_config(r)
+    dr = dataclasses.replace(env.dr, friction=env.dr.friction if c.friction_dr else None,
+                             added_mass=env.dr.added_mass if c.mass_dr else None)
+    commands = env.commands
+    if c.command_vx is not None:
+        commands = CommandRanges(vx=(float(c.command_vx),) * 2, vy=(0.0, 0.0), yaw=(0.0, 0.0))
+    start = env.obstacle_start if c.obstacle_start is None else tuple(float(v) for v in c.obstacle_start)
+    return dataclasses.replace(env, dr=dr, commands=commands, obstacle_start=start)
+
+
+def stated_condition(recipe: Recipe, condition: EvalCondition) -> dict:
+    """What a result states it was measured under (JSON): `condition` with the values it leaves
+    to the recipe filled in (episode length, obstacle start, layout) and the command ranges it
+    gave ("commands": vx, vy, yaw, each [low, high])."""
+    env = condition_env(recipe, condition, (1.0, 1.0, 1.0, 1.0), 1)
+    resolved = dataclasses.replace(condition, episode_s=float(env.episode_s), layout=env.scene.layout,
+                                   obstacle_start=tuple(float(v) for v in env.obstacle_start))
+    commands = {k: [float(v) for v in getattr(env.commands, k)] for k in ("vx", "vy", "yaw")}
+    return {**resolved.to_dict(), "commands": commands}
 
 
 def train_config(r: Recipe) -> TrainConfig:

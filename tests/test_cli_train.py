@@ -46,12 +46,16 @@ def test_resume_continues_from_the_saved_iteration(killed_and_resumed):
 def test_eval_and_finetune_on_the_checkpoint(killed_and_resumed, tmp_path):
     run, _ = killed_and_resumed
     result = _cli("eval", "--checkpoint", str(run / "checkpoint"), "--xi", "0.6,1.4,1.2,0.8", "--episodes", "2",
-                  "--episode-s", "0.5", "--json")
+                  "--episode-s", "0.5", "--command", "0.5", "--json")
     assert result.returncode == 0, result.stderr[-2000:]
     out = json.loads(result.stdout.strip().splitlines()[-1])
     assert out["xi"] == [0.6, 1.4, 1.2, 0.8] and 0.0 <= out["survival_rate"] <= 1.0
     for key in ("forward_velocity_mps", "command_velocity_mps", "mean_return"):
         assert key in out
+    assert out["command_velocity_mps"] == 0.5  # the condition it was measured under, stated
+    assert out["condition"] == {"command_vx": 0.5, "episode_s": 0.5, "friction_dr": False, "mass_dr": False,
+                                "obstacle_size": None, "obstacle_start": [1.5, 2.5], "layout": "flat",
+                                "commands": {"vx": [0.5, 0.5], "vy": [0.0, 0.0], "yaw": [0.0, 0.0]}}
     ft = tmp_path / "ft"
     result = _cli("finetune", "--checkpoint", str(run / "checkpoint"), "--xi", "1.2,1.2,1.2,1.2", "--iterations", "1",
                   "--nworld", "8", "--out", str(ft))
@@ -59,6 +63,10 @@ def test_eval_and_finetune_on_the_checkpoint(killed_and_resumed, tmp_path):
     config = json.loads((ft / "config.json").read_text())
     assert config["recipe"]["dr"] == "none" and config["recipe"]["xi"] == [1.2, 1.2, 1.2, 1.2]
     assert config["env"]["difficulty"] == 1.0
+    # a rerun into the folder of another design is refused, naming both
+    again = _cli("finetune", "--checkpoint", str(run / "checkpoint"), "--xi", "1.3,1.2,1.2,1.2", "--iterations", "2",
+                 "--nworld", "8", "--out", str(ft))
+    assert again.returncode == 2 and "(1.2, 1.2, 1.2, 1.2), not of xi = (1.3, 1.2, 1.2, 1.2)" in again.stderr
 
 
 def test_bad_input_exits_nonzero(tmp_path):
@@ -74,7 +82,8 @@ def test_search_killed_and_rerun_records_each_evaluation_once(killed_and_resumed
     run, _ = killed_and_resumed
     out = tmp_path / "search"
     args = ["search", "--task", "long_jump", "--budget", "2", "--out", str(out), "--checkpoint", str(run / "checkpoint"),
-            "--finetune-iterations", "1", "--finetune-nworld", "8", "--eval-robots", "4", "--optimizer", "random"]
+            "--finetune-iterations", "1", "--finetune-nworld", "8", "--eval-robots", "4", "--optimizer", "random",
+            "--command", "0.9", "--episode-s", "1.0", "--confirm-episodes", "4"]
     proc = subprocess.Popen([sys.executable, "-m", "cli", *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     record = out / "record.jsonl"
     deadline = time.time() + 500
@@ -88,34 +97,53 @@ def test_search_killed_and_rerun_records_each_evaluation_once(killed_and_resumed
     final = json.loads(result.stdout.strip().splitlines()[-1])
     assert final["evaluations"] == 2 and len(final["best_xi"]) == 4
     entries = [json.loads(line) for line in record.read_text().splitlines()]
-    assert sorted(e["index"] for e in entries) == [0, 1, 2]  # default + 2, each exactly once
-    assert [e["role"] for e in entries].count("default") == 1
-    assert all({"xi", "fitness", "metrics", "seed", "run", "wall_s"} <= set(e) for e in entries)
+    roles = [e["role"] for e in entries]
+    assert sorted(e["index"] for e in entries) == list(range(7))  # default + 2, then 4 fresh-episode sets, each once
+    assert roles[:3].count("default") == 1 and roles[:3].count("search") == 2
+    assert roles.count("zero_shot") == 2 and roles.count("confirm") == 2  # best and default, each policy
+    assert all({"xi", "fitness", "metrics", "seed", "run", "wall_s"} <= set(e) for e in entries[:3])
+    assert all(e["condition"]["command_vx"] == 0.9 and e["condition"]["episode_s"] == 1.0 for e in entries)
+    assert final["condition"]["command_vx"] == 0.9 and final["condition"]["obstacle_size"] == 0.6
+    assert json.loads((out / "summary.json").read_text())["condition"] == final["condition"]
+    # what fine-tuning adds: zero-shot and fine-tuned on the same fresh episodes
+    assert final["finetune_iterations"] == 1 and final["paper_finetune_iterations"] == 400
+    assert final["confirm_episodes"] == 4
+    for design in ("best", "default"):
+        for policy in ("zero_shot", "finetuned"):
+            for key in ("success_rate", "success_rate_se", "mean_return", "mean_return_se"):
+                assert isinstance(final[f"{design}_{policy}_{key}"], float), (design, policy, key)
+    fresh = {(e["role"], tuple(e["xi"])): e for e in entries[3:]}
+    for xi in {tuple(e["xi"]) for e in entries[3:]}:
+        assert fresh[("zero_shot", xi)]["metrics"]["seeds"] == fresh[("confirm", xi)]["metrics"]["seeds"]
     assert (out / "convergence.png").is_file()
-    # fresh episodes re-measure the best and the default once; a rerun reads them back
+    # more fresh episodes are measured once; a rerun reads them back
     for _ in range(2):
         result = _cli(*args, "--confirm-episodes", "6")
         assert result.returncode == 0, result.stderr[-2000:]
         confirmed = json.loads(result.stdout.strip().splitlines()[-1])
         assert confirmed["confirm_episodes"] == 8  # two rounds of the 4 evaluation robots
-        assert 0.0 <= confirmed["confirm_best_success_rate"] <= 1.0
+        assert 0.0 <= confirmed["best_finetuned_success_rate"] <= 1.0
         roles = [json.loads(line)["role"] for line in record.read_text().splitlines()]
-        assert roles.count("confirm") == 2 and len(roles) == 5
+        assert roles.count("confirm") == 4 and roles.count("zero_shot") == 4 and len(roles) == 11
+    # another condition is another search
+    other = _cli(*[a if a != "0.9" else "1.0" for a in args])
+    assert other.returncode == 2 and "condition: " in other.stderr
     # bad input: budget 0 and a corrupt record keep what is saved
     before = record.read_text()
     assert _cli(*args[:4], "0", *args[5:]).returncode == 2
     record.write_text(before + "{broken\n")
     bad = _cli(*args)
-    assert bad.returncode == 2 and "line 6 is corrupt" in bad.stderr
+    assert bad.returncode == 2 and "line 12 is corrupt" in bad.stderr
     assert record.read_text() == before + "{broken\n"
 
 
 def test_jump_table(killed_and_resumed):
     run, _ = killed_and_resumed
     result = _cli("eval", "--checkpoint", str(run / "checkpoint"), "--task", "long_jump", "--table", "--episodes", "2",
-                  "--episode-s", "0.3")
+                  "--episode-s", "0.3", "--command", "0.6")
     assert result.returncode == 0, result.stderr[-2000:]
     out = json.loads(result.stdout.strip().splitlines()[-1])
+    assert out["condition"]["command_vx"] == 0.6 and out["condition"]["episode_s"] == 0.3  # --command honoured
     assert [r["size_m"] for r in out["table"]] == [0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
     assert "| gap width (m) | success | episodes |" in result.stdout
     assert 0.0 <= out["jump_distance_m"] <= 0.9

@@ -131,3 +131,35 @@ def test_rerun_with_other_settings_is_refused(tmp_path):
     with pytest.raises(DesignError, match="finetune_iterations: 5 -> 7"):
         run_search(other)
     assert {p.name: p.read_text() for p in tmp_path.iterdir()} == before
+
+
+def test_rerun_is_refused_for_another_checkpoint_content_or_condition(tmp_path):
+    """A search's identity is its starting policy's content (not its path), task, objective and
+    scoring condition: the same folder with retrained weights at the same path, another command
+    or an old search.json that did not record them is refused before any work."""
+    import dataclasses
+    import shutil
+
+    from design.run import SearchConfig, _check_same_search, run_search
+
+    start = tmp_path / "policy"
+    shutil.copytree("assets/policies/jump-pretrained", start)
+    out = tmp_path / "search"
+    out.mkdir()
+    cfg = SearchConfig(out=out, checkpoint=str(start), budget=3)
+    _check_same_search(cfg, out / "search.json")
+    stored = json.loads((out / "search.json").read_text())
+    assert stored["condition"]["command_vx"] is None and stored["condition"]["obstacle_size"] == 0.6
+    assert stored["condition"]["commands"]["vx"] == [0.8, 1.5]  # the fine-tune's training range, stated
+    _check_same_search(dataclasses.replace(cfg, budget=9, confirm_episodes=7), out / "search.json")  # extends it
+    faster = dataclasses.replace(cfg, condition=dataclasses.replace(cfg.condition, command_vx=1.0))
+    with pytest.raises(DesignError, match="condition: "):
+        run_search(faster)
+    header = json.loads((start / "network.json").read_text())
+    header["meta"]["final_learning_rate"] = 1e-4  # retrained in place: same path, other content
+    (start / "network.json").write_text(json.dumps(header))
+    with pytest.raises(DesignError, match="checkpoint_sha256: "):
+        run_search(cfg)
+    (out / "search.json").write_text(json.dumps({"task": "long_jump", "checkpoint": str(start)}))  # an older version's
+    with pytest.raises(DesignError, match="recorded before its starting checkpoint's content"):
+        run_search(cfg)

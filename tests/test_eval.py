@@ -1,0 +1,214 @@
+"""One evaluation condition and one recipe builder for every evaluation; the CLI's user errors.
+
+The wiring tests replace the simulator by a recorder of the env configs it is asked for (no
+world is built), so they check which env every command measures in, fast.
+"""
+
+import dataclasses
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from learning import checkpoint
+from learning.conditions import CODESIGN_CONDITION, ConditionError, EvalCondition
+from learning.evaluate import Episodes
+from learning.recipes import Recipe, UnknownTaskError, check_task, condition_env, env_config, finetune_recipe
+from physics.robot import DesignError
+
+JUMP = "assets/policies/jump-pretrained"
+WALK = "assets/policies/walk-pretrained"
+XI = (1.2, 0.8, 1.1, 0.9)
+
+
+def test_condition_env_sets_command_randomisation_length_and_obstacle():
+    recipe = Recipe(task="long_jump", nworld=4096, dr="spatial")
+    training = env_config(recipe)
+    assert training.commands.vx == (0.8, 1.5) and training.dr.friction is not None  # what training samples
+    cond = EvalCondition(command_vx=1.1, episode_s=3.0, friction_dr=True, obstacle_size=0.45, obstacle_start=(2.0, 2.2))
+    env = condition_env(recipe, cond, XI, 7)
+    assert env.nworld == 7 and env.episode_s == 3.0 and env.obstacle_start == (2.0, 2.2)
+    assert env.commands.vx == (1.1, 1.1) and env.commands.vy == (0.0, 0.0) and env.commands.yaw == (0.0, 0.0)
+    assert env.dr.mode == "none" and env.dr.fixed_xi == XI
+    assert env.dr.friction == training.dr.friction and env.dr.added_mass is None
+    assert env.obstacles.gap == (0.45, 0.45) and env.difficulty == 1.0 and not env.curriculum.enabled
+    plain = condition_env(recipe, EvalCondition(), XI, 7)  # defaults: 0.8 m/s, no randomisation, hardest level
+    assert plain.commands.vx == (0.8, 0.8) and plain.dr.friction is None and plain.dr.added_mass is None
+    assert plain.episode_s == training.episode_s and plain.obstacles == training.obstacles
+    training_like = condition_env(recipe, EvalCondition(command_vx=None, friction_dr=True, mass_dr=True), XI, 7)
+    assert training_like.commands == training.commands and training_like.dr.added_mass == training.dr.added_mass
+    tuned = finetune_recipe(recipe, XI, 64, 5, obstacle_size=0.6)  # the search's default scores on its fine-tune env
+    assert condition_env(tuned, CODESIGN_CONDITION, XI, 64) == env_config(tuned)
+    with pytest.raises(ConditionError, match="obstacle size"):
+        condition_env(recipe, EvalCondition(obstacle_size=2.0), XI, 7)
+    round_trip = EvalCondition.from_dict(json.loads(json.dumps(cond.to_dict())))
+    assert round_trip == cond
+
+
+def test_recipe_from_record_restores_tuples_and_drops_unknown_keys():
+    stored = {"task": "long_jump", "xi": [1.2, 0.8, 1.1, 0.9], "nworld": 64, "a_key_of_another_version": 3}
+    recipe = Recipe.from_record(stored)
+    assert recipe.xi == XI and isinstance(recipe.xi, tuple) and recipe.nworld == 64
+    meta = checkpoint.load_policy(JUMP).meta
+    assert Recipe.from_record(meta["recipe"]).task == "long_jump"
+    tuned = finetune_recipe(Recipe.from_record(meta["recipe"]), XI, 32, 7, obstacle_size=0.6)
+    assert (tuned.dr, tuned.xi, tuned.gamma, tuned.hardest, tuned.obstacle_size, tuned.iterations) == ("none", XI, 0.99, True, 0.6, 7)
+
+
+def test_unknown_task_is_a_user_error_and_still_a_key_error():
+    with pytest.raises(UnknownTaskError, match="unknown task 'backflip'") as err:
+        check_task("backflip")
+    assert isinstance(err.value, KeyError) and str(err.value).startswith("unknown task")
+    with pytest.raises(KeyError):
+        Recipe(task="backflip").validate()
+
+
+class _Recorder:
+    """Stands in for physics.env.BatchedEnv: records each config, builds nothing."""
+
+    configs: list = []
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        _Recorder.configs.append(cfg)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _fake_episodes(policy, env, seed=0, on_step=None):
+    n = env.cfg.nworld
+    rng = np.random.default_rng(seed)
+    values = {"returns": rng.normal(5.0, 1.0, n), "survived": np.ones(n, bool), "success": rng.random(n) < 0.5,
+              "obstacle_x": np.tile([2.0, 2.6], (n, 1)), "duration_s": np.full(n, 1.0)}
+    return Episodes(**{f.name: values.get(f.name, np.zeros(n)) for f in dataclasses.fields(Episodes)})
+
+
+@pytest.fixture
+def recorder(monkeypatch):
+    import design.fitness
+    import eval.jump
+    import eval.rollout
+
+    _Recorder.configs = []
+    for module in (eval.rollout, eval.jump, design.fitness):
+        monkeypatch.setattr(module, "BatchedEnv", _Recorder)
+        monkeypatch.setattr(module, "run_episodes", _fake_episodes)
+    return _Recorder.configs
+
+
+def test_eval_table_fitness_and_fresh_episodes_measure_in_one_condition(recorder):
+    """`cli eval`, `cli eval --table`, the search's fitness and its fresh episodes all measure in
+    condition_env(policy's recipe, the condition, xi, worlds); each result states the condition."""
+    from design.fitness import FitnessConfig, finetune_fitness, fresh_episodes
+    from eval.jump import sweep
+    from eval.rollout import EvalConfig, evaluate
+
+    cond = EvalCondition(command_vx=1.3, episode_s=2.0, mass_dr=True)
+    base = Recipe.from_record(checkpoint.load_policy(JUMP).meta["recipe"])
+    cfg = EvalConfig(task="long_jump", xi=XI, episodes=5, condition=dataclasses.replace(cond, obstacle_size=0.5))
+    result = evaluate(JUMP, cfg)
+    assert recorder[-1] == condition_env(base, cfg.condition, XI, 5)
+    assert result["condition"]["command_vx"] == 1.3 and result["condition"]["obstacle_size"] == 0.5
+    assert result["condition"]["episode_s"] == 2.0 and result["condition"]["mass_dr"] is True
+    assert result["condition"]["commands"] == {"vx": [1.3, 1.3], "vy": [0.0, 0.0], "yaw": [0.0, 0.0]}
+
+    recorder.clear()
+    table = sweep(JUMP, dataclasses.replace(cfg, condition=cond), sizes=(0.3, 0.7))
+    assert recorder == [condition_env(base, dataclasses.replace(cond, obstacle_size=s), XI, 5) for s in (0.3, 0.7)]
+    assert table["condition"]["command_vx"] == 1.3 and table["condition"]["obstacle_size"] is None
+
+    recorder.clear()
+    fit = FitnessConfig(checkpoint=JUMP, task="long_jump", finetune_iterations=0, finetune_nworld=16, eval_robots=6,
+                        condition=dataclasses.replace(cond, obstacle_size=0.6), objective="return", seed=0, device="cpu")
+    scored = finetune_fitness(fit, np.asarray(XI), "unused")
+    tuned = finetune_recipe(base, XI, 16, 0, obstacle_size=0.6, task="long_jump", checkpoint_every=10)
+    assert recorder == [condition_env(tuned, fit.condition, XI, 6)]
+    assert scored["condition"]["command_vx"] == 1.3 and scored["metrics"]["obstacle_size_m"] == {"gap": 0.6}
+
+    recorder.clear()
+    fresh = fresh_episodes(fit, np.asarray(XI), {"a": JUMP, "b": JUMP}, 9)
+    assert recorder == [condition_env(tuned, fit.condition, XI, 6)]  # one env for both policies
+    assert fresh["a"]["robots"] == 12 and fresh["a"]["seeds"] == fresh["b"]["seeds"]
+    assert fresh["a"]["mean_return"] == fresh["b"]["mean_return"]  # the same episodes (same seeds)
+
+
+def test_search_default_scores_on_the_fine_tune_env(recorder, monkeypatch, tmp_path):
+    """Under the search's default condition (the fine-tune's training commands and DR) the
+    scoring episodes run on the fine-tune's env: one env per design, not two."""
+    import design.fitness
+    from design.fitness import FitnessConfig, finetune_fitness
+
+    def fake_train(env, nworld, cfg, run_dir, **kw):
+        shutil.copytree(JUMP, run_dir / "checkpoint")
+
+    monkeypatch.setattr(design.fitness, "train", fake_train)
+    fit = FitnessConfig(checkpoint=JUMP, task="long_jump", finetune_iterations=2, finetune_nworld=6, eval_robots=6,
+                        condition=CODESIGN_CONDITION, objective="success", seed=0, device="cpu")
+    scored = finetune_fitness(fit, np.asarray(XI), tmp_path / "eval_001")
+    base = Recipe.from_record(checkpoint.load_policy(JUMP).meta["recipe"])
+    assert recorder == [env_config(finetune_recipe(base, XI, 6, 2, obstacle_size=0.6, task="long_jump"))]
+    assert scored["condition"]["commands"]["vx"] == [0.8, 1.5] and scored["condition"]["friction_dr"] is True
+    assert scored["fitness"] == scored["metrics"]["success_rate"]
+
+
+def test_the_search_has_one_set_of_defaults():
+    from design.fitness import FitnessConfig
+    from design.run import SearchConfig
+
+    with pytest.raises(TypeError):
+        FitnessConfig(checkpoint=JUMP)  # no defaults of its own: the search's are SearchConfig's
+    cfg = SearchConfig()
+    fit = cfg.fitness_config()
+    assert (fit.finetune_iterations, fit.finetune_nworld, fit.eval_robots) == (cfg.finetune_iterations, cfg.finetune_nworld,
+                                                                               cfg.finetune_nworld)
+    assert fit.condition == cfg.condition == CODESIGN_CONDITION
+    assert CODESIGN_CONDITION.obstacle_size == 0.6 and CODESIGN_CONDITION.command_vx is None
+
+
+def test_internal_key_error_is_a_traceback_and_bad_input_a_message(monkeypatch, tmp_path, capsys):
+    import cli.main
+
+    def broken(x: int = 1) -> None:
+        """A command whose code has a bug."""
+        {}["missing"]
+
+    monkeypatch.setattr(cli.main, "COMMANDS", {"broken": broken, "eval": cli.main.evaluate})
+    with pytest.raises(KeyError, match="missing"):
+        cli.main.main(["broken"])
+    assert cli.main.main(["eval", "--checkpoint", JUMP, "--task", "backflip"]) == 2
+    assert "error: unknown task 'backflip'" in capsys.readouterr().err
+    assert cli.main.main(["eval", "--checkpoint", JUMP, "--task", "long_jump", "--size", "3"]) == 2
+    assert "obstacle size must be in (0, 1.5] m" in capsys.readouterr().err
+    assert cli.main.main(["eval", "--checkpoint", str(tmp_path / "none")]) == 2
+    assert "checkpoint folder not found" in capsys.readouterr().err
+
+
+def test_finetune_folder_of_another_design_or_checkpoint_is_refused(tmp_path):
+    """A fine-tune resumes only its own folder: the same design, task, size and starting
+    policy (content, not path); refused before any world is built."""
+    from design.fitness import FitnessConfig, finetune_fitness, finetune_identity, recipe_for
+
+    start = tmp_path / "start"
+    shutil.copytree(JUMP, start)
+    fit = FitnessConfig(checkpoint=str(start), task="long_jump", finetune_iterations=3, finetune_nworld=8, eval_robots=4,
+                        condition=CODESIGN_CONDITION, objective="return", seed=0, device="cpu")
+    run = tmp_path / "eval_001"
+    shutil.copytree(JUMP, run / "checkpoint")
+    other = (1.0, 1.0, 1.0, 1.0)
+    (run / "config.json").write_text(json.dumps({"finetune_of": finetune_identity(recipe_for(fit, other), start)}))
+    with pytest.raises(DesignError, match=r"xi = \(1.0, 1.0, 1.0, 1.0\), not of xi = \(1.2, 0.8, 1.1, 0.9\)"):
+        finetune_fitness(fit, np.asarray(XI), run)
+    (run / "config.json").write_text(json.dumps({"finetune_of": finetune_identity(recipe_for(fit, XI), start)}))
+    header = json.loads((start / "network.json").read_text())
+    header["meta"]["final_learning_rate"] = 1e-4  # other weights' content at the same path
+    (start / "network.json").write_text(json.dumps(header))
+    with pytest.raises(DesignError, match="was fine-tuned from a checkpoint with sha256"):
+        finetune_fitness(fit, np.asarray(XI), run)
+    (run / "config.json").write_text(json.dumps({"recipe": {}}))  # a folder that does not say
+    with pytest.raises(DesignError, match="does not say what it fine-tunes"):
+        finetune_fitness(fit, np.asarray(XI), run)
