@@ -17,6 +17,14 @@ Frame layout (all float32, world-major):
   heights (N, nscan)              terrain height under each scan point (m, world z; heightmap.NO_SURFACE over a pit)
   foot_ground (N, 4, 5)           terrain height under each foot, then FOOT_PROBE m ahead/behind/left/right
                                   (a spread among them marks an edge)
+  ncon (N,)                       most contacts the world had in one physics step of the last step() (peak
+                                  over its substeps)
+  nefc (N,)                       most constraint rows the world asked for in one physics step (peak over
+                                  the substeps; counted past njmax, so nefc > njmax means rows were dropped)
+  overflow (N,)                   CAPACITY_OVERFLOW bits of mujoco_warp's OverflowType raised in any
+                                  substep of the last step(): 0 = nothing was dropped
+Capacity (see CAPACITY): njmax rows per world (BatchedSim.njmax); one contact pool per shard shared
+by its worlds (BatchedSim.pool_size, use in BatchedSim.pool_peak).
 """
 
 from __future__ import annotations
@@ -34,6 +42,46 @@ from physics.mjcf import model_index
 from physics.robot import Quadruped
 from physics.terrain import TerrainParams
 from physics.world import PER_WORLD_FIELDS, PhysicsParams, WorldSpec, per_world_fields, spawn_qpos, world_model
+
+# Constraint capacity. What mujoco_warp 4.0 (io.make_data, collision_driver, constraint, forward) does:
+# - contacts: ONE pool of naconmax entries per Data (make_data: nconmax * nworld unless naconmax is
+#   given), filled through one atomic counter d.nacon (shape (1,), all worlds together;
+#   contact.worldid says whose a contact is), so a world may hold more than nconmax while the
+#   shard's total fits. The broadphase's candidate pairs (d.ncollision, one counter) and the CCD
+#   (heightfield) contacts use pools of the same size. Counters keep counting past the pool; what
+#   does not fit is dropped, and the step's _next_time kernel ORs BROADPHASE / NARROWPHASE into
+#   d.overflow of EVERY world of the Data when ncollision / nacon > naconmax.
+# - constraint rows: per world, d.nefc (nworld,), counted by atomic adds that go on past njmax;
+#   rows at index >= njmax are dropped and NEFC is ORed into d.overflow[world]. Pyramidal cones
+#   (mjcf.SimOptions) give 2 (condim - 1) = 4 rows per condim-3 contact, plus one row per joint at
+#   or past its limit (12 limited hinges); no friction-loss or equality rows in these models.
+# - d.overflow (nworld,) is sticky (only reset_data clears it): step() zeroes it before its
+#   substeps. It also carries ITERATIONS / LS_ITERATIONS (the solver stopped at its iteration
+#   limit: routine with CG 4), no capacity problem, masked out by CAPACITY_OVERFLOW.
+# Sizes per layout, from eval.contacts.contact_worst_case (the 16 corner designs of {0.6, 1.4}^4
+# and xi = 1; dropped upright / on the side / upside down / nose down, holding the default pose or
+# drawing joint targets over the whole joint range; lite3 seeds 0-3, anymal_like seed 0):
+#   flat    most 10 contacts, 40 rows in a world (lite3 on its side; anymal_like 37)
+#   parkour most 18 contacts, 72 rows (lite3 seeds: 49, 72, 60, 56: slit walls, gap edges, stairs;
+#           anymal_like 60)
+#   rough   most 45 contacts, 187 rows (anymal_like upside down on the `steps` heightfield; lite3
+#           146, 154, 146, 146); a heightfield pair gives up to 4 contacts. A STANDING lite3 on
+#           `steps` already needs 44 rows: the old njmax 32 dropped rows in normal rough walking.
+# njmax = 1.3-1.6 x the worst. The pool holds nconmax per world - mean use at most 6.5 broadphase
+# pairs and 4.2 contacts per world with EVERY world fallen and flailing (2.6-3.8 standing) - plus
+# njmax // 4, so that one world alone can fill its rows with contacts (small shards).
+# Cost (CG 4, 1024 worlds, one core of a shared machine, vs the old 8/32): parkour 16/96 +11%,
+# rough 16/192 +24%, 16/256 +32%; nconmax 8 -> 16 at njmax 96: +2.5%.
+# The HFIELD bit (seen with anymal_like's trunk on `steps`) is mujoco_warp's per-pair limit of
+# MJ_MAXCONPAIR = 50 heightfield prisms, not a size set here.
+CAPACITY = {"flat": (16, 64), "parkour": (16, 96), "rough": (16, 256)}  # layout -> (nconmax, njmax)
+CAPACITY_OVERFLOW = 0b111111  # OverflowType NEFC | NJMAX_NNZ | BROADPHASE | NARROWPHASE | CCD | HFIELD
+
+
+def contact_pool(nconmax: int, njmax: int, nworld: int) -> int:
+    """naconmax of a shard of `nworld` worlds (see CAPACITY)."""
+    return nconmax * nworld + njmax // 4
+
 
 FOOT_PROBE = 0.05
 FOOT_PROBE_XY = np.array([[0, 0], [FOOT_PROBE, 0], [-FOOT_PROBE, 0], [0, FOOT_PROBE], [0, -FOOT_PROBE]], float)
@@ -86,10 +134,16 @@ class BatchedSim:
         scan: ScanConfig = ScanConfig(),
         nshards: int | None = None,
         device: str = "cpu",
-        nconmax: int = 8,
-        njmax: int = 32,
+        nconmax: int | None = None,
+        njmax: int | None = None,
     ):
+        """nconmax: contacts per world in each shard's shared pool, njmax: constraint rows per
+        world; None takes the layout's CAPACITY."""
         self.world, self.nworld, self.scan, self.device = world, nworld, scan, device
+        default_ncon, default_nj = CAPACITY[world.scene.layout]
+        self.nconmax = default_ncon if nconmax is None else int(nconmax)
+        self.njmax = default_nj if njmax is None else int(njmax)
+        nconmax, njmax = self.nconmax, self.njmax
         self.nominal = world.robot.load()
         template = world_model(world, self.nominal, np.ones(4))
         self.index = model_index(template, self.nominal)
@@ -109,6 +163,9 @@ class BatchedSim:
             "torque": (nworld, template.nu),
             "heights": (nworld, nscan),
             "foot_ground": (nworld, 4, 5),
+            "ncon": (nworld,),
+            "nefc": (nworld,),
+            "overflow": (nworld,),
         }
         self._shm = {k: shared_memory.SharedMemory(create=True, size=max(4, 4 * int(np.prod(s)))) for k, s in shapes.items()}
         self.buf = {k: np.ndarray(s, np.float32, buffer=self._shm[k].buf) for k, s in shapes.items()}
@@ -116,6 +173,10 @@ class BatchedSim:
         nshards = max(1, min(nshards, nworld))
         bounds = np.linspace(0, nworld, nshards + 1).astype(int)
         self.shards = list(zip(bounds[:-1], bounds[1:]))
+        # (nshards,) contact / broadphase-pair pool of each shard and (nshards, 2) the peak use of
+        # the last step() [broadphase pairs, contacts], counted past the pool like mujoco_warp does
+        self.pool_size = np.array([contact_pool(nconmax, njmax, hi - lo) for lo, hi in self.shards])
+        self.pool_peak = np.zeros((len(self.shards), 2), int)
         ctx = mp.get_context("spawn")
         self._conns, self._procs = [], []
         names = {k: (v.name, shapes[k]) for k, v in self._shm.items()}
@@ -166,8 +227,13 @@ class BatchedSim:
         self._broadcast(msgs)
 
     def step(self, substeps: int) -> None:
-        """Steps every world `substeps` physics steps with buf['ctrl'] held. Outputs land in self.buf."""
-        self._broadcast([("step", (substeps,))] * len(self.shards))
+        """Steps every world `substeps` physics steps with buf['ctrl'] held. Outputs land in self.buf
+        (with the capacity use ncon / nefc / overflow of these substeps) and self.pool_peak."""
+        self.pool_peak = np.array(self._broadcast([("step", (substeps,))] * len(self.shards)), int)
+
+    def overflowed(self) -> np.ndarray:
+        """(N,) bool: the world lost contacts or constraint rows in the last step() (capacity too small)."""
+        return self.buf["overflow"] != 0
 
     def respawn(self, ids, xi: np.ndarray, terrain: TerrainParams, physics: list[PhysicsParams], joint_noise: np.ndarray) -> None:
         """configure() + a fresh episode standing at the spawn pose (+ joint_noise (len(ids), 12))
@@ -273,7 +339,14 @@ class _Shard:
         with wp.ScopedDevice(self.device):
             self.m = mjw.put_model(template, batch_sizes={f: n for f in PER_WORLD_FIELDS})
             self.m.opt.warn_overflow = 0
-            self.d = mjw.make_data(template, nworld=n, nconmax=nconmax, njmax=njmax)
+            self.d = mjw.make_data(template, nworld=n, nconmax=nconmax, njmax=njmax,
+                                   naconmax=contact_pool(nconmax, njmax, n))
+            self.naconmax = int(self.d.naconmax)
+            self._count_contacts, self._fold_peaks = _usage_kernels(wp)
+            self.contacts_now = wp.zeros(n, dtype=int)  # this substep's contacts per world
+            self.peak_ncon = wp.zeros(n, dtype=int)
+            self.peak_nefc = wp.zeros(n, dtype=int)
+            self.peak_pool = wp.zeros(2, dtype=int)  # [broadphase pairs, contacts] of the shard
             self.static_geoms = np.flatnonzero(template.body_weldid[template.geom_bodyid] == 0)
             self._upload_fields()
             self.scan = scan.points()
@@ -369,13 +442,27 @@ class _Shard:
             return {k: getattr(self.m, k).numpy()[i].copy() for k in self.host}
 
     def step(self, substeps):
-        with self.wp.ScopedDevice(self.device):
-            self.d.ctrl.assign(self.buf["ctrl"])
+        """Returns [broadphase pairs, contacts] of the shard's pool, peak over the substeps."""
+        wp, d = self.wp, self.d
+        with wp.ScopedDevice(self.device):
+            d.ctrl.assign(self.buf["ctrl"])
+            d.overflow.zero_()  # sticky in mujoco_warp
+            for counter in (self.peak_ncon, self.peak_nefc, self.peak_pool):
+                counter.zero_()
             for _ in range(substeps):
-                self.mjw.step(self.m, self.d)
-            self._publish(self.d.qpos.numpy(), self.d.qvel.numpy())
+                self.mjw.step(self.m, d)
+                # peaks on the device: two small launches per substep, no host sync
+                wp.launch(self._count_contacts, dim=self.naconmax, inputs=[d.nacon, self.naconmax, d.contact.worldid],
+                          outputs=[self.contacts_now])
+                wp.launch(self._fold_peaks, dim=self.n, inputs=[d.nefc, d.nacon, d.ncollision],
+                          outputs=[self.contacts_now, self.peak_ncon, self.peak_nefc, self.peak_pool])
+            self._publish(d.qpos.numpy(), d.qvel.numpy())
             self.buf["contact"][:] = self._contacts()
-            self.buf["torque"][:] = self.d.actuator_force.numpy()
+            self.buf["torque"][:] = d.actuator_force.numpy()
+            self.buf["ncon"][:] = self.peak_ncon.numpy()
+            self.buf["nefc"][:] = self.peak_nefc.numpy()
+            self.buf["overflow"][:] = d.overflow.numpy() & CAPACITY_OVERFLOW
+            return [int(v) for v in self.peak_pool.numpy()]
 
     def _publish(self, qpos, qvel, rows=slice(None)):
         """Device positions and velocities -> shared buffers (with body poses and the height
@@ -393,7 +480,7 @@ class _Shard:
         """(n, 13) flags from the contact list of the last physics step (cheaper than touch
         sensors, which cost ~6% of the Warp step)."""
         d = self.d
-        count = int(d.nacon.numpy()[0])
+        count = min(int(d.nacon.numpy()[0]), self.naconmax)  # nacon counts past the pool
         out = np.zeros((self.n, len(self.index.contact_bodies)), np.float32)
         if count == 0:
             return out
@@ -427,3 +514,35 @@ class _Shard:
     def release(self):
         for shm in self.shm.values():
             shm.close()
+
+
+_KERNELS = None
+
+
+def _usage_kernels(wp):
+    """Warp kernels that keep per-world peaks of contacts and constraint rows over substeps (built
+    in the worker: the main process never imports warp)."""
+    global _KERNELS
+    if _KERNELS is not None:
+        return _KERNELS
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def count_contacts(nacon: wp.array(dtype=int), naconmax: int, worldid: wp.array(dtype=int), count: wp.array(dtype=int)):
+        cid = wp.tid()
+        if cid < wp.min(nacon[0], naconmax):
+            wp.atomic_add(count, worldid[cid], 1)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def fold_peaks(nefc: wp.array(dtype=int), nacon: wp.array(dtype=int), ncollision: wp.array(dtype=int),
+                   count: wp.array(dtype=int), peak_ncon: wp.array(dtype=int), peak_nefc: wp.array(dtype=int),
+                   peak_pool: wp.array(dtype=int)):
+        w = wp.tid()
+        peak_ncon[w] = wp.max(peak_ncon[w], count[w])
+        peak_nefc[w] = wp.max(peak_nefc[w], nefc[w])
+        count[w] = 0
+        if w == 0:
+            peak_pool[0] = wp.max(peak_pool[0], ncollision[0])
+            peak_pool[1] = wp.max(peak_pool[1], nacon[0])
+
+    _KERNELS = (count_contacts, fold_peaks)
+    return _KERNELS

@@ -4,6 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from eval.contacts import drop_qpos
 from physics.mjcf import SimOptions
 from physics.scene import SceneConfig
 from physics.sim import BatchedSim, ScanConfig
@@ -14,6 +15,10 @@ DESIGNS = np.array([[1.0, 1.0, 1.0, 1.0], [0.6, 0.6, 0.6, 0.6], [1.4, 1.4, 1.4, 
 STEPS = 50
 QPOS_TOL = 1e-5  # float32 kernels vs float64 native, converged solver, 50 steps with contacts (measured 4e-7)
 CONVERGED = SimOptions(solver="newton", iterations=50, ls_iterations=50)
+CONTACT_STEPS = 50
+CONTACT_SUBSTEPS = 4  # as the env: 50 steps = 1 s, time to land and settle
+CONTACT_SEED = 2
+CONTACT_QPOS_TOL = 5e-5  # fallen robots, 50 x 4 steps: measured 7e-6; old nconmax 8 / njmax 32: 9e-3 - 4e-2
 
 
 @pytest.fixture(scope="module")
@@ -131,3 +136,49 @@ def test_obstacles_are_where_the_physics_collides(lite3):
         assert batched_z[i] == pytest.approx(data.qpos[2], abs=0.03), (i, batched_z[i], data.qpos[2])
     assert batched_z[0] > 0.5 and batched_z[2] > 0.5  # on the platform (top 0.3 m)
     assert batched_z[1] < -0.5  # in the pit
+
+
+def test_contact_rich_states_match_native_without_overflow(flat_sim):
+    """Robots dropped on their side with folded legs, under random PD targets around the fold,
+    touch the floor with trunk, thighs, shanks and feet: up to 10 contacts, 40 constraint rows in
+    a world, beyond the old njmax of 32 (and, with 2 worlds per shard, the old pool of 8 contacts
+    per world). With the default capacities (sim.CAPACITY) the sim reports no overflow and the
+    trajectories match native MuJoCo, which has no capacity limit.
+    (Flat ground: MuJoCo-Warp's box-box contacts differ from native's - 36 vs 32 rows for one
+    robot upside down across a gap's edges - so fallen robots on parkour boxes part from native
+    by ~1e-3 in 25 steps whatever the capacity.)"""
+    world, sim = flat_sim
+    n = len(DESIGNS)
+    rng = np.random.default_rng(CONTACT_SEED)
+    folded = np.tile([0.0, 1.6, -2.6], 4)  # hip, thigh, knee: thighs and shanks against the trunk
+    q0 = np.stack([drop_qpos(world, sim.nominal, xi, TerrainParams.flat(1).row(0), "side", folded) for xi in DESIGNS])
+    q0 = q0.astype(np.float32)  # what the batch starts from
+    sim.buf["reset_qpos"][:] = q0
+    sim.buf["reset_qvel"][:] = 0.0
+    sim.reset(np.arange(n))
+    ctrl = folded + 0.1 * rng.standard_normal((n, CONTACT_STEPS, 12))
+    peak_nefc, peak_ncon, overflow = np.zeros(n), np.zeros(n), np.zeros(n, int)
+    for t in range(CONTACT_STEPS):
+        sim.buf["ctrl"][:] = ctrl[:, t]
+        sim.step(CONTACT_SUBSTEPS)
+        peak_nefc = np.maximum(peak_nefc, sim.buf["nefc"])
+        peak_ncon = np.maximum(peak_ncon, sim.buf["ncon"])
+        overflow |= sim.buf["overflow"].astype(int)
+        assert (sim.pool_peak <= sim.pool_size[:, None]).all(), (sim.pool_peak, sim.pool_size)
+    assert not overflow.any(), f"capacity overflow (mujoco_warp OverflowType bits) per world: {overflow}"
+    assert (peak_nefc <= sim.njmax).all()
+    assert peak_nefc.max() > 32, peak_nefc  # the states need more rows than the old njmax (measured 36-40)
+    batched = sim.buf["qpos"].copy()
+    for i, xi in enumerate(DESIGNS):
+        model = world_model(world, sim.nominal, xi)
+        data = mujoco.MjData(model)
+        data.qpos[:] = q0[i]
+        peak = 0
+        for t in range(CONTACT_STEPS):
+            data.ctrl[:] = ctrl[i, t].astype(np.float32)
+            for _ in range(CONTACT_SUBSTEPS):
+                mujoco.mj_step(model, data)
+                peak = max(peak, data.nefc)
+        err = np.abs(batched[i] - data.qpos).max()
+        assert peak == peak_nefc[i]  # the same constraint rows as native at their peak
+        assert err < CONTACT_QPOS_TOL, f"design {xi}: max |qpos - native| = {err:.2e}"
