@@ -68,6 +68,7 @@ class BatchedEnv:
         self._sample = jax.jit(functools.partial(episode.sample, cfg), static_argnums=(1,))
         self._next_level = jax.jit(functools.partial(episode.next_level, cfg))
         self._assemble = jax.jit(functools.partial(episode.assemble, cfg, self.statics))
+        self._usage = _Usage()
 
     # -- public API -----------------------------------------------------------------------
     def reset(self, key, levels=None) -> EnvState:
@@ -132,6 +133,7 @@ class BatchedEnv:
         action = jnp.clip(jnp.asarray(action, jnp.float32), -self.cfg.action_clip, self.cfg.action_clip)
         self.sim.buf["ctrl"][:] = self.targets(action)
         self.sim.step(self.cfg.substeps)
+        self._usage.add(self.sim)
         state = self._transition(state, self._frame(), action)
         done = np.asarray(state.done)
         if bool(np.asarray(state.cut).any()):  # temporal DR: the next episodes share a new design
@@ -145,6 +147,12 @@ class BatchedEnv:
         if self.cfg.dr.push_interval_s > 0:  # worlds mid-episode; a world that just reset is not pushed
             state = self._maybe_push(state, done)
         return state
+
+    def rollout_metrics(self) -> dict[str, float]:
+        """Constraint capacity use since the last call (training logs it every iteration, `cli
+        eval` per evaluation): the most contacts and constraint rows one world needed in one
+        physics step, the capacities, and in how many (world, step) pairs something was dropped."""
+        return self._usage.flush(self.sim)
 
     def snapshot(self, state: EnvState) -> dict:
         """What a checkpoint saves to continue these episodes: the state (every world's design,
@@ -220,3 +228,24 @@ class BatchedEnv:
         pushed = np.zeros(self.cfg.nworld, bool)
         pushed[due] = True
         return state.replace(key=key, frame=self._frame(), pushed=jnp.asarray(pushed))
+
+
+class _Usage:
+    """Running peaks of the simulator's per-step capacity counters (physics.sim ncon/nefc/overflow)."""
+
+    def __init__(self):
+        self.ncon = self.nefc = self.overflow = self.world_steps = 0
+
+    def add(self, sim: BatchedSim) -> None:
+        b = sim.buf
+        self.ncon = max(self.ncon, int(b["ncon"].max()))
+        self.nefc = max(self.nefc, int(b["nefc"].max()))
+        self.overflow += int(np.count_nonzero(sim.overflowed()))
+        self.world_steps += len(b["ncon"])
+
+    def flush(self, sim: BatchedSim) -> dict[str, float]:
+        out = {"env/contacts_max": float(self.ncon), "env/constraint_rows_max": float(self.nefc),
+               "env/nconmax": float(sim.nconmax), "env/njmax": float(sim.njmax),
+               "env/overflow_world_steps": float(self.overflow), "env/world_steps": float(self.world_steps)}
+        self.__init__()
+        return out

@@ -265,6 +265,15 @@ class BatchedSim:
             raise SimError(payload)
         return payload
 
+    def warmstart(self) -> np.ndarray:
+        """(N, nv) the solver's warm start (qacc of the last step): saved with a checkpoint, since
+        an unconverged solver (CG, 4 iterations) continues differently from zero."""
+        return np.concatenate(self._broadcast([("get_warmstart", ())] * len(self.shards)), axis=0)
+
+    def set_warmstart(self, warm: np.ndarray) -> None:
+        warm = np.asarray(warm, np.float32)
+        self._broadcast([("set_warmstart", (warm[lo:hi],)) for lo, hi in self.shards])
+
     def close(self) -> None:
         for conn, proc in zip(self._conns, self._procs):
             try:
@@ -434,6 +443,14 @@ class _Shard:
             if fresh:
                 self.buf["contact"][rows] = 0
                 self.buf["torque"][rows] = 0
+
+    def get_warmstart(self):
+        with self.wp.ScopedDevice(self.device):
+            return self.d.qacc_warmstart.numpy().copy()
+
+    def set_warmstart(self, warm):
+        with self.wp.ScopedDevice(self.device):
+            self.d.qacc_warmstart.assign(warm)
 
     def fields(self, world_id):
         """Read back from the device model, so tests see what the kernels see."""
