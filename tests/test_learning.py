@@ -278,6 +278,8 @@ def test_resume_on_the_physics_continues_the_same_episodes(tmp_path):
         train(env, 16, dataclasses.replace(cfg, iterations=2), tmp_path / "split")
     with BatchedEnv(env_config(recipe)) as env:  # a new process's env: nothing carried over but the files
         _, resumed = train(env, 16, cfg, tmp_path / "split", resume=True)
+    for row in straight:  # the capacity use reaches the metrics; nothing dropped on flat ground
+        assert row["env/overflow_world_steps"] == 0 and 0 < row["env/constraint_rows_max"] <= row["env/njmax"]
     for a, b in zip(straight[2:], resumed):
         for k in ("train/episode_return", "loss/value", "reward/tracking_lin_vel"):
             if k in a:
