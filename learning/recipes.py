@@ -17,7 +17,8 @@ from learning.conditions import EvalCondition
 from learning.networks import NetworkConfig
 from learning.ppo import PPOConfig
 from learning.train import TrainConfig
-from physics.env_config import TASK_OBSTACLES, CommandRanges, CurriculumConfig, DomainRandomization, EnvConfig
+from physics.env_config import (PARKOUR_TERMINATIONS, TASK_OBSTACLES, CommandRanges, CurriculumConfig,
+                                DomainRandomization, EnvConfig, Terminations)
 from physics.rewards import RewardScales
 from physics.robot import validate_xi
 from physics.scene import SceneConfig
@@ -116,6 +117,7 @@ def env_config(r: Recipe) -> EnvConfig:
         episode_s=r.episode_s or (20.0 if r.task == "walk" else 8.0),
         commands=CommandRanges() if r.task == "walk" else PARKOUR_COMMANDS,
         rewards=RewardScales() if r.task == "walk" else PARKOUR_REWARDS,
+        terminations=Terminations() if r.task == "walk" else PARKOUR_TERMINATIONS,
         dr=DomainRandomization(mode=r.dr, fixed_xi=tuple(r.xi)),
         curriculum=curriculum,
         difficulty=1.0 if r.hardest else None,
