@@ -80,7 +80,9 @@ class ActorCritic(nn.Module):
         c = self.cfg
         self.actor = MLP(c.actor_hidden, c.action_dim, c.activation, out_scale=0.01)
         self.critic = MLP(c.critic_hidden, 1, c.activation, out_scale=1.0)
-        self.log_std = self.param("log_std", lambda _: jnp.full((c.action_dim,), jnp.log(c.init_noise_std)))
+        # float32, not weakly typed: the first update's output would otherwise differ in type from
+        # its input and recompile the update in the second iteration
+        self.log_std = self.param("log_std", lambda _: jnp.full((c.action_dim,), jnp.log(c.init_noise_std), jnp.float32))
         if c.gru_size:
             self.actor_rnn = Recurrent(c.gru_size)
             self.critic_rnn = Recurrent(c.gru_size)
