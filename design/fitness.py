@@ -178,7 +178,11 @@ def _metrics(eps: list) -> dict:
     outcomes = {k: float(np.mean([o[k] for o in per_set])) for k in per_set[0]}
     success = np.concatenate([e.success for e in eps]).astype(float)
     n = len(returns)
+    usage = [e.constraints for e in eps if e.constraints]
+    constraints = {"overflow_world_steps": sum(u["env/overflow_world_steps"] for u in usage),
+                   "constraint_rows_max": max(u["env/constraint_rows_max"] for u in usage)} if usage else {}
     return {
+        **constraints,
         "mean_return": float(returns.mean()),
         "mean_return_se": float(returns.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0,
         "success_rate": float(success.mean()),  # crossed / climbed (learning.evaluate)

@@ -101,6 +101,10 @@ def _check_same_search(cfg: SearchConfig, path: Path) -> None:
     The first run writes search.json (the identity, and the checkpoint's path for the reader)."""
     identity = json.loads(json.dumps(search_identity(cfg)))  # as JSON reads it back
     if not path.is_file():
+        record_file = path.parent / "record.jsonl"
+        if record_file.is_file() and record_file.read_text().strip():  # evaluations of an unknown search
+            raise DesignError(f"{record_file} holds evaluations but {path} is missing, so what they measured "
+                              "is unknown; use another --out")
         path.write_text(json.dumps({**identity, "checkpoint": str(cfg.checkpoint)}, indent=2))
         return
     stored = json.loads(path.read_text())

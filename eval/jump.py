@@ -1,7 +1,7 @@
 """Jump metrics (seed 000 Table 3): success per obstacle size, jump distance and height.
 
-Success per episode is learning.evaluate's (crossed the gap / on top of the box, upright for
-1 s). Jump distance (height) = the largest gap (box) with a success rate of at least 50% in the
+Success per episode is the env's one definition (physics.episode.on_far_side, upright, held
+SUCCESS_HOLD_S). Jump distance (height) = the largest gap (box) with a success rate of at least 50% in the
 sweep. Every row is measured under the same evaluation condition (`cli eval`'s: command,
 episode length, randomisation), its obstacle size set to the row's.
 """
@@ -37,6 +37,7 @@ def sweep(checkpoint_dir: str, cfg, sizes=None) -> dict:
         with BatchedEnv(env_cfg) as env:
             ep = run_episodes(policy, env, cfg.seed)
         rows.append({"size_m": size, "success_rate": float(ep.success.mean()), "episodes": cfg.episodes,
+                     "overflow_world_steps": ep.constraints.get("env/overflow_world_steps"),
                      "mean_return": float(ep.returns.mean())})
     passed = [r["size_m"] for r in rows if r["success_rate"] >= 0.5]
     key = "jump_distance_m" if cfg.task == "long_jump" else "jump_height_m"

@@ -16,8 +16,9 @@ from pathlib import Path
 
 from learning.run_folder import git_state, is_ancestor, last_change
 
-# the code a result measures: a change here can move any figure, a change elsewhere (cli, eval) cannot
-CODE_PATHS = ("physics", "learning")
+# the code a result measures: a change here can move a figure (the search's fitness and the
+# tables live in design/ and eval/); cli/ only parses arguments
+CODE_PATHS = ("physics", "learning", "design", "eval")
 
 
 def machine() -> str:
@@ -59,8 +60,8 @@ def provenance(record: dict) -> str:
 
 def stale_note(record: dict, repo: str | Path | None = None) -> str | None:
     """Why a result no longer describes the code: its commit is not a descendant of the last
-    commit that changed CODE_PATHS in `repo`, or it records no commit. None where it is current
-    or `repo` has no history to judge by."""
+    commit that changed CODE_PATHS in `repo`, it records no commit, or the tree was dirty. None
+    where it is current or `repo` has no history to judge by."""
     code = last_change(CODE_PATHS, repo)
     if code is None:
         return None
@@ -69,9 +70,12 @@ def stale_note(record: dict, repo: str | Path | None = None) -> str | None:
     if not commit or commit == "unknown":
         return (f"**Stale:** no commit recorded for this measurement; {paths} last changed at {code[:7]}; "
                 "re-run the command.")
-    if is_ancestor(code, commit, repo):
-        return None
-    return f"**Stale:** measured at {commit[:7]}, before the last change of {paths} ({code[:7]}); re-run the command."
+    if not is_ancestor(code, commit, repo):
+        return f"**Stale:** measured at {commit[:7]}, before the last change of {paths} ({code[:7]}); re-run the command."
+    if record.get("git_dirty"):
+        return (f"**Stale:** measured at {commit[:7]} with uncommitted changes in the tree, so the commit does not "
+                "say what ran; re-run the command on a clean tree.")
+    return None
 
 
 def _is_rows(value) -> bool:
@@ -192,8 +196,9 @@ def _init_of(argv: list[str]) -> dict | None:
     return info
 
 
-def write_model_card(policy_dir: str | Path) -> Path:
-    """MODEL_CARD.md from training.json and every eval/*.json beside the policy."""
+def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> Path:
+    """MODEL_CARD.md from training.json and every eval/*.json beside the policy; evaluations
+    that are stale in `repo` (stale_note) are flagged."""
     policy_dir = Path(policy_dir)
     training = json.loads((policy_dir / "training.json").read_text())
     net = training["network"]
@@ -228,6 +233,11 @@ def write_model_card(policy_dir: str | Path) -> Path:
         "",
     ]
     records = [json.loads(p.read_text()) for p in sorted((policy_dir / "eval").glob("*.json"))] if (policy_dir / "eval").is_dir() else []
+    stale = [r for r in records if stale_note(r, repo) is not None]
+    if stale:
+        lines += [f"**Stale:** {len(stale)} of {len(records)} evaluations below were measured before the last change of "
+                  f"{' or '.join(p + '/' for p in CODE_PATHS)}, with no commit recorded, or on a dirty tree "
+                  f"(the 'measured at' column); re-run their commands.", ""]
     plain = [r for r in records if "table" not in r["result"]]
     sweeps = [r for r in records if "table" in r["result"]]
     if plain:

@@ -75,5 +75,6 @@ def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
         "stability": float(np.mean(ep.stability)),
         "energy_efficiency_m_per_j": float(np.sum(np.maximum(distance, 0)) / max(float(np.sum(ep.energy_j)), 1e-9)),
         **obstacle,
+        "constraints": ep.constraints,  # capacity use; overflow_world_steps > 0: contacts or rows were dropped
         "condition": stated_condition(eval_recipe(policy, cfg), cfg.condition),
     }

@@ -33,6 +33,7 @@ class Episodes:
     stability: np.ndarray  # seed 003: 1 / mean |roll/pitch angular acceleration| (s^2/rad)
     success: np.ndarray  # cleared the obstacle (the env's last_success); False on flat ground
     obstacle_x: np.ndarray  # (N, 2) world x of the obstacle's start and far end (start = end on flat)
+    constraints: dict = dataclasses.field(default_factory=dict)  # the env's rollout_metrics over these episodes
 
     def outcomes(self) -> dict[str, float]:
         """Obstacle episodes by outcome, fractions summing to 1: crossed, fell at the obstacle
@@ -55,6 +56,8 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
     view = checkpoint.policy_as_state(policy)
     act = jax.jit(lambda s, o, h, k: ppo.act(policy.network, s, o, h, k, deterministic=True))
     state = env.reset(jax.random.PRNGKey(seed))
+    usage = getattr(env, "rollout_metrics", dict)
+    usage()  # drop what earlier steps (training, other episode sets) counted
     h = networks.initial_hidden(policy.network, n)
     finished = np.zeros(n, bool)
     survived = np.ones(n, bool)
@@ -89,4 +92,4 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
         if finished.all():
             break
     stability = 1.0 / np.maximum(ang_acc / np.maximum(steps, 1), 1e-9)
-    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability, success, obstacle_x)
+    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability, success, obstacle_x, usage())

@@ -7,7 +7,8 @@ iteration. Python does only logging and checkpoints at iteration boundaries.
 Run folder (durable; `resume` continues exactly from the latest checkpoint):
   config.json     every config, git commit, command line
   metrics.jsonl   one line per iteration: train/..., loss/..., reward/..., env/...
-  checkpoint/     latest (learning.checkpoint format), every `checkpoint_every` iterations
+  checkpoint      link to the latest checkpoint-<iteration>/ (learning.checkpoint format, with the
+                  collector), every `checkpoint_every` iterations
   checkpoints/iter_NNNNNN/  kept snapshots
   curve.png       learning curve
 """
@@ -19,6 +20,7 @@ import functools
 import json
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Callable, Protocol
 
@@ -223,16 +225,21 @@ def _resume_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, ckpt
                       levels) -> Collector:
     """The saved collector when the checkpoint has one of this many worlds; otherwise fresh
     episodes (with the saved curriculum levels) from a key of the iteration."""
+    fresh = _start_collector(env, nworld, net, jax.random.fold_in(start_key, iteration), levels)
     file = ckpt / "collector.msgpack"
-    if hasattr(env, "restore") and file.is_file():
-        template = _start_collector(env, nworld, net, start_key, levels)
-        target = {"env": env.snapshot(template.env_state), "h": template.h, "prev_done": template.prev_done}
-        try:
-            raw = serialization.from_bytes(target, file.read_bytes())
-        except (ValueError, KeyError, TypeError):  # another number of worlds or an older format
-            return template
-        return Collector(env.restore(raw["env"]), tuple(jnp.asarray(x) for x in raw["h"]), jnp.asarray(raw["prev_done"]))
-    return _start_collector(env, nworld, net, jax.random.fold_in(start_key, iteration), levels)
+    if not (hasattr(env, "restore") and file.is_file()):
+        return fresh
+    target = {"env": env.snapshot(fresh.env_state), "h": fresh.h, "prev_done": fresh.prev_done}
+    try:  # from_bytes checks the tree, not the shapes: those are compared leaf by leaf
+        raw = serialization.from_bytes(target, file.read_bytes())
+        same = all(np.shape(a) == np.shape(b) for a, b in zip(jax.tree.leaves(raw), jax.tree.leaves(target)))
+    except (ValueError, KeyError, TypeError):
+        same = False
+    if not same:
+        warnings.warn(f"{file} is of another env (number of worlds, observation or state layout): "
+                      "the resumed run starts fresh episodes")
+        return fresh
+    return Collector(env.restore(raw["env"]), tuple(jnp.asarray(x) for x in raw["h"]), jnp.asarray(raw["prev_done"]))
 
 
 def _truncate_metrics(run: Path, iteration: int) -> None:

@@ -136,7 +136,7 @@ class BatchedEnv:
         self._usage.add(self.sim)
         state = self._transition(state, self._frame(), action)
         done = np.asarray(state.done)
-        if bool(np.asarray(state.cut).any()):  # temporal DR: the next episodes share a new design
+        if bool(episode.temporal_cut(self.cfg, state.total_steps)):  # temporal DR: the next episodes share a new design
             key, sub = jax.random.split(state.key)
             shared = jax.random.uniform(sub, (4,), minval=self.cfg.dr.xi_low, maxval=self.cfg.dr.xi_high)
             state = state.replace(key=key, shared_xi=shared)

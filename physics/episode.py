@@ -14,6 +14,7 @@ import jax.numpy as jnp
 from physics import rewards
 from physics.env_config import TASK_OBSTACLES, EnvConfig
 from physics.env_state import EnvState, Frame, Statics, base_kinematics, proprioception, roll_pitch, wrap_angle, yaw_of
+from physics.scene import PLATFORM_LENGTH
 from physics.terrain import Obstacle, obstacle_size
 
 # Obstacle success, the one definition (curriculum, training metrics, evaluation tables, search):
@@ -22,7 +23,6 @@ SUCCESS_HOLD_S = 0.5  # s; all four feet on the 1.5 m platform lasts ~0.7 s at 1
 SUCCESS_UPRIGHT = -0.8  # gravity z in the base frame (tilt < 37 deg)
 GAP_BASE_BEYOND = 0.3  # m past the far edge, every foot beyond it too
 BOX_TOP_TOLERANCE = 0.02  # m: ground under each foot within this of the box top
-PLATFORM_LENGTH = 1.5  # m (physics.scene)
 OTHER_BEYOND = 2.0  # m past the obstacle start (bar, slit, stairs)
 
 

@@ -22,6 +22,8 @@ import numpy as np
 from physics.mjcf import WORLD_CONAFFINITY, WORLD_CONTYPE, WORLD_GROUP
 from physics.terrain import HEIGHTFIELDS, Obstacle, TerrainParams
 
+PLATFORM_LENGTH = 1.5  # m, the box (high jump / climb) top along x; the success check reads it
+
 PARKED_BELOW = -10.0  # unused geoms wait here, under the pit, out of every broadphase and scan
 
 
@@ -117,7 +119,7 @@ def place_parkour(spec: mujoco.MjSpec, cfg: SceneConfig, t: dict) -> None:
     _box(spec, "floor_far", start + gap, start + gap + 20.0, -w, w, -1.0, 0.0)
     lo, hi = PARKED_BELOW - 1.0, PARKED_BELOW
     up = kind == Obstacle.BOX
-    _box(spec, "platform", start, start + 1.5, -w, w, *((0.0, size) if up else (lo, hi)))
+    _box(spec, "platform", start, start + PLATFORM_LENGTH, -w, w, *((0.0, size) if up else (lo, hi)))
     bar = (size, size + 0.1) if kind == Obstacle.BAR else (lo, hi)
     _box(spec, "bar", start, start + 0.2, -w, w, *bar)
     walls = (0.0, 0.8) if kind == Obstacle.SLIT else (lo, hi)

@@ -49,6 +49,7 @@ def test_eval_and_finetune_on_the_checkpoint(killed_and_resumed, tmp_path):
                   "--episode-s", "0.5", "--command", "0.5", "--json")
     assert result.returncode == 0, result.stderr[-2000:]
     out = json.loads(result.stdout.strip().splitlines()[-1])
+    assert out["constraints"]["env/overflow_world_steps"] == 0 and out["constraints"]["env/constraint_rows_max"] > 0
     assert out["xi"] == [0.6, 1.4, 1.2, 0.8] and 0.0 <= out["survival_rate"] <= 1.0
     for key in ("forward_velocity_mps", "command_velocity_mps", "mean_return"):
         assert key in out

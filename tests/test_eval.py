@@ -84,7 +84,7 @@ def _fake_episodes(policy, env, seed=0, on_step=None):
     n = env.cfg.nworld
     rng = np.random.default_rng(seed)
     values = {"returns": rng.normal(5.0, 1.0, n), "survived": np.ones(n, bool), "success": rng.random(n) < 0.5,
-              "obstacle_x": np.tile([2.0, 2.6], (n, 1)), "duration_s": np.full(n, 1.0)}
+              "obstacle_x": np.tile([2.0, 2.6], (n, 1)), "duration_s": np.full(n, 1.0), "constraints": {}}
     return Episodes(**{f.name: values.get(f.name, np.zeros(n)) for f in dataclasses.fields(Episodes)})
 
 

@@ -280,7 +280,12 @@ def test_resume_on_the_physics_continues_the_same_episodes(tmp_path):
         _, resumed = train(env, 16, cfg, tmp_path / "split", resume=True)
     for row in straight:  # the capacity use reaches the metrics; nothing dropped on flat ground
         assert row["env/overflow_world_steps"] == 0 and 0 < row["env/constraint_rows_max"] <= row["env/njmax"]
+    timing = ("train/steps_per_s", "train/collect_steps_per_s", "train/env_steps_per_s", "train/iteration_s")
     for a, b in zip(straight[2:], resumed):
-        for k in ("train/episode_return", "loss/value", "reward/tracking_lin_vel"):
-            if k in a:
-                assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k, a[k], b[k])
+        assert set(a) == set(b)
+        for k in set(a) - set(timing):
+            assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k, a[k], b[k])
+    end_straight = checkpoint.load_policy(tmp_path / "straight" / "checkpoint")
+    end_split = checkpoint.load_policy(tmp_path / "split" / "checkpoint")
+    for a, b in zip(jax.tree.leaves(end_straight.params), jax.tree.leaves(end_split.params)):
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=RESUME_TOL, atol=RESUME_TOL)

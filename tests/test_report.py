@@ -3,7 +3,7 @@
 import json
 import subprocess
 
-from eval.report import _init_of, render, update_readme, write_model_card, write_result
+from eval.report import _init_of, render, stale_note, update_readme, write_model_card, write_result
 
 
 def test_readme_block_is_rewritten_from_its_result_file(tmp_path):
@@ -112,7 +112,7 @@ def test_a_block_measured_before_the_last_physics_change_is_marked_stale(tmp_pat
     write_result(tmp_path / "results" / "old.json", {"x": 1.0}, "cli old", repo=repo)
     second = _commit(repo, "physics/sim.py", "a = 2\n")
     write_result(tmp_path / "results" / "new.json", {"x": 2.0}, "cli new", repo=repo)
-    _commit(repo, "eval/report.py", "b = 1\n")  # not code a figure depends on: the new block stays current
+    _commit(repo, "cli/main.py", "b = 1\n")  # not code a figure depends on: the new block stays current
     unrecorded = {"command": "cli u", "machine": "m", "result": {"x": 3.0}}  # a result file older than the fields
     (tmp_path / "results" / "unrecorded.json").write_text(json.dumps(unrecorded))
     readme = tmp_path / "README.md"
@@ -121,11 +121,14 @@ def test_a_block_measured_before_the_last_physics_change_is_marked_stale(tmp_pat
     text = readme.read_text()
     block = {n: text.split(f"<!-- result:{n} -->")[1].split(f"<!-- /result:{n} -->")[0]
              for n in ("old", "new", "unrecorded")}
-    assert (f"**Stale:** measured at {first[:7]}, before the last change of physics/ or learning/ ({second[:7]}); "
-            "re-run the command.") in block["old"]
+    assert (f"**Stale:** measured at {first[:7]}, before the last change of physics/ or learning/ or design/ or "
+            f"eval/ ({second[:7]}); re-run the command.") in block["old"]
     assert "Stale" not in block["new"] and f"at git {second[:7]} (clean tree)" in block["new"]
     assert "**Stale:** no commit recorded" in block["unrecorded"]
     assert "at git unknown (dirty: unknown)" in block["unrecorded"]
+    (repo / "physics" / "sim.py").write_text("a = 3\n")  # measured with uncommitted edits: its commit says nothing
+    dirty = json.loads(write_result(tmp_path / "dirty.json", {"x": 1.0}, "cli d", repo=repo).read_text())
+    assert "uncommitted changes" in stale_note(dirty, repo=repo)
 
 
 def test_model_card_shows_the_git_state_of_training_and_of_each_evaluation(tmp_path):
