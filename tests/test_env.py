@@ -101,6 +101,17 @@ def test_temporal_dr_shares_one_design_that_changes_at_an_episode_boundary():
         assert (np.asarray(state.step) == 0).all()  # everyone restarted with the new design
         state = env.step(state, np.zeros((N, 12)))
         assert not np.asarray(state.cut).any()
+        for k in range(2):  # every world falls on the next period's last step: the design still changes
+            if k == 1:
+                qpos = env.sim.buf["qpos"].copy()
+                qpos[:, 3:7] = [0.0, 1.0, 0.0, 0.0]
+                env.sim.buf["reset_qpos"][:] = qpos
+                env.sim.buf["reset_qvel"][:] = 0
+                env.sim.reset(np.arange(N))
+            state = env.step(state, np.zeros((N, 12)))
+        assert np.asarray(state.done).all() and not np.asarray(state.cut).any()  # falls, not cuts
+        third = np.asarray(state.xi)
+        assert np.allclose(third, third[0]) and not np.allclose(third[0], second[0])
 
 
 def test_a_cut_episode_is_not_demoted():
