@@ -12,6 +12,7 @@ import dataclasses
 from typing import Sequence
 
 import flax.linen as nn
+import jax
 import jax.numpy as jnp
 
 
@@ -29,7 +30,22 @@ class NetworkConfig:
     action_dim: int = 12
 
 
-ACTIVATIONS = {"elu": nn.elu, "relu": nn.relu, "tanh": nn.tanh}
+@jax.custom_jvp
+def elu(x):
+    """ELU (alpha 1), the same values as nn.elu. Its derivative reuses the output (exp(x) =
+    elu(x) + 1 for x <= 0) instead of a second exponential: the activations were ~10 % of the
+    PPO update on the CPU."""
+    return jnp.where(x > 0, x, jnp.expm1(jnp.minimum(x, 0.0)))
+
+
+@elu.defjvp
+def _elu_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    y = elu(x)
+    return y, dx * jnp.where(x > 0, 1.0, y + 1.0)
+
+
+ACTIVATIONS = {"elu": elu, "relu": nn.relu, "tanh": nn.tanh}
 
 
 class MLP(nn.Module):
@@ -96,7 +112,13 @@ class ActorCritic(nn.Module):
             h = (ha, hc)
         else:
             h = h0
-        return self.actor(actor_x), self.critic(critic_x)[..., 0], h
+        return _flat(self.actor, actor_x), _flat(self.critic, critic_x)[..., 0], h
+
+
+def _flat(mlp, x):
+    """mlp over x [..., D] as one [N, D] matrix: XLA's CPU matmuls (and their gradients, which
+    contract over every leading dimension) run ~1.3x faster on 2-D operands."""
+    return mlp(x.reshape(-1, x.shape[-1])).reshape(*x.shape[:-1], -1)
 
 
 def initial_hidden(cfg: NetworkConfig, batch: int):

@@ -101,6 +101,32 @@ def test_gru_state_resets_on_done():
     assert not np.allclose(np.asarray(mean[2, 1]), np.asarray(cont[0, 0]))
 
 
+def test_elu_has_the_values_and_derivative_of_the_textbook_elu():
+    """networks.elu reuses its output for the derivative: check both against the definition
+    (x for x > 0, e^x - 1 below; derivative 1 and e^x) at hand-picked points and a dense grid."""
+    x = np.array([-20.0, -3.0, -1.0, -1e-3, 0.0, 1e-3, 0.5, 7.0], np.float32)
+    expected = np.where(x > 0, x, np.expm1(x))
+    slope = np.where(x > 0, 1.0, np.exp(x))
+    np.testing.assert_allclose(np.asarray(networks.elu(jnp.asarray(x))), expected, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(jax.vmap(jax.grad(networks.elu))(jnp.asarray(x))), slope, rtol=1e-6, atol=1e-7)
+    grid = jnp.linspace(-30.0, 5.0, 10001)
+    np.testing.assert_array_equal(np.asarray(jax.vmap(jax.grad(networks.elu))(grid)),
+                                  np.asarray(jax.vmap(jax.grad(jax.nn.elu))(grid)))
+
+
+def test_a_network_maps_every_step_and_world_alone():
+    """The MLP heads run on the flattened [T*B, D] rows: each output must equal that row on its own."""
+    net = NetworkConfig(actor_obs=("o",), critic_obs=("o",), actor_hidden=(8, 8), critic_hidden=(8,), action_dim=2)
+    params = networks.init_params(net, {"o": 3}, jax.random.PRNGKey(1))
+    model = ActorCritic(net)
+    x = jax.random.normal(jax.random.PRNGKey(2), (4, 5, 3))
+    mean, value, _ = model.apply(params, x, x, jnp.zeros((4, 5), bool), networks.initial_hidden(net, 5))
+    assert mean.shape == (4, 5, 2) and value.shape == (4, 5)
+    one, v1, _ = model.apply(params, x[2:3, 3:4], x[2:3, 3:4], jnp.zeros((1, 1), bool), networks.initial_hidden(net, 1))
+    np.testing.assert_allclose(np.asarray(mean[2, 3]), np.asarray(one[0, 0]), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(value[2, 3]), np.asarray(v1[0, 0]), rtol=1e-5)
+
+
 GRU_NET = NetworkConfig(actor_obs=("proprio",), critic_obs=("proprio", "privileged"), actor_hidden=(16,),
                         critic_hidden=(16,), gru_size=8, action_dim=1)
 
