@@ -31,15 +31,45 @@ class SimBenchConfig:
     device: str = "cpu"
     scan: bool = True  # include the height scan the walking policy reads
     seed: int = 0
+    # also timed, in the same run, against the flat layout: (layout, task) pairs
+    other_layouts: tuple[tuple[str, str], ...] = (("parkour", "multi"), ("rough", "walk"))
 
 
 def bench_sim(cfg: SimBenchConfig) -> dict:
     """Physics steps/s of the batched env (flat scene, default design, random actions, all
-    shards) and of `mujoco.rollout` with nthread = cores on the same model, in one run."""
+    shards) and of `mujoco.rollout` with nthread = cores on the same model, in one run; then the
+    env on the other layouts (parkour: every world at a gap or a box by its curriculum level;
+    rough: heightfields), each as a ratio to the flat figure."""
+    flat, shards, world, nominal = _env_rate(cfg, "flat", "walk")
+    native_steps_per_s, nthread = bench_native(world, nominal, cfg)
+    result = {
+        "env_steps_per_s": round(flat, 1),
+        "env_policy_steps_per_s": round(flat / EnvConfig.substeps, 1),
+        "native_steps_per_s": round(native_steps_per_s, 1),
+        "ratio": round(flat / native_steps_per_s, 4),
+    }
+    for layout, task in cfg.other_layouts:
+        rate = _env_rate(cfg, layout, task)[0]
+        result[f"{layout}_env_steps_per_s"] = round(rate, 1)
+        result[f"{layout}_vs_flat"] = round(rate / flat, 4)
+    return result | {
+        "nworld": cfg.nworld,
+        "shards": shards,
+        "native_nthread": nthread,
+        "device": cfg.device,
+        "solver": dataclasses.asdict(EnvConfig().options),
+        "height_scan": cfg.scan,
+    }
+
+
+def _env_rate(cfg: SimBenchConfig, layout: str, task: str):
+    """Physics steps/s of BatchedEnv.step on `layout` with random actions (DR off, default
+    design); returns (rate, shards, world, nominal)."""
     env_cfg = EnvConfig(
+        task=task,
         robot=cfg.robot,
         nworld=cfg.nworld,
-        scene=SceneConfig(layout="flat"),
+        scene=SceneConfig(layout=layout),
         dr=DomainRandomization(mode="none", friction=None, added_mass=None),
         scan=ScanConfig(enabled=cfg.scan),
         device=cfg.device,
@@ -57,24 +87,7 @@ def bench_sim(cfg: SimBenchConfig) -> dict:
             state = env.step(state, a)
         jax.block_until_ready(state.reward)
         env_time = time.perf_counter() - t0
-        shards = len(env.sim.shards)
-        world = env.world
-        nominal = env.sim.nominal
-    env_steps_per_s = cfg.nworld * env_cfg.substeps * cfg.policy_steps / env_time
-
-    native_steps_per_s, nthread = bench_native(world, nominal, cfg)
-    return {
-        "env_steps_per_s": round(env_steps_per_s, 1),
-        "env_policy_steps_per_s": round(env_steps_per_s / env_cfg.substeps, 1),
-        "native_steps_per_s": round(native_steps_per_s, 1),
-        "ratio": round(env_steps_per_s / native_steps_per_s, 4),
-        "nworld": cfg.nworld,
-        "shards": shards,
-        "native_nthread": nthread,
-        "device": cfg.device,
-        "solver": dataclasses.asdict(env_cfg.options),
-        "height_scan": cfg.scan,
-    }
+        return cfg.nworld * env_cfg.substeps * cfg.policy_steps / env_time, len(env.sim.shards), env.world, env.sim.nominal
 
 
 def bench_native(world: WorldSpec, nominal, cfg: SimBenchConfig) -> tuple[float, int]:

@@ -61,15 +61,24 @@ def surface_height(geoms: WorldGeoms, geom_pos: np.ndarray, geom_size: np.ndarra
     height = np.full(x.shape, NO_SURFACE, dtype=np.float64)
     for g in geoms.planes:
         height = np.maximum(height, geom_pos[:, g, 2][:, None])
-    if len(geoms.boxes):
-        pos = geom_pos[:, geoms.boxes][:, None]  # (N, 1, B, 3)
-        size = geom_size[:, geoms.boxes][:, None]
-        inside = (np.abs(x[..., None] - pos[..., 0]) <= size[..., 0]) & (np.abs(y[..., None] - pos[..., 1]) <= size[..., 1])
-        tops = np.where(inside, pos[..., 2] + size[..., 2], -np.inf)
-        height = np.maximum(height, tops.max(-1))
+    for b in geoms.boxes:  # one box at a time: (N, K) temporaries instead of (N, K, B)
+        top = geom_pos[:, b, 2] + geom_size[:, b, 2]
+        rows = np.flatnonzero(top > NO_SURFACE)  # parked boxes (far below) cannot be the top
+        if len(rows) == 0:
+            continue
+        sub = slice(None) if len(rows) == len(top) else rows
+        pos, size = geom_pos[sub, b], geom_size[sub, b]
+        inside = np.abs(x[sub] - pos[:, 0:1]) <= size[:, 0:1]
+        inside &= np.abs(y[sub] - pos[:, 1:2]) <= size[:, 1:2]
+        height[sub] = np.maximum(height[sub], np.where(inside, top[sub][:, None], -np.inf))
     for k, g in enumerate(geoms.hfields):
-        h = _hfield_height(geoms.hfield_data[k], geoms.hfield_size[k], x - geom_pos[:, g, 0:1], y - geom_pos[:, g, 1:2])
-        height = np.maximum(height, np.where(np.isnan(h), -np.inf, h + geom_pos[:, g, 2:3]))
+        rows = np.flatnonzero(geom_pos[:, g, 2] + geoms.hfield_size[k, 2] > NO_SURFACE)  # not parked
+        if len(rows) == 0:
+            continue
+        sub = slice(None) if len(rows) == len(geom_pos) else rows
+        pos = geom_pos[sub, g]
+        h = _hfield_height(geoms.hfield_data[k], geoms.hfield_size[k], x[sub] - pos[:, 0:1], y[sub] - pos[:, 1:2])
+        height[sub] = np.maximum(height[sub], np.where(np.isnan(h), -np.inf, h + pos[:, 2:3]))
     return height
 
 

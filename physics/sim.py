@@ -30,6 +30,7 @@ by its worlds (BatchedSim.pool_size, use in BatchedSim.pool_peak).
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import multiprocessing as mp
 import os
 import traceback
@@ -347,6 +348,7 @@ class _Shard:
         self.device = wp.get_device(device)
         with wp.ScopedDevice(self.device):
             self.m = mjw.put_model(template, batch_sizes={f: n for f in PER_WORLD_FIELDS})
+            self.gravcomp_skipped = skip_unused_gravcomp(template)
             self.m.opt.warn_overflow = 0
             self.d = mjw.make_data(template, nworld=n, nconmax=nconmax, njmax=njmax,
                                    naconmax=contact_pool(nconmax, njmax, n))
@@ -531,6 +533,57 @@ class _Shard:
     def release(self):
         for shm in self.shm.values():
             shm.close()
+
+
+def skip_unused_gravcomp(template) -> bool:
+    """mujoco_warp 4.0's passive() launches its gravity-compensation kernel over (nworld, nbody,
+    nv) threads in every physics step whether or not any body has gravcomp (3.x checked
+    m.ngravcomp first); on the CPU those threads are ~8% of the step for a quadruped. When no
+    body of `template` has gravcomp (body_gravcomp is not a per-world field, so no world
+    differs), swap the kernel for one that does nothing: passive() has just zeroed
+    qfrc_gravcomp, which is exactly what the skipped kernel leaves. The swap is process-wide:
+    a worker simulates one model, and a model with gravcomp puts the original back. Returns
+    whether the kernel is skipped now."""
+    from mujoco_warp._src import passive
+
+    current = getattr(passive, "_gravity_force", None)
+    if current is None:
+        return False
+    original = getattr(current, "original", current)
+    if np.any(template.body_gravcomp != 0) or "body_gravcomp" in PER_WORLD_FIELDS:
+        passive._gravity_force = original
+        return False
+    if list(inspect.signature(original(False).func).parameters) != _GRAVITY_FORCE_ARGS:
+        return False  # a mujoco_warp whose kernel differs: leave it alone
+
+    def no_gravcomp(deterministic: bool = False):
+        return _noop_gravity_kernel()
+
+    no_gravcomp.original = original
+    passive._gravity_force = no_gravcomp
+    return True
+
+
+_GRAVITY_FORCE_ARGS = ["opt_gravity", "body_parentid", "body_rootid", "body_mass", "body_gravcomp", "dof_bodyid",
+                       "body_isdofancestor", "xipos_in", "subtree_com_in", "cdof_in", "qfrc_gravcomp_out"]
+_NOOP = None
+
+
+def _noop_gravity_kernel():
+    global _NOOP
+    if _NOOP is None:
+        import warp as wp
+
+        @wp.kernel(module="unique", enable_backward=False)
+        def noop(opt_gravity: wp.array(dtype=wp.vec3), body_parentid: wp.array(dtype=int), body_rootid: wp.array(dtype=int),
+                 body_mass: wp.array2d(dtype=float), body_gravcomp: wp.array2d(dtype=float), dof_bodyid: wp.array(dtype=int),
+                 body_isdofancestor: wp.array2d(dtype=int), xipos_in: wp.array2d(dtype=wp.vec3),
+                 subtree_com_in: wp.array2d(dtype=wp.vec3), cdof_in: wp.array2d(dtype=wp.spatial_vector),
+                 qfrc_gravcomp_out: wp.array2d(dtype=float)):
+            wp.tid()  # (names wp in the body: warp resolves the string annotations through it)
+
+        _NOOP = noop
+    return _NOOP
 
 
 _KERNELS = None

@@ -182,3 +182,57 @@ def test_contact_rich_states_match_native_without_overflow(flat_sim):
         err = np.abs(batched[i] - data.qpos).max()
         assert peak == peak_nefc[i]  # the same constraint rows as native at their peak
         assert err < CONTACT_QPOS_TOL, f"design {xi}: max |qpos - native| = {err:.2e}"
+
+
+GRAVCOMP_XML = """<mujoco><option timestep="0.005"/><worldbody>
+  <body name="arm" pos="0 0 1" gravcomp="0.5"><joint name="hinge" type="hinge" axis="0 1 0" damping="0.1"/>
+    <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.05" mass="1"/></body>
+</worldbody></mujoco>"""
+
+
+def _warp_step(model: mujoco.MjModel, qpos: np.ndarray, steps: int):
+    import mujoco_warp as mjw
+    import warp as wp
+
+    with wp.ScopedDevice("cpu"):
+        data = mujoco.MjData(model)
+        data.qpos[:] = qpos
+        m, d = mjw.put_model(model), mjw.put_data(model, data, nworld=1)
+        m.opt.warn_overflow = 0
+        for _ in range(steps):
+            mjw.step(m, d)
+        return d.qpos.numpy()[0].copy(), d.qfrc_gravcomp.numpy()[0].copy()
+
+
+def test_gravcomp_kernel_is_skipped_only_where_no_body_has_gravcomp(lite3):
+    """physics.sim.skip_unused_gravcomp: the robot steps bit for bit as with mujoco_warp's own
+    kernel; a model with gravcomp gets the kernel back and the force native MuJoCo computes."""
+    from mujoco_warp._src import passive
+
+    from physics.sim import skip_unused_gravcomp
+
+    cfg, _ = lite3
+    world = WorldSpec(cfg, SceneConfig(layout="flat"), SimOptions())
+    robot = world_model(world, cfg.load(), np.ones(4))
+    qpos = spawn_qpos(robot, world, None)
+    qpos[2] += 0.05  # falls onto the floor: contacts and joint damping in the steps
+    original = passive._gravity_force
+    try:
+        reference, _ = _warp_step(robot, qpos, 20)
+        assert skip_unused_gravcomp(robot)
+        assert passive._gravity_force is not original
+        skipped, gravcomp = _warp_step(robot, qpos, 20)
+        np.testing.assert_array_equal(skipped, reference)
+        assert not gravcomp.any()
+
+        arm = mujoco.MjModel.from_xml_string(GRAVCOMP_XML)
+        assert not skip_unused_gravcomp(arm)
+        assert passive._gravity_force is original
+        native = mujoco.MjData(arm)
+        native.qpos[:] = 0.3
+        mujoco.mj_forward(arm, native)
+        _, warp_gravcomp = _warp_step(arm, np.array([0.3]), 1)  # step() computes passive forces
+        assert abs(native.qfrc_gravcomp[0]) > 1.0
+        np.testing.assert_allclose(warp_gravcomp, native.qfrc_gravcomp, rtol=1e-2)
+    finally:
+        passive._gravity_force = original

@@ -64,6 +64,23 @@ def test_obstacle_placement_on_the_track(parkour, kind, size, probes):
     np.testing.assert_allclose(_ray(model, xs, np.zeros_like(xs)), expected, atol=1e-9)
 
 
+def test_a_batch_of_worlds_sees_each_world_own_track(parkour):
+    """surface_height over worlds with different obstacles (each parks the others' boxes below
+    the pit) equals each world's heights alone, which match mj_ray."""
+    world, robot = parkour
+    tracks = [(Obstacle.GAP, 0.5), (Obstacle.BOX, 0.4), (Obstacle.STAIRS, 0.1), (Obstacle.FLAT, 0.0), (Obstacle.BOX, 0.2)]
+    models = [world_model(world, robot, np.ones(4), dict(obstacle=int(k), size=s, start=2.0, rough=-1)) for k, s in tracks]
+    fields = [per_world_fields(m) for m in models]
+    x = np.tile(np.linspace(1.5, 4.0, 26), (len(models), 1))
+    y = np.zeros_like(x)
+    batch = surface_height(WorldGeoms.of(models[0]), np.stack([f["geom_pos"] for f in fields]),
+                           np.stack([f["geom_size"] for f in fields]), x, y)
+    for i, model in enumerate(models):
+        np.testing.assert_array_equal(batch[i], _heights(model, x[i], y[i]))
+        np.testing.assert_allclose(batch[i], _ray(model, x[i], y[i]), atol=1e-9)
+    assert len({tuple(row) for row in batch}) == len({t for t in tracks})
+
+
 def test_bar_and_slit(parkour):
     world, robot = parkour
     bar = world_model(world, robot, np.ones(4), dict(obstacle=int(Obstacle.BAR), size=0.3, start=2.0, rough=-1))
@@ -82,11 +99,19 @@ def test_heightmap_matches_mj_ray_on_rough_ground(lite3):
     world = WorldSpec(cfg, SceneConfig(layout="rough"))
     rng = np.random.default_rng(0)
     x, y = rng.uniform(-4.9, 4.9, (2, 300))
+    models = []
     for rough in range(len(world.scene.heightfields)):
         model = world_model(world, robot, np.ones(4), dict(obstacle=0, size=0.0, start=2.0, rough=rough))
         h = _heights(model, x, y)
         np.testing.assert_allclose(h, _ray(model, x, y), atol=1e-6)
         assert h.max() > 0.5 * world.scene.heightfields[rough][1]
+        models.append(model)
+    # all the worlds in one call (each raises its own heightfield, parks the others): the same rows
+    fields = [per_world_fields(m) for m in models]
+    batch = surface_height(WorldGeoms.of(models[0]), np.stack([f["geom_pos"] for f in fields]),
+                           np.stack([f["geom_size"] for f in fields]), np.tile(x, (len(models), 1)), np.tile(y, (len(models), 1)))
+    for i, model in enumerate(models):
+        np.testing.assert_array_equal(batch[i], _heights(model, x, y))
 
 
 def test_heightfields_are_unit_and_seeded():
