@@ -209,7 +209,7 @@ def test_gravcomp_kernel_is_skipped_only_where_no_body_has_gravcomp(lite3):
     kernel; a model with gravcomp gets the kernel back and the force native MuJoCo computes."""
     from mujoco_warp._src import passive
 
-    from physics.sim import skip_unused_gravcomp
+    from physics.sim import _noop_gravity_kernel, skip_unused_gravcomp
 
     cfg, _ = lite3
     world = WorldSpec(cfg, SceneConfig(layout="flat"), SimOptions())
@@ -221,7 +221,20 @@ def test_gravcomp_kernel_is_skipped_only_where_no_body_has_gravcomp(lite3):
         reference, _ = _warp_step(robot, qpos, 20)
         assert skip_unused_gravcomp(robot)
         assert passive._gravity_force is not original
-        skipped, gravcomp = _warp_step(robot, qpos, 20)
+        launched = []
+        launch = passive.wp.launch
+
+        def recording(kernel, *args, **kwargs):
+            launched.append(kernel)
+            return launch(kernel, *args, **kwargs)
+
+        passive.wp.launch = recording
+        try:
+            skipped, gravcomp = _warp_step(robot, qpos, 20)
+        finally:
+            passive.wp.launch = launch
+        # the step went through passive() and launched the no-op in place of mujoco_warp's kernel
+        assert launched.count(_noop_gravity_kernel()) == 20 and original(False) not in launched
         np.testing.assert_array_equal(skipped, reference)
         assert not gravcomp.any()
 

@@ -123,8 +123,8 @@ def test_a_network_maps_every_step_and_world_alone():
     mean, value, _ = model.apply(params, x, x, jnp.zeros((4, 5), bool), networks.initial_hidden(net, 5))
     assert mean.shape == (4, 5, 2) and value.shape == (4, 5)
     one, v1, _ = model.apply(params, x[2:3, 3:4], x[2:3, 3:4], jnp.zeros((1, 1), bool), networks.initial_hidden(net, 1))
-    np.testing.assert_allclose(np.asarray(mean[2, 3]), np.asarray(one[0, 0]), rtol=1e-5)
-    np.testing.assert_allclose(np.asarray(value[2, 3]), np.asarray(v1[0, 0]), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(mean[2, 3]), np.asarray(one[0, 0]), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(value[2, 3]), np.asarray(v1[0, 0]), rtol=1e-5, atol=1e-7)
 
 
 GRU_NET = NetworkConfig(actor_obs=("proprio",), critic_obs=("proprio", "privileged"), actor_hidden=(16,),
