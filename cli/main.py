@@ -1,6 +1,6 @@
 """`cli <command>`: argument parsing and display only; each command calls into a layer.
 
-Commands: export, bench {sim,train}, pretrain, finetune, eval, search (as they exist).
+Commands: export, bench {sim,train,peer}, pretrain, finetune, eval, search (as they exist).
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def export(
 
 
 def bench(
-    target: Annotated[Literal["sim", "train"], tyro.conf.Positional],
+    target: Annotated[Literal["sim", "train", "peer"], tyro.conf.Positional],
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
     nworld: int = 4096,
     policy_steps: int = 40,
@@ -82,7 +82,8 @@ def bench(
     """Throughput benchmarks; the last printed line is one JSON object.
 
     Args:
-        target: 'sim' (batched env vs native MuJoCo) or 'train' (PPO end to end vs env only).
+        target: 'sim' (batched env vs native MuJoCo), 'train' (PPO end to end vs env only) or
+            'peer' (brax PPO on MJX, in a venv of its own made on first use, then ours: the ratio).
         json_output: print only the JSON line.
         nworld: worlds of the batched env.
         policy_steps: timed policy steps.
@@ -94,10 +95,16 @@ def bench(
         from eval.bench import SimBenchConfig, bench_sim
 
         result = bench_sim(SimBenchConfig(nworld=nworld, policy_steps=policy_steps, scan=scan, device=device))
-    else:
+    elif target == "train":
         from eval.bench import TrainBenchConfig, bench_train
 
         result = bench_train(TrainBenchConfig(nworld=nworld, device=device))
+    else:
+        if device != "cpu":
+            raise UserError("bench peer runs on the CPU (the peer venv installs CPU JAX); drop --device")
+        from eval.peer import PeerBenchConfig, bench_peer
+
+        result = bench_peer(PeerBenchConfig(nworld=nworld))
     if out is not None:
         from eval.report import write_result
 
@@ -177,6 +184,8 @@ def pretrain(
     dr: Literal["spatial", "temporal", "none"] = "spatial",
     gamma: float = 0.98,
     network: Literal["mlp", "gru"] = "mlp",
+    gru_size: int = 128,
+    soft: bool = False,
     actor_design: bool = False,
     seed: int = 0,
     checkpoint_every: int = 25,
@@ -195,6 +204,10 @@ def pretrain(
         dr: spatial | temporal | none (seed 000 Table 1).
         gamma: discount; 0.98 = discount regularisation, 0.99 standard.
         network: mlp | gru.
+        gru_size: GRU width (seed 001's skill teachers: 256).
+        soft: skills (climb, leap, crawl, tilt): the soft-dynamics stage - obstacles do not
+            collide and a penetration penalty pays instead; train the hard stage after it with
+            --init from this run's checkpoint.
         actor_design: the actor observes the leg scales xi too (a design-conditioned policy;
             with --init from a policy without them, their first-layer weights start at zero).
         seed: RNG seed.
@@ -211,7 +224,12 @@ def pretrain(
         _run_training(recipe, resume, True, None, "pretrain")
         return
     recipe = Recipe(task=task, layout=layout, nworld=nworld, iterations=iterations, dr=dr, gamma=gamma,
-                    network=network, actor_design=actor_design, seed=seed, checkpoint_every=checkpoint_every, device=device)
+                    network=network, gru_size=gru_size, soft=soft, actor_design=actor_design, seed=seed,
+                    checkpoint_every=checkpoint_every, device=device)
+    try:
+        recipe.validate()
+    except ValueError as err:
+        raise UserError(str(err)) from None
     if (out / "checkpoint").exists():
         raise UserError(f"{out} already holds a run; pass --resume {out} or another --out")
     if init is not None:

@@ -40,11 +40,11 @@ def bench_sim(cfg: SimBenchConfig) -> dict:
     shards) and of `mujoco.rollout` with nthread = cores on the same model, in one run; then the
     env on the other layouts (parkour: every world at a gap or a box by its curriculum level;
     rough: heightfields), each as a ratio to the flat figure."""
-    flat, shards, world, nominal = _env_rate(cfg, "flat", "walk")
+    flat, shards, world, nominal, substeps = _env_rate(cfg, "flat", "walk")
     native_steps_per_s, nthread = bench_native(world, nominal, cfg)
     result = {
         "env_steps_per_s": round(flat, 1),
-        "env_policy_steps_per_s": round(flat / EnvConfig.substeps, 1),
+        "env_policy_steps_per_s": round(flat / substeps, 1),
         "native_steps_per_s": round(native_steps_per_s, 1),
         "ratio": round(flat / native_steps_per_s, 4),
     }
@@ -64,7 +64,7 @@ def bench_sim(cfg: SimBenchConfig) -> dict:
 
 def _env_rate(cfg: SimBenchConfig, layout: str, task: str):
     """Physics steps/s of BatchedEnv.step on `layout` with random actions (DR off, default
-    design); returns (rate, shards, world, nominal)."""
+    design); returns (rate, shards, world, nominal, substeps per policy step)."""
     env_cfg = EnvConfig(
         task=task,
         robot=cfg.robot,
@@ -87,7 +87,8 @@ def _env_rate(cfg: SimBenchConfig, layout: str, task: str):
             state = env.step(state, a)
         jax.block_until_ready(state.reward)
         env_time = time.perf_counter() - t0
-        return cfg.nworld * env_cfg.substeps * cfg.policy_steps / env_time, len(env.sim.shards), env.world, env.sim.nominal
+        rate = cfg.nworld * env_cfg.substeps * cfg.policy_steps / env_time
+        return rate, len(env.sim.shards), env.world, env.sim.nominal, env_cfg.substeps
 
 
 def bench_native(world: WorldSpec, nominal, cfg: SimBenchConfig) -> tuple[float, int]:

@@ -8,17 +8,118 @@ figure is typed by hand, and marks a block stale when the code it measured has c
 
 from __future__ import annotations
 
+import ast
 import json
 import os
 import platform
 import re
+import shlex
 from pathlib import Path
 
-from learning.run_folder import git_state, is_ancestor, last_change
+from learning.run_folder import REPO, changed_files, git_state, is_ancestor, last_change
 
-# the code a result measures: a change here can move a figure (the search's fitness and the
-# tables live in design/ and eval/); cli/ only parses arguments
+# the code a result measures when its command cannot be read (command_code is None): a change
+# here can move a figure (the search's fitness and the tables live in design/ and eval/)
 CODE_PATHS = ("physics", "learning", "design", "eval")
+
+# What a figure can depend on besides the code the command imports: the dependency pins and the
+# robot descriptions. What it cannot: the code that records results and their provenance.
+# (and the shipped policies' weights, which commands load by default: bench train, the search)
+ALWAYS = ("pyproject.toml", "assets/robots", "assets/policies/*/policy.msgpack", "assets/policies/*/network.json")
+OUTPUTS = ("--out", "--result")  # flags whose value is what the command writes, not what it reads
+RECORDING = ("eval/report.py", "learning/run_folder.py")
+PACKAGES = ("physics", "learning", "design", "eval", "cli")
+
+
+def command_code(command: str, repo: str | Path | None = None) -> tuple[str, ...] | None:
+    """The repository paths a result's `cli <subcommand> ...` runs, sorted: cli/main.py, the
+    modules imported by the subcommand's function and the cli/main.py helpers it calls, and every
+    repository module those import at any depth (function bodies too), a sibling script a module
+    names by file (eval/peer.py runs peer_brax.py) and the packages' __init__ files; plus ALWAYS,
+    less RECORDING. None where `command` names no subcommand of the repository's cli/main.py
+    (its COMMANDS dict), so the caller falls back on whole folders."""
+    root = Path(repo) if repo is not None else REPO
+    words = shlex.split(command)
+    main = root / "cli" / "main.py"
+    if len(words) < 2 or words[0] != "cli" or not main.is_file():
+        return None
+    tree = ast.parse(main.read_text())
+    functions = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
+    entry = _commands(tree).get(words[1])
+    if entry not in functions:
+        return None
+    reached, todo = set(), [entry]
+    while todo:
+        name = todo.pop()
+        if name not in reached:
+            reached.add(name)
+            todo += [n.func.id for n in ast.walk(functions[name])
+                     if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id in functions]
+    top = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
+    modules = _imported(top, "cli.main") + [m for f in reached for m in _imported(ast.walk(functions[f]), "cli.main")]
+    files, todo = {"cli/main.py"}, [f for m in modules for f in _files(root, m)]
+    while todo:
+        path = todo.pop()
+        if path in files:
+            continue
+        files.add(path)
+        source = (root / path).read_text()
+        module = path[:-3].replace("/", ".")  # a package's __init__ too: level-1 imports resolve to the package
+        todo += [f for m in _imported(ast.walk(ast.parse(source)), module) for f in _files(root, m)]
+        todo += [str(p.relative_to(root)) for p in (root / path).parent.glob("*.py") if f'"{p.name}"' in source]
+    return tuple(sorted((files | set(ALWAYS) | _inputs(root, words)) - set(RECORDING)))
+
+
+def _inputs(root: Path, words: list[str]) -> set[str]:
+    """Repository files the command reads by path (a shipped policy's weights): a file argument,
+    or a directory's network.json / policy.msgpack; never what it writes (OUTPUTS, results/, runs/)."""
+    out = set()
+    for i, word in enumerate(words[2:], start=2):
+        if words[i - 1] in OUTPUTS or word.startswith("-") or word.split("/")[0] in ("results", "runs"):
+            continue
+        path = root / word
+        if path.is_file():
+            out.add(word)
+        elif path.is_dir():
+            out |= {f"{word.rstrip('/')}/{n}" for n in ("network.json", "policy.msgpack") if (path / n).is_file()}
+    return out
+
+
+def _commands(tree: ast.Module) -> dict[str, str]:
+    """cli/main.py's COMMANDS = {"name": function, ...}."""
+    for node in tree.body:
+        if (isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "COMMANDS" for t in node.targets)
+                and isinstance(node.value, ast.Dict)):
+            return {k.value: v.id for k, v in zip(node.value.keys, node.value.values)
+                    if isinstance(k, ast.Constant) and isinstance(v, ast.Name)}
+    return {}
+
+
+def _imported(nodes, module: str) -> list[str]:
+    """Dotted names of this repository's modules (or names in them) that the import statements
+    among `nodes` load; relative imports resolved against `module`."""
+    out = []
+    for node in nodes:
+        if isinstance(node, ast.Import):
+            out += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parent = module.split(".")[: -node.level]
+                base = ".".join(parent + ([base] if base else []))
+            out += [base] + [f"{base}.{a.name}" for a in node.names]
+    return [m for m in out if m.split(".")[0] in PACKAGES]
+
+
+def _files(root: Path, dotted: str) -> list[str]:
+    """The file of a dotted module name and the __init__ files of its packages (none for a name
+    that is a function or class inside a module)."""
+    parts = dotted.split(".")
+    out = [f"{'/'.join(parts[:k])}/__init__.py" for k in range(1, len(parts) + 1)]
+    out.append("/".join(parts) + ".py")
+    return [p for p in out if (root / p).is_file()]
+
+
 
 
 def machine() -> str:
@@ -60,18 +161,20 @@ def provenance(record: dict) -> str:
 
 def stale_note(record: dict, repo: str | Path | None = None) -> str | None:
     """Why a result no longer describes the code: its commit is not a descendant of the last
-    commit that changed CODE_PATHS in `repo`, it records no commit, or the tree was dirty. None
-    where it is current or `repo` has no history to judge by."""
-    code = last_change(CODE_PATHS, repo)
+    commit that changed the code its command runs (`command_code`; CODE_PATHS where that cannot
+    be read) in `repo`, it records no commit, or the tree was dirty. None where it is current or
+    `repo` has no history to judge by."""
+    paths = command_code(record.get("command", ""), repo) or CODE_PATHS
+    code = last_change(paths, repo)
     if code is None:
         return None
-    paths = " or ".join(f"{p}/" for p in CODE_PATHS)
     commit = record.get("git_commit")
+    changed = changed_files(code, paths, repo)
+    where = f"{', '.join(changed[:3])}{' ...' if len(changed) > 3 else ''} at {code[:7]}"
     if not commit or commit == "unknown":
-        return (f"**Stale:** no commit recorded for this measurement; {paths} last changed at {code[:7]}; "
-                "re-run the command.")
+        return f"**Stale:** no commit recorded for this measurement; the code it runs last changed ({where}); re-run the command."
     if not is_ancestor(code, commit, repo):
-        return f"**Stale:** measured at {commit[:7]}, before the last change of {paths} ({code[:7]}); re-run the command."
+        return f"**Stale:** measured at {commit[:7]}, before the last change of the code it runs ({where}); re-run the command."
     if record.get("git_dirty"):
         return (f"**Stale:** measured at {commit[:7]} with uncommitted changes in the tree, so the commit does not "
                 "say what ran; re-run the command on a clean tree.")
@@ -236,8 +339,8 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
     stale = [r for r in records if stale_note(r, repo) is not None]
     if stale:
         lines += [f"**Stale:** {len(stale)} of {len(records)} evaluations below were measured before the last change of "
-                  f"{' or '.join(p + '/' for p in CODE_PATHS)}, with no commit recorded, or on a dirty tree "
-                  f"(the 'measured at' column); re-run their commands.", ""]
+                  "the code their command runs, with no commit recorded, or on a dirty tree "
+                  "(the 'measured at' column); re-run their commands.", ""]
     plain = [r for r in records if "table" not in r["result"]]
     sweeps = [r for r in records if "table" in r["result"]]
     if plain:

@@ -32,9 +32,9 @@ class NetworkConfig:
 
 @jax.custom_jvp
 def elu(x):
-    """ELU (alpha 1), the same values as nn.elu. Its derivative reuses the output (exp(x) =
-    elu(x) + 1 for x <= 0) instead of a second exponential: the activations were ~10 % of the
-    PPO update on the CPU."""
+    """ELU (alpha 1), the same values as nn.elu. The custom JVP is one select on the output
+    (d elu = 1 for x > 0, elu(x) + 1 otherwise); autodiff through nn.elu's where/expm1 adds
+    selects per element, and the activations were ~10 % of the PPO update on the CPU."""
     return jnp.where(x > 0, x, jnp.expm1(jnp.minimum(x, 0.0)))
 
 
@@ -118,7 +118,8 @@ class ActorCritic(nn.Module):
 def _flat(mlp, x):
     """mlp over x [..., D] as one [N, D] matrix: XLA's CPU matmuls (and their gradients, which
     contract over every leading dimension) run ~1.3x faster on 2-D operands."""
-    return mlp(x.reshape(-1, x.shape[-1])).reshape(*x.shape[:-1], -1)
+    y = mlp(x.reshape(-1, x.shape[-1]))
+    return y.reshape(*x.shape[:-1], y.shape[-1])  # not -1: an empty batch has no size to infer
 
 
 def initial_hidden(cfg: NetworkConfig, batch: int):

@@ -60,6 +60,8 @@ class Recipe:
     gamma: float = 0.98
     unroll: int = 24
     network: Literal["mlp", "gru"] = "mlp"
+    gru_size: int = 128  # the skill teachers of seed 001: 256
+    soft: bool = False  # skills: the soft-dynamics stage (obstacles do not collide, penetration pays)
     actor_design: bool = False  # the actor observes xi too (seed 000's state includes the structure)
     seed: int = 0
     checkpoint_every: int = 25
@@ -72,6 +74,8 @@ class Recipe:
 
     def validate(self) -> "Recipe":
         check_task(self.task)
+        if self.soft and self.task not in SKILLS:
+            raise ValueError(f"soft dynamics is a stage of the parkour skills {sorted(SKILLS)}, not of {self.task!r}")
         if self.task != "walk" and self.layout != "parkour":
             return dataclasses.replace(self, layout="parkour")
         return self
@@ -105,23 +109,82 @@ PARKOUR_REWARDS = RewardScales(
 PARKOUR_COMMANDS = CommandRanges(vx=(0.8, 1.5), vy=(0.0, 0.0), yaw=(0.0, 0.0))
 
 
+# Robot Parkour Learning's skill rewards (legged_robot_field, A1 configs): alive +2, the velocity
+# error |v - v_cmd| at -1, the yaw rate weakly tracked, energy; no clip at zero, no fall penalty
+# (a fall forfeits the alive bonus). Its dof- and torque-limit terms have no counterpart here;
+# the smoothing terms are the walking set's.
+SKILL_REWARDS = RewardScales(
+    tracking_lin_vel=0.0, tracking_ang_vel=0.05, world_vel_l2norm=-1.0, lin_vel_z=0.0, ang_vel_xy=0.0,
+    orientation=0.0, torques=-1e-5, energy=-1e-3, collision=0.0, feet_air_time=0.0, foot_clearance=0.0,
+    alive=2.0, termination=0.0, only_positive=False,
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Skill:
+    """One skill of seed 001: its commands, obstacle sizes per stage, rewards, and the soft
+    stage's penetration scale and curriculum thresholds (the reference's per-skill values)."""
+
+    commands: CommandRanges
+    obstacles: ObstacleRanges  # hard stage
+    soft_obstacles: ObstacleRanges
+    rewards: RewardScales = SKILL_REWARDS
+    penetration: float = -1e-2  # both penetration terms, soft stage only
+    penetration_harder: float = 300.0  # episode's summed depth term: promote only below
+    penetration_easier: float = 5000.0  # demote above
+    # soft stage's box length (m): a soft box cannot be stood on, so the stage is to get over a
+    # short one (the reference's blocks are 0.1-0.8 m long); None: the scene's platform
+    soft_platform: float | None = None
+
+
+def _cmd(lo, hi) -> CommandRanges:
+    return CommandRanges(vx=(lo, hi), vy=(0.0, 0.0), yaw=(0.0, 0.0))
+
+
+SKILLS = {
+    "climb": Skill(_cmd(0.8, 1.5), ObstacleRanges(box=(0.1, 0.5)), ObstacleRanges(box=(0.2, 0.6)),
+                   penetration_harder=1000.0, penetration_easier=1600.0, soft_platform=0.5),
+    "leap": Skill(_cmd(1.0, 1.5), ObstacleRanges(gap=(0.2, 0.8)), ObstacleRanges(gap=(0.2, 0.8)),
+                  rewards=dataclasses.replace(SKILL_REWARDS, collision=-0.5)),
+    "crawl": Skill(_cmd(0.3, 0.8), ObstacleRanges(bar=(0.45, 0.22)), ObstacleRanges(bar=(0.45, 0.22)),
+                   rewards=dataclasses.replace(SKILL_REWARDS, energy=-1e-2), penetration=-6e-2,
+                   penetration_harder=10.0, penetration_easier=400.0),
+    "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(slit=(0.40, 0.26)), ObstacleRanges(slit=(0.40, 0.26)),
+                  penetration=-2e-3, penetration_harder=100.0, penetration_easier=300.0),
+}
+
+
 def env_config(r: Recipe) -> EnvConfig:
     r = r.validate()
     levels = 5 if r.task == "walk" else 9  # walk: flat + 4 heightfields; gaps 0.1-0.8 m in 8.75 cm steps
     curriculum = CurriculumConfig(enabled=not r.hardest, levels=levels, init_max_level=0 if r.task == "walk" else levels // 2)
+    commands = CommandRanges() if r.task == "walk" else PARKOUR_COMMANDS
+    rewards = RewardScales() if r.task == "walk" else PARKOUR_REWARDS
+    obstacles = ObstacleRanges()
+    scene = SceneConfig(layout=r.layout, soft=r.soft)
+    if r.task in SKILLS:
+        skill = SKILLS[r.task]
+        commands, rewards = skill.commands, skill.rewards
+        obstacles = skill.soft_obstacles if r.soft else skill.obstacles
+        if r.soft:
+            rewards = dataclasses.replace(rewards, penetrate_depth=skill.penetration, penetrate_volume=skill.penetration)
+            curriculum = dataclasses.replace(curriculum, penetration_harder=skill.penetration_harder,
+                                             penetration_easier=skill.penetration_easier)
+            if skill.soft_platform is not None:
+                scene = dataclasses.replace(scene, platform_length=skill.soft_platform)
     return EnvConfig(
         task=r.task,
         robot=r.robot,
-        scene=SceneConfig(layout=r.layout),
+        scene=scene,
         nworld=r.nworld,
         episode_s=r.episode_s or (20.0 if r.task == "walk" else 8.0),
-        commands=CommandRanges() if r.task == "walk" else PARKOUR_COMMANDS,
-        rewards=RewardScales() if r.task == "walk" else PARKOUR_REWARDS,
+        commands=commands,
+        rewards=rewards,
         terminations=Terminations() if r.task == "walk" else PARKOUR_TERMINATIONS,
         dr=DomainRandomization(mode=r.dr, fixed_xi=tuple(r.xi)),
         curriculum=curriculum,
         difficulty=1.0 if r.hardest else None,
-        obstacles=ObstacleRanges() if r.obstacle_size is None else ObstacleRanges().fixed(r.obstacle_size),
+        obstacles=obstacles if r.obstacle_size is None else obstacles.fixed(r.obstacle_size),
         scan=ScanConfig(x_max=r.scan_forward),
         device=r.device,
         nshards=r.nshards,
@@ -178,8 +241,10 @@ def stated_condition(recipe: Recipe, condition: EvalCondition) -> dict:
 
 def train_config(r: Recipe) -> TrainConfig:
     gru = r.network == "gru"
-    net = NetworkConfig(gru_size=128 if gru else 0, actor_hidden=(128, 64) if gru else (256, 128, 64),
-                        actor_obs=("proprio", "height_scan") + (("design",) if r.actor_design else ()))
+    # skill teachers (seed 001) read the privileged obstacle and physics groups too
+    teacher = ("obstacle", "explicit_privileged", "privileged") if r.task in SKILLS else ()
+    net = NetworkConfig(gru_size=r.gru_size if gru else 0, actor_hidden=(128, 64) if gru else (256, 128, 64),
+                        actor_obs=("proprio", "height_scan") + teacher + (("design",) if r.actor_design else ()))
     return TrainConfig(
         iterations=r.iterations,
         checkpoint_every=r.checkpoint_every,

@@ -40,6 +40,12 @@ def last_change(paths: list[str] | tuple[str, ...], path: str | Path | None = No
     return _git(["log", "-1", "--format=%H", "--", *paths], path) or None
 
 
+def changed_files(commit: str, paths, path: str | Path | None = None) -> list[str]:
+    """Which files under `paths` the commit changed, sorted; [] without git."""
+    out = _git(["show", "--name-only", "--format=", commit, "--", *paths], path)
+    return sorted(out.split()) if out else []
+
+
 def is_ancestor(ancestor: str, descendant: str, path: str | Path | None = None) -> bool:
     """Whether `descendant` contains `ancestor` (equal counts); False for a sha git does not know."""
     try:

@@ -107,7 +107,8 @@ def collect(env: BatchedEnvLike, net: NetworkConfig, unroll: int, act, state: Tr
         steps.append((actor_x, critic_x, action, log_prob, value, mean, env_state.reward, done, env_state.truncated, prev_done))
         prev_done = done
         episode_ends.append((done, env_state.last_return, env_state.last_length,
-                             getattr(env_state, "last_success", jnp.zeros_like(done))))
+                             getattr(env_state, "last_success", jnp.zeros_like(done)),
+                             getattr(env_state, "last_penetration", jnp.zeros_like(env_state.reward))))
         for name, v in env_state.terms.items():
             term_sums[name] = term_sums.get(name, 0.0) + jnp.mean(v)
     # the bootstrap value uses the statistics the last step was normalised with, no update
@@ -184,12 +185,14 @@ def train(
         row["train/collect_steps_per_s"] = env_steps_per_iter / collect_time
         row["train/env_steps_per_s"] = env_steps_per_iter / info["env_time"]
         row["train/iteration_s"] = total_time
-        ends, returns, lengths, success = (np.asarray(jnp.stack(c)) for c in zip(*info["episode_ends"]))
+        ends, returns, lengths, success, penetration = (np.asarray(jnp.stack(c)) for c in zip(*info["episode_ends"]))
         if ends.any():
             row["train/episode_return"] = float(returns[ends].mean())
             row["train/episode_length"] = float(lengths[ends].mean())
             if getattr(env, "cfg", None) is not None and env.cfg.task != "walk":
                 row["env/success_rate"] = float(success[ends].mean())  # physics.episode's one definition
+            if getattr(env, "cfg", None) is not None and env.cfg.rewards.penetration():
+                row["env/episode_penetration"] = float(penetration[ends].mean())  # the curriculum's measure
         for name, total in info["term_sums"].items():
             row[f"reward/{name}"] = float(total) / pcfg.unroll
         if hasattr(env, "rollout_metrics"):

@@ -24,6 +24,7 @@ import numpy as np
 from physics import episode
 from physics.env_config import TASK_OBSTACLES, EnvConfig
 from physics.env_state import PRIVILEGED_DIM, PROPRIO_DIM, EnvState, Frame, Statics, observe
+from physics.penetration import BodyPoints, body_points
 from physics.robots import get as get_robot
 from physics.sim import BatchedSim
 from physics.terrain import Obstacle, TerrainParams, obstacle_size
@@ -48,7 +49,9 @@ class BatchedEnv:
             joint_qpos=jnp.asarray(idx.joint_qpos),
             joint_dof=jnp.asarray(idx.joint_dof),
             eta_coeffs=jnp.asarray(robot.eta_coeffs, jnp.float32),
+            points=body_points(self.sim.nominal) if cfg.rewards.penetration() else BodyPoints.none(),
         )
+        self._links = idx.contact_bodies[4:] if cfg.rewards.penetration() else idx.contact_bodies[:0]
         self.default_pose = np.tile(robot.default_pose, 4).astype(np.float32)
         self.action_scale = robot.action_scale
         self.joint_low, self.joint_high = idx.joint_lower.astype(np.float32), idx.joint_upper.astype(np.float32)
@@ -118,6 +121,9 @@ class BatchedEnv:
             last_return=zeros,
             last_length=jnp.zeros(n, jnp.int32),
             last_progress=zeros,
+            points=jnp.zeros((n, len(self.statics.points), 3)),
+            episode_penetration=zeros,
+            last_penetration=zeros,
         )
         return self._reset_worlds(state, np.arange(n), k_sample, update_curriculum=False)
 
@@ -186,7 +192,9 @@ class BatchedEnv:
     # -- internals ------------------------------------------------------------------------
     def _frame(self) -> Frame:
         b = self.sim.buf
-        return Frame(*(jnp.asarray(b[k]) for k in ("qpos", "qvel", "foot_pos", "contact", "torque", "heights", "foot_ground")))
+        links = self._links
+        return Frame(*(jnp.asarray(b[k]) for k in ("qpos", "qvel", "foot_pos", "contact", "torque", "heights", "foot_ground")),
+                     link_pos=jnp.asarray(b["body_pos"][:, links]), link_quat=jnp.asarray(b["body_quat"][:, links]))
 
     def _reset_worlds(self, state: EnvState, ids: np.ndarray, key, update_curriculum: bool = True) -> EnvState:
         n, cfg = self.cfg.nworld, self.cfg

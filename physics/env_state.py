@@ -11,6 +11,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from physics.env_config import EnvConfig
+from physics.penetration import BodyPoints
 from physics.terrain import Obstacle
 
 PROPRIO_DIM = 3 + 3 + 12 + 12 + 12 + 3
@@ -28,6 +29,10 @@ class Frame:
     torque: jnp.ndarray
     heights: jnp.ndarray
     foot_ground: jnp.ndarray
+    # world poses of base, thighs, shanks (penetration.NLINKS), (N, L, 3 | 4); L = 0 when the
+    # soft-dynamics terms are off
+    link_pos: jnp.ndarray | None = None
+    link_quat: jnp.ndarray | None = None
 
 
 @struct.dataclass
@@ -68,6 +73,9 @@ class EnvState:
     last_return: jnp.ndarray  # (N,) return of the last finished episode per world
     last_length: jnp.ndarray  # (N,) its length in steps
     last_progress: jnp.ndarray  # (N,) its distance along the track (m)
+    points: jnp.ndarray  # (N, P, 3) body sample points after the last step (P = 0: soft terms off)
+    episode_penetration: jnp.ndarray  # (N,) sum of the penetration depth term over the episode
+    last_penetration: jnp.ndarray  # (N,) that sum for the last finished episode per world
 
 
 # ---------------------------------------------------------------------------------------------
@@ -105,6 +113,7 @@ class Statics:
     joint_qpos: jnp.ndarray  # (J,) int
     joint_dof: jnp.ndarray  # (J,) int
     eta_coeffs: jnp.ndarray  # (4,)
+    points: BodyPoints  # body sample points for the soft-dynamics terms (empty when off)
 
 
 def base_kinematics(frame: Frame):

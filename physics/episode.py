@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from physics import rewards
+from physics import penetration, rewards
 from physics.env_config import TASK_OBSTACLES, EnvConfig
 from physics.env_state import EnvState, Frame, Statics, base_kinematics, proprioception, roll_pitch, wrap_angle, yaw_of
 from physics.scene import PLATFORM_LENGTH
@@ -26,16 +26,25 @@ BOX_TOP_TOLERANCE = 0.02  # m: ground under each foot within this of the box top
 OTHER_BEYOND = 2.0  # m past the obstacle start (bar, slit, stairs)
 
 
-def on_far_side(kind, start, size, rel_x, feet_rel_x, feet_ground, gravity_z):
+def on_far_side(kind, start, size, rel_x, feet_rel_x, feet_ground, feet_z, gravity_z,
+                platform_length: float = PLATFORM_LENGTH, soft: bool = False):
     """(N,) bool: the success condition at one instant. kind, start, size (N,) of the world's
-    obstacle, rel_x (N,) base x from the spawn, feet_rel_x / feet_ground (N, 4) feet x from the
-    spawn and ground height under them, gravity_z (N,). Gap: base GAP_BASE_BEYOND past the far
-    edge and every foot beyond it; box: every foot over the top; others: OTHER_BEYOND past the
-    start; never on flat ground. Always upright."""
-    far = start + size
-    across = (rel_x > far + GAP_BASE_BEYOND) & (feet_rel_x.min(axis=1) > far)
-    feet_on_platform = (feet_rel_x.min(axis=1) > start) & (feet_rel_x.max(axis=1) < start + PLATFORM_LENGTH)
-    on_top = (feet_ground.min(axis=1) > size - BOX_TOP_TOLERANCE) & feet_on_platform
+    obstacle, rel_x (N,) base x from the spawn, feet_rel_x / feet_ground / feet_z (N, 4) feet x
+    from the spawn, ground height under them and their height, gravity_z (N,); the scene's
+    platform length and softness. Gap: base GAP_BASE_BEYOND past the far edge and every foot
+    beyond it; box: every foot over the top and up there (a soft box's top is also under the
+    feet of a robot walking through it), or for a soft box, which cannot be stood on, across it
+    like a gap (the penetration curriculum tells over from through); others: OTHER_BEYOND past
+    the start; never on flat ground. Always upright."""
+    def beyond(far):
+        return (rel_x > far + GAP_BASE_BEYOND) & (feet_rel_x.min(axis=1) > far)
+
+    across = beyond(start + size)
+    feet_on_platform = (feet_rel_x.min(axis=1) > start) & (feet_rel_x.max(axis=1) < start + platform_length)
+    top = size - BOX_TOP_TOLERANCE
+    on_top = (feet_ground.min(axis=1) > top) & (feet_z.min(axis=1) > top) & feet_on_platform
+    if soft:
+        on_top = beyond(start + platform_length)
     past = rel_x > start + OTHER_BEYOND
     there = jnp.where(kind == int(Obstacle.GAP), across,
                       jnp.where(kind == int(Obstacle.BOX), on_top, (kind != int(Obstacle.FLAT)) & past))
@@ -100,8 +109,17 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
     terminated = fell
     truncated = timeout & ~fell
     there = on_far_side(state.obstacle, state.start, state.size, base[:, 0] - state.origin[:, 0],
-                        frame.foot_pos[..., 0] - state.origin[:, 0:1], ground, gravity[:, 2])
+                        frame.foot_pos[..., 0] - state.origin[:, 0:1], ground, frame.foot_pos[..., 2], gravity[:, 2],
+                        cfg.scene.platform_length, cfg.scene.soft)
     success_hold, succeeded = success_update(there, fell, state.success_hold, state.succeeded, dt)
+
+    points = body_points_now(st, state.xi, frame)
+    if points.shape[1]:
+        rel = points - jnp.concatenate([state.origin, jnp.zeros((state.origin.shape[0], 1))], 1)[:, None]
+        depth = penetration.depth(state.obstacle, state.start, state.size, rel, cfg.scene.platform_length)
+        pen_depth, pen_volume = penetration.penalties(depth, points, state.points, dt, st.points.weight)
+    else:
+        pen_depth = pen_volume = jnp.zeros_like(base[:, 0])
 
     goal_vec = state.goal - base[:, :2]
     goal_dir = goal_vec / jnp.maximum(jnp.linalg.norm(goal_vec, axis=1, keepdims=True), 1e-6)
@@ -128,6 +146,8 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
         world_vel_xy=frame.qvel[:, 0:2],
         heading_error=heading_error,
         terminated=terminated,
+        penetration_depth=pen_depth,
+        penetration_volume=pen_volume,
     )
     reward, terms = rewards.compute(t, cfg.rewards, dt)
     proprio = proprioception(cfg, st, frame, action, state.command)
@@ -158,7 +178,17 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
         last_return=jnp.where(done, episode_return, state.last_return),
         last_length=jnp.where(done, step, state.last_length),
         last_progress=jnp.where(done, progress, state.last_progress),
+        points=points,
+        episode_penetration=state.episode_penetration + pen_depth,
+        last_penetration=jnp.where(done, state.episode_penetration + pen_depth, state.last_penetration),
     )
+
+
+def body_points_now(st: Statics, xi, frame: Frame) -> jnp.ndarray:
+    """(N, P, 3) world positions of the soft-dynamics sample points (P = 0 when they are off)."""
+    if len(st.points) == 0:
+        return jnp.zeros((frame.qpos.shape[0], 0, 3))
+    return penetration.world_points(st.points, xi, frame.link_pos, frame.link_quat)
 
 
 def _uniform(key, shape, lo_hi):
@@ -213,6 +243,11 @@ def next_level(cfg: EnvConfig, state: EnvState, mask):
     else:  # a staircase on success: each world settles near the size it clears half the time
         up = state.succeeded
         down = ~up
+        if cur.penetration_harder is not None:
+            up &= state.episode_penetration <= cur.penetration_harder
+        if cur.penetration_easier is not None:
+            down |= state.episode_penetration > cur.penetration_easier
+        down &= ~up
     down &= ~state.cut  # an episode cut short by a design change says nothing against its level
     level = state.level + up.astype(jnp.int32) - down.astype(jnp.int32)
     level = jnp.clip(level, 0, cur.levels - 1)
@@ -263,4 +298,6 @@ def assemble(cfg: EnvConfig, st: Statics, state: EnvState, new: dict, size, mask
         success_hold=pick(jnp.zeros(n), state.success_hold),
         succeeded=pick(jnp.zeros(n, bool), state.succeeded),
         episode_return=pick(jnp.zeros(n), state.episode_return),
+        points=pick(body_points_now(st, pick(new["xi"], state.xi), frame), state.points),
+        episode_penetration=pick(jnp.zeros(n), state.episode_penetration),
     )

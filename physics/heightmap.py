@@ -63,23 +63,30 @@ def surface_height(geoms: WorldGeoms, geom_pos: np.ndarray, geom_size: np.ndarra
         height = np.maximum(height, geom_pos[:, g, 2][:, None])
     for b in geoms.boxes:  # one box at a time: (N, K) temporaries instead of (N, K, B)
         top = geom_pos[:, b, 2] + geom_size[:, b, 2]
-        rows = np.flatnonzero(top > NO_SURFACE)  # parked boxes (far below) cannot be the top
-        if len(rows) == 0:
+        sub = _unparked(top)
+        if sub is None:
             continue
-        sub = slice(None) if len(rows) == len(top) else rows
         pos, size = geom_pos[sub, b], geom_size[sub, b]
         inside = np.abs(x[sub] - pos[:, 0:1]) <= size[:, 0:1]
         inside &= np.abs(y[sub] - pos[:, 1:2]) <= size[:, 1:2]
         height[sub] = np.maximum(height[sub], np.where(inside, top[sub][:, None], -np.inf))
     for k, g in enumerate(geoms.hfields):
-        rows = np.flatnonzero(geom_pos[:, g, 2] + geoms.hfield_size[k, 2] > NO_SURFACE)  # not parked
-        if len(rows) == 0:
+        sub = _unparked(geom_pos[:, g, 2] + geoms.hfield_size[k, 2])
+        if sub is None:
             continue
-        sub = slice(None) if len(rows) == len(geom_pos) else rows
         pos = geom_pos[sub, g]
         h = _hfield_height(geoms.hfield_data[k], geoms.hfield_size[k], x[sub] - pos[:, 0:1], y[sub] - pos[:, 1:2])
         height[sub] = np.maximum(height[sub], np.where(np.isnan(h), -np.inf, h + pos[:, 2:3]))
     return height
+
+
+def _unparked(top: np.ndarray):
+    """Index of the worlds whose geom top (N,) can be the surface (parked geoms wait far below):
+    a slice of all where none is parked, None where all are."""
+    rows = np.flatnonzero(top > NO_SURFACE)
+    if len(rows) == 0:
+        return None
+    return slice(None) if len(rows) == len(top) else rows
 
 
 def _hfield_height(data: np.ndarray, size: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:

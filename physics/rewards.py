@@ -38,6 +38,8 @@ class Transition:
     world_vel_xy: jnp.ndarray  # (N, 2)
     heading_error: jnp.ndarray  # (N,) yaw error to the goal direction, rad
     terminated: jnp.ndarray  # (N,) bool, fell (not a timeout)
+    penetration_depth: jnp.ndarray  # (N,) physics.penetration: sum_p depth_p (|v_p| + 1e-3); 0 off
+    penetration_volume: jnp.ndarray  # (N,) sum_p 1[p inside] (|v_p| + 1e-3)
 
 
 def tracking_lin_vel(t: Transition) -> jnp.ndarray:
@@ -54,6 +56,12 @@ def tracking_goal_vel(t: Transition) -> jnp.ndarray:
     speed = jnp.sum(t.goal_dir * t.world_vel_xy, axis=1)
     target = jnp.maximum(jnp.abs(t.command[:, 0]), 1e-3)
     return jnp.minimum(speed, target) / target
+
+
+def world_vel_l2norm(t: Transition) -> jnp.ndarray:
+    """Robot Parkour Learning's velocity term: |v_xy - v_cmd goal_dir| (m/s, not squared)."""
+    target = t.command[:, 0:1] * t.goal_dir
+    return jnp.linalg.norm(t.world_vel_xy - target, axis=1)
 
 
 def tracking_yaw(t: Transition) -> jnp.ndarray:
@@ -109,6 +117,15 @@ def feet_edge(t: Transition) -> jnp.ndarray:
     return jnp.sum(t.foot_on_edge, axis=1).astype(jnp.float32)
 
 
+def penetrate_depth(t: Transition) -> jnp.ndarray:
+    """Soft dynamics (seed 001): how deep and how fast the body goes through the obstacle."""
+    return t.penetration_depth
+
+
+def penetrate_volume(t: Transition) -> jnp.ndarray:
+    return t.penetration_volume
+
+
 def alive(t: Transition) -> jnp.ndarray:
     return jnp.ones_like(t.command[:, 0])
 
@@ -123,6 +140,7 @@ TERMS: dict[str, Callable[[Transition], jnp.ndarray]] = {
         tracking_lin_vel,
         tracking_ang_vel,
         tracking_goal_vel,
+        world_vel_l2norm,
         tracking_yaw,
         lin_vel_z,
         ang_vel_xy,
@@ -135,6 +153,8 @@ TERMS: dict[str, Callable[[Transition], jnp.ndarray]] = {
         feet_air_time,
         foot_clearance,
         feet_edge,
+        penetrate_depth,
+        penetrate_volume,
         alive,
         termination,
     )
@@ -149,6 +169,7 @@ class RewardScales:
     tracking_lin_vel: float = 1.5
     tracking_ang_vel: float = 0.5
     tracking_goal_vel: float = 0.0
+    world_vel_l2norm: float = 0.0
     tracking_yaw: float = 0.0
     lin_vel_z: float = -2.0
     ang_vel_xy: float = -0.05
@@ -161,12 +182,17 @@ class RewardScales:
     feet_air_time: float = 1.0
     foot_clearance: float = -1.0
     feet_edge: float = 0.0
+    penetrate_depth: float = 0.0  # soft stage only (nonzero: the env samples body points)
+    penetrate_volume: float = 0.0
     alive: float = 1.0  # with the tracking terms, keeps a standing robot's step reward above the clip
     termination: float = -50.0  # per step it happens (x dt = -1 once)
     # legged_gym's only_positive_rewards: the step reward before the termination penalty is
     # clipped at 0, so living never costs reward and a fall always does (no early-exit trap
     # while the penalties dominate at the start of training).
     only_positive: bool = True
+
+    def penetration(self) -> bool:
+        return self.penetrate_depth != 0.0 or self.penetrate_volume != 0.0
 
     def active(self) -> dict[str, float]:
         return {k: v for k, v in dataclasses.asdict(self).items() if k in TERMS and v != 0.0}

@@ -22,7 +22,12 @@ import numpy as np
 from physics.mjcf import WORLD_CONAFFINITY, WORLD_CONTYPE, WORLD_GROUP
 from physics.terrain import HEIGHTFIELDS, Obstacle, TerrainParams
 
-PLATFORM_LENGTH = 1.5  # m, the box (high jump / climb) top along x; the success check reads it
+# Obstacle extents along the track (m); the success checks and the penetration depth read them
+PLATFORM_LENGTH = 1.5  # the box (high jump / climb) top
+BAR_LENGTH = 0.2  # the crawl bar
+BAR_HEIGHT = 0.5  # bar underside to top: too tall to hop over, so the only way is under it
+SLIT_LENGTH = 1.5  # the tilt walls
+WALL_HEIGHT = 0.8
 
 PARKED_BELOW = -10.0  # unused geoms wait here, under the pit, out of every broadphase and scan
 
@@ -41,12 +46,17 @@ class SceneConfig:
     )
     hfield_half_extent: float = 5.0  # m, square
     hfield_samples: int = 101  # per side (10 cm)
-    track_width: float = 4.0  # m, parkour floor and bar width
+    track_width: float = 4.0  # m, parkour floor and bar width; the slit walls reach its edges
+    platform_length: float = PLATFORM_LENGTH  # m along x (the soft climb stage: a short box to get over)
+    # soft dynamics (seed 001, stage 1): box, bar and walls do not collide (the floors, the gap and
+    # the stairs do); the height scan still sees them and physics.penetration prices going through
+    soft: bool = False
     floor_friction: float = 1.0
     stair_run: float = 0.3
 
 
 STAIRS = 4
+SOFT_GEOMS = ("platform", "bar", "wall_left", "wall_right")  # those physics.penetration.depth prices
 
 
 def geom_names(cfg: SceneConfig) -> list[str]:
@@ -70,6 +80,8 @@ def add_scene(spec: mujoco.MjSpec, cfg: SceneConfig, hfield_data: bool = True) -
     for name in geom_names(cfg):
         geom = spec.worldbody.add_geom(name=name)
         geom.contype, geom.conaffinity, geom.group = WORLD_CONTYPE, WORLD_CONAFFINITY, WORLD_GROUP
+        if cfg.soft and name in SOFT_GEOMS:
+            geom.contype = geom.conaffinity = 0
         geom.friction = [cfg.floor_friction, 0.005, 0.0001]
         geom.condim = 3
         if name in ("floor", "pit"):
@@ -119,13 +131,13 @@ def place_parkour(spec: mujoco.MjSpec, cfg: SceneConfig, t: dict) -> None:
     _box(spec, "floor_far", start + gap, start + gap + 20.0, -w, w, -1.0, 0.0)
     lo, hi = PARKED_BELOW - 1.0, PARKED_BELOW
     up = kind == Obstacle.BOX
-    _box(spec, "platform", start, start + PLATFORM_LENGTH, -w, w, *((0.0, size) if up else (lo, hi)))
-    bar = (size, size + 0.1) if kind == Obstacle.BAR else (lo, hi)
-    _box(spec, "bar", start, start + 0.2, -w, w, *bar)
-    walls = (0.0, 0.8) if kind == Obstacle.SLIT else (lo, hi)
+    _box(spec, "platform", start, start + cfg.platform_length, -w, w, *((0.0, size) if up else (lo, hi)))
+    bar = (size, size + BAR_HEIGHT) if kind == Obstacle.BAR else (lo, hi)
+    _box(spec, "bar", start, start + BAR_LENGTH, -w, w, *bar)
+    walls = (0.0, WALL_HEIGHT) if kind == Obstacle.SLIT else (lo, hi)
     half = size / 2 if kind == Obstacle.SLIT else 0.5
-    _box(spec, "wall_left", start, start + 1.5, half, half + 0.2, *walls)
-    _box(spec, "wall_right", start, start + 1.5, -half - 0.2, -half, *walls)
+    _box(spec, "wall_left", start, start + SLIT_LENGTH, half, w, *walls)  # to the track edge: no way round
+    _box(spec, "wall_right", start, start + SLIT_LENGTH, -w, -half, *walls)
     for k in range(STAIRS):
         x0 = start + k * cfg.stair_run
         z = (0.0, (k + 1) * size) if kind == Obstacle.STAIRS else (lo, hi)

@@ -348,7 +348,7 @@ class _Shard:
         self.device = wp.get_device(device)
         with wp.ScopedDevice(self.device):
             self.m = mjw.put_model(template, batch_sizes={f: n for f in PER_WORLD_FIELDS})
-            self.gravcomp_skipped = skip_unused_gravcomp(template)
+            skip_unused_gravcomp(template)
             self.m.opt.warn_overflow = 0
             self.d = mjw.make_data(template, nworld=n, nconmax=nconmax, njmax=njmax,
                                    naconmax=contact_pool(nconmax, njmax, n))

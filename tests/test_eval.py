@@ -212,3 +212,18 @@ def test_finetune_folder_of_another_design_or_checkpoint_is_refused(tmp_path):
     (run / "config.json").write_text(json.dumps({"recipe": {}}))  # a folder that does not say
     with pytest.raises(DesignError, match="does not say what it fine-tunes"):
         finetune_fitness(fit, np.asarray(XI), run)
+
+
+def test_the_peer_script_imports_nothing_of_this_package():
+    """eval/peer_brax.py runs in brax's own venv (eval.peer), where this package is not installed:
+    every import must be the standard library or the peer's packages."""
+    import ast
+
+    from eval.peer import PEER_SCRIPT
+
+    tree = ast.parse(PEER_SCRIPT.read_text())
+    roots = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    roots |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    ours = {"physics", "learning", "design", "eval", "cli"}
+    assert roots and not roots & ours, roots & ours
+    assert {"brax", "jax", "mujoco"} <= roots

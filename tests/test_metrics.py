@@ -12,10 +12,15 @@ DT = 0.02
 START, SIZE = 2.0, 0.5  # obstacle from 2.0 m; gap far edge / box top at 2.5 m / 0.5 m
 
 
-def _there(base_x, feet_x, feet_ground, kind=Obstacle.GAP, gravity_z=-1.0):
+FOOT_RADIUS = 0.022
+
+
+def _there(base_x, feet_x, feet_ground, kind=Obstacle.GAP, gravity_z=-1.0, feet_z=None, **scene):
+    """feet_z: foot centres (default: standing on the ground under them); scene: platform_length, soft."""
     a = lambda v: jnp.asarray([v], jnp.float32)  # noqa: E731
+    feet_z = np.asarray(feet_ground) + FOOT_RADIUS if feet_z is None else feet_z
     return on_far_side(jnp.asarray([int(kind)]), a(START), a(SIZE), a(base_x), jnp.asarray([feet_x], jnp.float32),
-                       jnp.asarray([feet_ground], jnp.float32), a(gravity_z))
+                       jnp.asarray([feet_ground], jnp.float32), jnp.asarray([feet_z], jnp.float32), a(gravity_z), **scene)
 
 
 def _run(conditions, fell=False):
@@ -42,6 +47,8 @@ def test_high_jump_needs_all_feet_on_top_and_is_reachable_at_the_top_command():
     at 1.5 m/s, feet spread 0.45 m along x, a robot walking over the top now succeeds."""
     assert bool(_there(2.6, [2.8, 2.8, 2.4, 2.4], [0.5] * 4, kind=Obstacle.BOX)[0])
     assert not bool(_there(2.6, [2.8, 2.8, 2.4, 1.9], [0.5, 0.5, 0.5, 0.0], kind=Obstacle.BOX)[0])
+    # through a soft box at floor level: its top is under every foot, the feet are not on it
+    assert not bool(_there(2.6, [2.8, 2.8, 2.4, 2.4], [0.5] * 4, kind=Obstacle.BOX, feet_z=[FOOT_RADIUS] * 4)[0])
     speed, spread = 1.5, 0.45
     walk = []
     for t in np.arange(0.0, 4.0, DT):
@@ -50,6 +57,29 @@ def test_high_jump_needs_all_feet_on_top_and_is_reachable_at_the_top_command():
         ground = [SIZE if START < f < START + 1.5 else 0.0 for f in feet]
         walk.append(_there(hind + spread / 2, feet, ground, kind=Obstacle.BOX))
     assert _run(walk)
+
+
+def test_a_soft_box_is_cleared_by_getting_across_it():
+    """A soft box cannot be stood on: the soft climb stage counts getting across it (0.5 m long,
+    2.0-2.5 m) like a gap, base 0.3 m past its far end with every foot beyond; standing on the
+    hard one's top does not count there."""
+    soft = dict(platform_length=0.5, soft=True)
+    assert bool(_there(2.9, [2.7, 2.7, 2.6, 2.6], [0] * 4, kind=Obstacle.BOX, **soft)[0])
+    assert not bool(_there(2.7, [2.7, 2.7, 2.6, 2.4], [0] * 4, kind=Obstacle.BOX, **soft)[0])
+    assert not bool(_there(2.3, [2.4, 2.4, 2.1, 2.1], [SIZE] * 4, kind=Obstacle.BOX, **soft)[0])
+
+
+def test_crawl_and_tilt_succeed_two_metres_past_the_obstacle_start():
+    """Bar and slit span the track (tests/test_terrain.py), so being OTHER_BEYOND past their
+    start means the robot went under / through; the hold and uprightness rules are the same."""
+    from physics.episode import OTHER_BEYOND
+
+    for kind in (Obstacle.BAR, Obstacle.SLIT):
+        past = _there(START + OTHER_BEYOND + 0.1, [4.3] * 4, [0] * 4, kind=kind)
+        before = _there(START + OTHER_BEYOND - 0.1, [4.1] * 4, [0] * 4, kind=kind)
+        assert bool(past[0]) and not bool(before[0])
+        assert not bool(_there(START + OTHER_BEYOND + 0.1, [4.3] * 4, [0] * 4, kind=kind, gravity_z=-0.5)[0])
+        assert _run([past] * round(SUCCESS_HOLD_S / DT))
 
 
 def test_flat_ground_never_counts_as_a_success():

@@ -2,8 +2,9 @@
 
 import json
 import subprocess
+from pathlib import Path
 
-from eval.report import _init_of, render, stale_note, update_readme, write_model_card, write_result
+from eval.report import ALWAYS, _init_of, command_code, render, stale_note, update_readme, write_model_card, write_result
 
 
 def test_readme_block_is_rewritten_from_its_result_file(tmp_path):
@@ -121,8 +122,8 @@ def test_a_block_measured_before_the_last_physics_change_is_marked_stale(tmp_pat
     text = readme.read_text()
     block = {n: text.split(f"<!-- result:{n} -->")[1].split(f"<!-- /result:{n} -->")[0]
              for n in ("old", "new", "unrecorded")}
-    assert (f"**Stale:** measured at {first[:7]}, before the last change of physics/ or learning/ or design/ or "
-            f"eval/ ({second[:7]}); re-run the command.") in block["old"]
+    assert (f"**Stale:** measured at {first[:7]}, before the last change of the code it runs (physics/sim.py at "
+            f"{second[:7]}); re-run the command.") in block["old"]
     assert "Stale" not in block["new"] and f"at git {second[:7]} (clean tree)" in block["new"]
     assert "**Stale:** no commit recorded" in block["unrecorded"]
     assert "at git unknown (dirty: unknown)" in block["unrecorded"]
@@ -141,3 +142,60 @@ def test_model_card_shows_the_git_state_of_training_and_of_each_evaluation(tmp_p
     card = write_model_card(policy).read_text()
     assert "- command: `cli pretrain` at git abc (dirty: unknown)" in card
     assert "| git fffffff (dirty tree) |" in card
+
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+CLI = """
+import json
+
+def bench(target):
+    from eval.bench import run
+    from eval.report import write_result
+    run()
+
+def search(out):
+    from design.search import go
+    _helper()
+
+def _helper():
+    from eval.tables import table
+
+COMMANDS = {"bench": bench, "search": search}
+"""
+
+
+def test_a_result_is_stale_only_when_code_its_command_runs_changed(tmp_path, monkeypatch):
+    """command_code follows the subcommand's imports (function bodies, the cli helpers it calls,
+    modules importing modules, a script named by file) and the policy it reads; a change
+    elsewhere leaves the result current, a change inside makes it stale."""
+    repo = _repo(tmp_path, monkeypatch)
+    _commit(repo, "cli/main.py", CLI)
+    _commit(repo, "eval/bench.py", "from physics import sim\nSCRIPT = \"peer.py\"\n")
+    _commit(repo, "eval/peer.py", "")
+    _commit(repo, "eval/report.py", "")
+    _commit(repo, "eval/tables.py", "")
+    _commit(repo, "physics/__init__.py", "")
+    _commit(repo, "physics/sim.py", "from .robot import x\n")
+    _commit(repo, "physics/robot.py", "")
+    _commit(repo, "design/search.py", "")
+    _commit(repo, "assets/policies/p/policy.msgpack", "w")
+    _commit(repo, "assets/policies/p/MODEL_CARD.md", "card")
+    bench = command_code("cli bench sim --checkpoint assets/policies/p --out results/b.json --result results/c.json", repo)
+    assert set(bench) == {"cli/main.py", "eval/bench.py", "eval/peer.py", "physics/__init__.py", "physics/sim.py",
+                          "physics/robot.py", "assets/policies/p/policy.msgpack", *ALWAYS}
+    assert set(command_code("cli search --out d", repo)) >= {"design/search.py", "eval/tables.py"}
+    assert command_code("cli unknown", repo) is None and command_code("python x.py", repo) is None
+    result = json.loads(write_result(tmp_path / "b.json", {"x": 1.0}, "cli bench sim --checkpoint assets/policies/p",
+                                     repo=repo).read_text())
+    for path in ("design/search.py", "eval/report.py", "eval/tables.py", "assets/policies/p/MODEL_CARD.md"):
+        _commit(repo, path, "changed\n")
+        assert stale_note(result, repo) is None, path
+    _commit(repo, "physics/robot.py", "changed\n")
+    assert "physics/robot.py at" in stale_note(result, repo)
+    assert command_code("cli bench sim", REPO_ROOT) is not None
+    real = set(command_code("cli bench sim --json", REPO_ROOT))
+    assert {"eval/bench.py", "physics/sim.py", "learning/train.py", "cli/main.py"} <= real
+    assert not real & {"design/search.py", "eval/report.py", "eval/jump.py"}
+    assert "eval/peer_brax.py" in command_code("cli bench peer", REPO_ROOT)
+    assert "design/search.py" in command_code("cli search --task long_jump", REPO_ROOT)

@@ -6,7 +6,7 @@ import pytest
 
 from physics.heightmap import NO_SURFACE, WorldGeoms, surface_height
 from physics.mjcf import WORLD_GROUP
-from physics.scene import SceneConfig
+from physics.scene import BAR_HEIGHT, SLIT_LENGTH, WALL_HEIGHT, SceneConfig
 from physics.terrain import Obstacle, ObstacleRanges, fractal_noise, hills, obstacle_size, steps
 from physics.world import WorldSpec, per_world_fields, world_model
 
@@ -82,16 +82,25 @@ def test_a_batch_of_worlds_sees_each_world_own_track(parkour):
 
 
 def test_bar_and_slit(parkour):
+    """Crawl: the bar's underside is the clearance and it is too tall to hop over; tilt: the
+    walls leave exactly the slit and reach the track edges, so the only way is through."""
     world, robot = parkour
     bar = world_model(world, robot, np.ones(4), dict(obstacle=int(Obstacle.BAR), size=0.3, start=2.0, rough=-1))
     g = mujoco.mj_name2id(bar, mujoco.mjtObj.mjOBJ_GEOM, "bar")
     assert bar.geom_pos[g, 2] - bar.geom_size[g, 2] == pytest.approx(0.3)  # clearance under the bar
+    assert 2 * bar.geom_size[g, 2] == pytest.approx(BAR_HEIGHT) and BAR_HEIGHT >= 0.5
+    assert 2 * bar.geom_size[g, 1] == pytest.approx(world.scene.track_width)
     slit = world_model(world, robot, np.ones(4), dict(obstacle=int(Obstacle.SLIT), size=0.3, start=2.0, rough=-1))
     left = mujoco.mj_name2id(slit, mujoco.mjtObj.mjOBJ_GEOM, "wall_left")
     right = mujoco.mj_name2id(slit, mujoco.mjtObj.mjOBJ_GEOM, "wall_right")
     inner = (slit.geom_pos[left, 1] - slit.geom_size[left, 1]) - (slit.geom_pos[right, 1] + slit.geom_size[right, 1])
     assert inner == pytest.approx(0.3)
+    half = world.scene.track_width / 2
+    assert slit.geom_pos[left, 1] + slit.geom_size[left, 1] == pytest.approx(half)
+    assert slit.geom_pos[right, 1] - slit.geom_size[right, 1] == pytest.approx(-half)
+    assert 2 * slit.geom_size[left, 0] == pytest.approx(SLIT_LENGTH)
     assert _heights(slit, [2.5], [0.0])[0] == pytest.approx(0.0)  # the passage itself is free
+    assert _heights(slit, [2.5, 2.5], [0.2, -1.9]) == pytest.approx([WALL_HEIGHT] * 2)  # walls to the edge
 
 
 def test_heightmap_matches_mj_ray_on_rough_ground(lite3):
