@@ -115,19 +115,23 @@ def bench(
     print(json.dumps(result))
 
 
-def report(readme: Path = Path("README.md"), results: Path = Path("results")) -> None:
-    """Regenerate the README's result blocks from results/*.json (never typed by hand).
+def report(readme: Path = Path("README.md"), results: Path = Path("results"),
+           policies: Path = Path("assets/policies")) -> None:
+    """Regenerate the README's result blocks from results/*.json and every shipped policy's
+    model card from its training.json and eval/*.json (never typed by hand; stale ones flagged).
 
     Args:
         readme: the file with <!-- result:NAME --> ... <!-- /result:NAME --> blocks.
         results: folder of NAME.json files written by the commands.
+        policies: folder of shipped policies (each with training.json).
     """
-    from eval.report import update_readme
+    from eval.report import update_readme, write_model_card
 
     if not Path(readme).is_file():
         raise UserError(f"{readme} not found")
     changed = update_readme(readme, results)
-    print(json.dumps({"updated": changed}))
+    cards = sorted(str(write_model_card(p.parent)) for p in Path(policies).glob("*/training.json"))
+    print(json.dumps({"updated": changed, "model_cards": cards}))
 
 
 def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, label: str,

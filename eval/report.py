@@ -170,7 +170,9 @@ def stale_note(record: dict, repo: str | Path | None = None) -> str | None:
         return None
     commit = record.get("git_commit")
     changed = changed_files(code, paths, repo)
-    where = f"{', '.join(changed[:3])}{' ...' if len(changed) > 3 else ''} at {code[:7]}"
+    shown = [p for p in changed if not p.startswith("cli/")][:3] or changed[:3]  # the module that changed before the CLI
+    more = len(changed) - len(shown)
+    where = f"{', '.join(shown)}{f' and {more} more' if more > 0 else ''} at {code[:7]}"
     if not commit or commit == "unknown":
         return f"**Stale:** no commit recorded for this measurement; the code it runs last changed ({where}); re-run the command."
     if not is_ancestor(code, commit, repo):

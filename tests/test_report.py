@@ -199,3 +199,14 @@ def test_a_result_is_stale_only_when_code_its_command_runs_changed(tmp_path, mon
     assert not real & {"design/search.py", "eval/report.py", "eval/jump.py"}
     assert "eval/peer_brax.py" in command_code("cli bench peer", REPO_ROOT)
     assert "design/search.py" in command_code("cli search --task long_jump", REPO_ROOT)
+
+
+def test_cli_report_rewrites_the_readme_and_every_model_card(tmp_path, capsys):
+    from cli.main import report
+
+    policy = _policy(tmp_path / "policies" / "walk", 40, 0.5)
+    (tmp_path / "README.md").write_text("<!-- result:none -->\n<!-- /result:none -->\n")
+    (tmp_path / "results").mkdir()
+    report(tmp_path / "README.md", tmp_path / "results", tmp_path / "policies")
+    assert (policy / "MODEL_CARD.md").read_text().startswith("# walk")
+    assert json.loads(capsys.readouterr().out)["model_cards"] == [str(policy / "MODEL_CARD.md")]
