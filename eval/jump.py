@@ -9,6 +9,7 @@ episode length, randomisation), its obstacle size set to the row's.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Iterable
 
 from eval.rollout import eval_recipe
 from learning import checkpoint
@@ -19,18 +20,43 @@ from physics.robot import validate_xi
 
 GAP_WIDTHS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
 BOX_HEIGHTS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
-TABLE_TASKS = ("long_jump", "high_jump")
+BAR_CLEARANCES = (0.45, 0.4, 0.35, 0.3, 0.26, 0.22)  # lower is harder
+SLIT_WIDTHS = (0.4, 0.36, 0.32, 0.3, 0.28, 0.26)  # narrower is harder
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """A task's size table: the sizes, what a size is, and its figure: the hardest size passed
+    (success >= 50%), the largest for gaps and boxes, the smallest for bars and slits."""
+
+    sizes: tuple[float, ...]
+    label: str
+    figure: str
+    hardest: Callable[[Iterable[float]], float] = max
+
+
+SWEEPS = {
+    "long_jump": Sweep(GAP_WIDTHS, "gap width (m)", "jump_distance_m"),
+    "leap": Sweep(GAP_WIDTHS, "gap width (m)", "jump_distance_m"),
+    "high_jump": Sweep(BOX_HEIGHTS, "box height (m)", "jump_height_m"),
+    "climb": Sweep(BOX_HEIGHTS, "box height (m)", "jump_height_m"),
+    "crawl": Sweep(BAR_CLEARANCES, "bar clearance (m)", "min_clearance_m", min),
+    "tilt": Sweep(SLIT_WIDTHS, "slit width (m)", "min_width_m", min),
+}
+TABLE_TASKS = tuple(SWEEPS)
 
 
 def sweep(checkpoint_dir: str, cfg, sizes=None) -> dict:
-    """Success rate per size for long_jump (gap widths) or high_jump (box heights), cfg an
-    eval.rollout.EvalConfig (task, xi, episodes per size, condition, seed, device)."""
-    if cfg.task not in TABLE_TASKS:
+    """Success rate per size for a task of SWEEPS (gap widths, box heights, bar clearances, slit
+    widths), cfg an eval.rollout.EvalConfig (task, xi, episodes per size, condition, seed,
+    device). The record names its figure and size label, so a model card reads it as it is."""
+    if cfg.task not in SWEEPS:
         raise ValueError(f"the size table is for {TABLE_TASKS}, got {cfg.task!r}")
+    table = SWEEPS[cfg.task]
     xi = validate_xi(cfg.xi)
     policy = checkpoint.load_policy(checkpoint_dir)
     recipe = eval_recipe(policy, cfg)
-    sizes = sizes or (GAP_WIDTHS if cfg.task == "long_jump" else BOX_HEIGHTS)
+    sizes = sizes or table.sizes
     rows = []
     for size in sizes:
         env_cfg = condition_env(recipe, dataclasses.replace(cfg.condition, obstacle_size=size), xi, cfg.episodes)
@@ -40,14 +66,14 @@ def sweep(checkpoint_dir: str, cfg, sizes=None) -> dict:
                      "overflow_world_steps": ep.constraints.get("env/overflow_world_steps"),
                      "mean_return": float(ep.returns.mean())})
     passed = [r["size_m"] for r in rows if r["success_rate"] >= 0.5]
-    key = "jump_distance_m" if cfg.task == "long_jump" else "jump_height_m"
     condition = stated_condition(recipe, dataclasses.replace(cfg.condition, obstacle_size=None))
-    return {"task": cfg.task, "xi": [float(v) for v in xi], key: max(passed) if passed else 0.0, "table": rows,
+    return {"task": cfg.task, "xi": [float(v) for v in xi], table.figure: table.hardest(passed) if passed else 0.0,
+            "figure": table.figure, "size_label": table.label, "table": rows,
             "condition": condition}  # obstacle_size None: each row's size_m
 
 
 def format_table(result: dict) -> str:
-    label = "gap width (m)" if result["task"] == "long_jump" else "box height (m)"
+    label = result.get("size_label") or ("gap width (m)" if result["task"] == "long_jump" else "box height (m)")
     lines = [f"| {label} | success | episodes |", "|---|---|---|"]
     lines += [f"| {r['size_m']:.2f} | {100 * r['success_rate']:.1f}% | {r['episodes']} |" for r in result["table"]]
     return "\n".join(lines)

@@ -357,18 +357,21 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
                       f"by this checkpoint, i.e. within {training['wall_time_h']} h of training on this machine."]
     for record in sweeps:
         r = record["result"]
-        key = "jump_distance_m" if r["task"] == "long_jump" else "jump_height_m"
-        label = "gap width (m)" if r["task"] == "long_jump" else "box height (m)"
-        co, default = PAPER_TABLE3[key]
+        # records before the "figure" field are long_jump / high_jump tables
+        key = r.get("figure") or ("jump_distance_m" if r["task"] == "long_jump" else "jump_height_m")
+        label = r.get("size_label") or ("gap width (m)" if r["task"] == "long_jump" else "box height (m)")
         lines += ["", f"### {r['task']} at xi = ({_cell(r['xi'])})", "",
                   f"| {label} | success | episodes | mean return |", "|---|---|---|---|"]
         lines += [f"| {row['size_m']:.2f} | {100 * row['success_rate']:.1f}% | {row['episodes']} | {row['mean_return']:.2f} |"
                   for row in r["table"]]
-        lines += ["", f"{key.replace('_m', '').replace('_', ' ')} (largest size with success >= 50%): **{r[key]:.2f} m** "
-                  f"(seed 000 Table 3: {co:.2f} m co-designed, {default:.2f} m default structure); "
-                  f"measured at {provenance(record)}."]
-        if r[key] and r[key] == max(row["size_m"] for row in r["table"]):
-            lines += ["", "The largest size of the sweep passed: the real figure may be higher."]
+        larger = key in PAPER_TABLE3  # gaps and boxes: larger is harder; bars and slits: smaller
+        paper = (f" (seed 000 Table 3: {PAPER_TABLE3[key][0]:.2f} m co-designed, {PAPER_TABLE3[key][1]:.2f} m default "
+                 "structure)") if larger else ""
+        lines += ["", f"{key.replace('_m', '').replace('_', ' ')} ({'largest' if larger else 'smallest'} size with "
+                  f"success >= 50%): **{r[key]:.2f} m**{paper}; measured at {provenance(record)}."]
+        hardest = (max if larger else min)(row["size_m"] for row in r["table"])
+        if r[key] and r[key] == hardest:
+            lines += ["", "The hardest size of the sweep passed: the real figure may be better."]
     if records:
         lines += ["", f"Commands: {', '.join(sorted({r['command'] for r in records}))}.",
                   f"Machine: {records[0]['machine']}."]

@@ -33,9 +33,10 @@ class EvalConfig:
 
 
 def eval_recipe(policy: checkpoint.Policy, cfg: EvalConfig) -> Recipe:
-    """The recipe the policy was trained with, set to the evaluated task and device."""
+    """The recipe the policy was trained with, set to the evaluated task and device, on hard
+    dynamics: a soft-stage policy (seed 001) is measured where it must work, with real collisions."""
     return dataclasses.replace(Recipe.from_record(policy.meta.get("recipe", {})), task=cfg.task, device=cfg.device,
-                               nshards=None).validate()
+                               nshards=None, soft=False).validate()
 
 
 def eval_env_config(checkpoint_dir: str, cfg: EvalConfig):

@@ -227,3 +227,18 @@ def test_the_peer_script_imports_nothing_of_this_package():
     ours = {"physics", "learning", "design", "eval", "cli"}
     assert roots and not roots & ours, roots & ours
     assert {"brax", "jax", "mujoco"} <= roots
+
+
+def test_a_soft_stage_policy_is_evaluated_on_hard_dynamics():
+    """Seed 001's targets are under real collisions: `cli eval` and the tables of a policy trained
+    on soft obstacles measure it with them hard, also on a task without a soft stage."""
+    from types import SimpleNamespace
+
+    from eval.rollout import EvalConfig, eval_recipe
+    from learning.recipes import env_config
+
+    soft = SimpleNamespace(meta={"recipe": {"task": "climb", "soft": True, "layout": "parkour"}})
+    for task in ("climb", "high_jump"):
+        recipe = eval_recipe(soft, EvalConfig(task=task))
+        env = env_config(recipe)
+        assert not recipe.soft and not env.scene.soft and not env.rewards.penetration()

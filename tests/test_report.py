@@ -68,7 +68,24 @@ def test_model_card_lists_the_sweep_and_the_paper_figure(tmp_path):
     card = write_model_card(policy).read_text()
     assert "| 0.20 | 75.0% | 8 | 3.00 |" in card and "| 0.30 | 25.0% | 8 | 1.00 |" in card
     assert "**0.20 m** (seed 000 Table 3: 0.55 m co-designed, 0.47 m default structure)" in card
-    assert "may be higher" not in card  # 0.3 m was failed, so 0.2 m is the figure
+    assert "may be better" not in card  # 0.3 m was failed, so 0.2 m is the figure
+
+
+def test_model_card_reads_a_crawl_sweep_as_smaller_is_harder(tmp_path):
+    """A record names its figure (eval.jump.SWEEPS): a bar clearance table's is the smallest
+    clearance passed, with no seed 000 figure beside it."""
+    from eval.jump import SWEEPS
+
+    policy = _policy(tmp_path / "crawl", 40, 0.5)
+    table = [{"size_m": 0.3, "success_rate": 0.9, "episodes": 8, "mean_return": 3.0},
+             {"size_m": 0.22, "success_rate": 0.6, "episodes": 8, "mean_return": 2.0}]
+    crawl = SWEEPS["crawl"]
+    assert crawl.hardest([0.3, 0.22]) == 0.22
+    write_result(policy / "eval" / "crawl.json", {"task": "crawl", "xi": [1.0] * 4, crawl.figure: 0.22, "figure": crawl.figure,
+                                                  "size_label": crawl.label, "table": table}, command="cli eval --table")
+    card = write_model_card(policy).read_text()
+    assert "| bar clearance (m) | success |" in card and "(smallest size with success >= 50%): **0.22 m**;" in card
+    assert "seed 000" not in card and "may be better" in card  # 0.22 m, the hardest of the sweep, passed
 
 
 def _git(repo, *args) -> str:
