@@ -67,7 +67,9 @@ def sweep(checkpoint_dir: str, cfg, sizes=None) -> dict:
                      "mean_return": float(ep.returns.mean())})
     passed = [r["size_m"] for r in rows if r["success_rate"] >= 0.5]
     condition = stated_condition(recipe, dataclasses.replace(cfg.condition, obstacle_size=None))
-    return {"task": cfg.task, "xi": [float(v) for v in xi], table.figure: table.hardest(passed) if passed else 0.0,
+    # none passed: a jump of 0 m; no clearance or width (0 would read as the best)
+    none = 0.0 if table.hardest is max else None
+    return {"task": cfg.task, "xi": [float(v) for v in xi], table.figure: table.hardest(passed) if passed else none,
             "figure": table.figure, "size_label": table.label, "table": rows,
             "condition": condition}  # obstacle_size None: each row's size_m
 

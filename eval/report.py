@@ -16,7 +16,7 @@ import re
 import shlex
 from pathlib import Path
 
-from learning.run_folder import REPO, changed_files, git_state, is_ancestor, last_change
+from learning.run_folder import REPO, changed_files, commits_since, git_state, last_change
 
 # the code a result measures when its command cannot be read (command_code is None): a change
 # here can move a figure (the search's fitness and the tables live in design/ and eval/)
@@ -27,6 +27,8 @@ CODE_PATHS = ("physics", "learning", "design", "eval")
 # (and the shipped policies' weights, which commands load by default: bench train, the search)
 ALWAYS = ("pyproject.toml", "assets/robots", "assets/policies/*/policy.msgpack", "assets/policies/*/network.json")
 OUTPUTS = ("--out", "--result")  # flags whose value is what the command writes, not what it reads
+# a command command_code cannot read: every code folder, the CLI and ALWAYS
+FALLBACK_PATHS = CODE_PATHS + ("cli",) + ALWAYS
 RECORDING = ("eval/report.py", "learning/run_folder.py")
 PACKAGES = ("physics", "learning", "design", "eval", "cli")
 
@@ -39,7 +41,10 @@ def command_code(command: str, repo: str | Path | None = None) -> tuple[str, ...
     less RECORDING. None where `command` names no subcommand of the repository's cli/main.py
     (its COMMANDS dict), so the caller falls back on whole folders."""
     root = Path(repo) if repo is not None else REPO
-    words = shlex.split(command)
+    try:
+        words = shlex.split(command)
+    except ValueError:  # unbalanced quotes (commands are recorded joined by spaces)
+        return None
     main = root / "cli" / "main.py"
     if len(words) < 2 or words[0] != "cli" or not main.is_file():
         return None
@@ -72,12 +77,17 @@ def command_code(command: str, repo: str | Path | None = None) -> tuple[str, ...
 
 def _inputs(root: Path, words: list[str]) -> set[str]:
     """Repository files the command reads by path (a shipped policy's weights): a file argument,
-    or a directory's network.json / policy.msgpack; never what it writes (OUTPUTS, results/, runs/)."""
+    or a directory's network.json / policy.msgpack; never what it writes (OUTPUTS, results/).
+    Inputs git cannot date - outside the repository, or in untracked runs/ (a fine-tune's
+    checkpoint) - are not counted: the recorded command names them."""
     out = set()
     for i, word in enumerate(words[2:], start=2):
         if words[i - 1] in OUTPUTS or word.startswith("-") or word.split("/")[0] in ("results", "runs"):
             continue
-        path = root / word
+        path = (root / word).resolve()
+        if not path.is_relative_to(root.resolve()):
+            continue  # outside the repository: git cannot date it (the record says which path it read)
+        word = str(path.relative_to(root.resolve()))
         if path.is_file():
             out.add(word)
         elif path.is_dir():
@@ -164,23 +174,33 @@ def stale_note(record: dict, repo: str | Path | None = None) -> str | None:
     commit that changed the code its command runs (`command_code`; CODE_PATHS where that cannot
     be read) in `repo`, it records no commit, or the tree was dirty. None where it is current or
     `repo` has no history to judge by."""
-    paths = command_code(record.get("command", ""), repo) or CODE_PATHS
-    code = last_change(paths, repo)
-    if code is None:
+    paths = command_code(record.get("command", ""), repo) or FALLBACK_PATHS
+    last = last_change(paths, repo)
+    if last is None:
         return None
     commit = record.get("git_commit")
-    changed = changed_files(code, paths, repo)
-    shown = [p for p in changed if not p.startswith("cli/")][:3] or changed[:3]  # the module that changed before the CLI
-    more = len(changed) - len(shown)
-    where = f"{', '.join(shown)}{f' and {more} more' if more > 0 else ''} at {code[:7]}"
     if not commit or commit == "unknown":
-        return f"**Stale:** no commit recorded for this measurement; the code it runs last changed ({where}); re-run the command."
-    if not is_ancestor(code, commit, repo):
-        return f"**Stale:** measured at {commit[:7]}, before the last change of the code it runs ({where}); re-run the command."
+        return (f"**Stale:** no commit recorded for this measurement; the code it runs last changed "
+                f"({_where(last, paths, repo)}); re-run the command.")
+    since = commits_since(commit, paths, repo)
+    if since is None:
+        return f"**Stale:** measured at {commit[:7]}, a commit this repository does not have; re-run the command."
+    if since:
+        return (f"**Stale:** measured at {commit[:7]}, before the last change of the code it runs "
+                f"({_where(since[0], paths, repo)}); re-run the command.")
     if record.get("git_dirty"):
         return (f"**Stale:** measured at {commit[:7]} with uncommitted changes in the tree, so the commit does not "
                 "say what ran; re-run the command on a clean tree.")
     return None
+
+
+def _where(commit: str, paths, repo) -> str:
+    """"physics/sim.py, ... and N more at abc1234": what `commit` changed among `paths`, the
+    modules before cli/main.py."""
+    changed = changed_files(commit, paths, repo)
+    shown = [p for p in changed if not p.startswith("cli/")][:3] or changed[:3]
+    more = len(changed) - len(shown)
+    return f"{', '.join(shown)}{f' and {more} more' if more > 0 else ''} at {commit[:7]}"
 
 
 def _is_rows(value) -> bool:
@@ -367,8 +387,9 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         larger = key in PAPER_TABLE3  # gaps and boxes: larger is harder; bars and slits: smaller
         paper = (f" (seed 000 Table 3: {PAPER_TABLE3[key][0]:.2f} m co-designed, {PAPER_TABLE3[key][1]:.2f} m default "
                  "structure)") if larger else ""
+        figure = "none of the sizes" if r[key] is None else f"**{r[key]:.2f} m**"
         lines += ["", f"{key.replace('_m', '').replace('_', ' ')} ({'largest' if larger else 'smallest'} size with "
-                  f"success >= 50%): **{r[key]:.2f} m**{paper}; measured at {provenance(record)}."]
+                  f"success >= 50%): {figure}{paper}; measured at {provenance(record)}."]
         hardest = (max if larger else min)(row["size_m"] for row in r["table"])
         if r[key] and r[key] == hardest:
             lines += ["", "The hardest size of the sweep passed: the real figure may be better."]

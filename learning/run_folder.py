@@ -40,6 +40,14 @@ def last_change(paths: list[str] | tuple[str, ...], path: str | Path | None = No
     return _git(["log", "-1", "--format=%H", "--", *paths], path) or None
 
 
+def commits_since(commit: str, paths, path: str | Path | None = None) -> list[str] | None:
+    """Commits reachable from HEAD and not from `commit` that changed any of `paths`, newest first
+    (a side branch merged after `commit` counts); None where git cannot tell (no git, or a commit
+    it does not know)."""
+    out = _git(["rev-list", f"{commit}..HEAD", "--", *paths], path)
+    return None if out is None else out.split()
+
+
 def changed_files(commit: str, paths, path: str | Path | None = None) -> list[str]:
     """Which files under `paths` the commit changed, sorted; [] without git."""
     out = _git(["show", "--name-only", "--format=", commit, "--", *paths], path)

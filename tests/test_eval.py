@@ -242,3 +242,39 @@ def test_a_soft_stage_policy_is_evaluated_on_hard_dynamics():
         recipe = eval_recipe(soft, EvalConfig(task=task))
         env = env_config(recipe)
         assert not recipe.soft and not env.scene.soft and not env.rewards.penetration()
+
+
+def test_skill_sweeps_set_each_size_and_take_the_hardest_passed(monkeypatch):
+    """eval.jump.sweep for crawl (smaller is harder) and leap: every row's env has that bar
+    clearance / gap width, the figure is the hardest size passed, and a crawl sweep nothing passed
+    has no figure (0 would read as the best)."""
+    import contextlib
+    from types import SimpleNamespace
+
+    from eval import jump
+    from eval.rollout import EvalConfig
+
+    seen = []
+
+    @contextlib.contextmanager
+    def fake_env(cfg):
+        seen.append(cfg)
+        yield cfg
+
+    def fake_episodes(policy, env, seed):
+        size = next(iter(env.obstacles.__dict__.values()))[0]  # fixed: every kind at the row's size
+        success = 1.0 if size >= rule[0] else 0.0
+        return SimpleNamespace(success=np.full(4, success), returns=np.zeros(4), constraints={})
+
+    monkeypatch.setattr(jump, "BatchedEnv", fake_env)
+    monkeypatch.setattr(jump, "run_episodes", fake_episodes)
+    rule = [0.3]  # passes at clearances >= 0.3 m
+    crawl = jump.sweep(JUMP, EvalConfig(task="crawl", episodes=4))
+    assert [c.obstacles.bar for c in seen] == [(s, s) for s in jump.BAR_CLEARANCES]
+    assert crawl["min_clearance_m"] == 0.3 and crawl["figure"] == "min_clearance_m"
+    rule[0] = 9.0
+    assert jump.sweep(JUMP, EvalConfig(task="crawl", episodes=4))["min_clearance_m"] is None
+    rule[0] = 0.0
+    seen.clear()
+    leap = jump.sweep(JUMP, EvalConfig(task="leap", episodes=4), sizes=(0.4, 0.5))
+    assert leap["jump_distance_m"] == 0.5 and [c.obstacles.gap for c in seen] == [(0.4, 0.4), (0.5, 0.5)]

@@ -60,12 +60,13 @@ def test_high_jump_needs_all_feet_on_top_and_is_reachable_at_the_top_command():
 
 
 def test_a_soft_box_is_cleared_by_getting_across_it():
-    """A soft box cannot be stood on: the soft climb stage counts getting across it (0.5 m long,
-    2.0-2.5 m) like a gap, base 0.3 m past its far end with every foot beyond; standing on the
-    hard one's top does not count there."""
-    soft = dict(platform_length=0.5, soft=True)
-    assert bool(_there(2.9, [2.7, 2.7, 2.6, 2.6], [0] * 4, kind=Obstacle.BOX, **soft)[0])
-    assert not bool(_there(2.7, [2.7, 2.7, 2.6, 2.4], [0] * 4, kind=Obstacle.BOX, **soft)[0])
+    """A soft box cannot be stood on: the soft climb stage counts getting across it (0.8 m long,
+    2.0-2.8 m; its height SIZE 0.5 m plays no part) like a gap, base 0.3 m past its far end with
+    every foot beyond; standing on the hard one's top does not count there."""
+    soft = dict(platform_length=0.8, soft=True)
+    assert bool(_there(3.2, [3.0, 3.0, 2.9, 2.9], [0] * 4, kind=Obstacle.BOX, **soft)[0])
+    assert not bool(_there(3.0, [3.0, 3.0, 2.9, 2.7], [0] * 4, kind=Obstacle.BOX, **soft)[0])  # a foot over it
+    assert not bool(_there(2.9, [3.0, 3.0, 2.9, 2.9], [0] * 4, kind=Obstacle.BOX, **soft)[0])  # base not 0.3 m past
     assert not bool(_there(2.3, [2.4, 2.4, 2.1, 2.1], [SIZE] * 4, kind=Obstacle.BOX, **soft)[0])
 
 

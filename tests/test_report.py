@@ -130,7 +130,7 @@ def test_a_block_measured_before_the_last_physics_change_is_marked_stale(tmp_pat
     write_result(tmp_path / "results" / "old.json", {"x": 1.0}, "cli old", repo=repo)
     second = _commit(repo, "physics/sim.py", "a = 2\n")
     write_result(tmp_path / "results" / "new.json", {"x": 2.0}, "cli new", repo=repo)
-    _commit(repo, "cli/main.py", "b = 1\n")  # not code a figure depends on: the new block stays current
+    _commit(repo, "docs/notes.md", "b = 1\n")  # not code a figure depends on: the new block stays current
     unrecorded = {"command": "cli u", "machine": "m", "result": {"x": 3.0}}  # a result file older than the fields
     (tmp_path / "results" / "unrecorded.json").write_text(json.dumps(unrecorded))
     readme = tmp_path / "README.md"
@@ -210,6 +210,17 @@ def test_a_result_is_stale_only_when_code_its_command_runs_changed(tmp_path, mon
         assert stale_note(result, repo) is None, path
     _commit(repo, "physics/robot.py", "changed\n")
     assert "physics/robot.py at" in stale_note(result, repo)
+    # a side branch that changed the code, merged after a later measurement, still stales it
+    current = json.loads(write_result(tmp_path / "c.json", {"x": 1.0}, "cli bench sim", repo=repo).read_text())
+    _git(repo, "checkout", "-q", "-b", "side", result["git_commit"])
+    _commit(repo, "physics/sim.py", "side\n")
+    _git(repo, "checkout", "-q", "-")
+    _commit(repo, "design/search.py", "newer, outside the closure\n")
+    _git(repo, "-c", "user.name=t", "-c", "user.email=t@t", "merge", "-q", "--no-edit", "side")
+    assert "physics/sim.py at" in stale_note(current, repo)
+    # a command that cannot be split, and an input outside the repository
+    assert command_code("cli bench it's", repo) is None
+    assert "/tmp" not in " ".join(command_code(f"cli bench sim --checkpoint {tmp_path}", repo))
     assert command_code("cli bench sim", REPO_ROOT) is not None
     real = set(command_code("cli bench sim --json", REPO_ROOT))
     assert {"eval/bench.py", "physics/sim.py", "learning/train.py", "cli/main.py"} <= real

@@ -162,6 +162,10 @@ def test_soft_climb_env_prices_the_box_and_its_curriculum_reads_penetration():
             else:
                 assert not np.any(depth) and not np.any(volume)
                 skill = SKILLS["climb"]
-                pen = jnp.asarray([skill.penetration_harder / 2, skill.penetration_easier * 2], jnp.float32)
-                done = state.replace(succeeded=jnp.ones(2, bool), episode_penetration=pen, level=jnp.full(2, 4))
-                np.testing.assert_array_equal(env._next_level(done, jnp.ones(2, bool)), [5, 3])
+                low, high = skill.penetration_harder / 2, skill.penetration_easier * 2
+                between = (skill.penetration_harder + skill.penetration_easier) / 2
+                cases = [(True, low, 5), (True, high, 3), (True, between, 4), (False, low, 3)]  # (succeeded, pen, level)
+                for succeeded, pen, level in cases:
+                    done = state.replace(succeeded=jnp.full(2, succeeded), episode_penetration=jnp.full(2, pen, jnp.float32),
+                                         level=jnp.full(2, 4))
+                    np.testing.assert_array_equal(env._next_level(done, jnp.ones(2, bool)), [level] * 2, str((succeeded, pen)))
