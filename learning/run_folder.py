@@ -52,13 +52,3 @@ def changed_files(commit: str, paths, path: str | Path | None = None) -> list[st
     """Which files under `paths` the commit changed, sorted; [] without git."""
     out = _git(["show", "--name-only", "--format=", commit, "--", *paths], path)
     return sorted(out.split()) if out else []
-
-
-def is_ancestor(ancestor: str, descendant: str, path: str | Path | None = None) -> bool:
-    """Whether `descendant` contains `ancestor` (equal counts); False for a sha git does not know."""
-    try:
-        done = subprocess.run(["git", "merge-base", "--is-ancestor", ancestor, descendant],
-                              cwd=Path(path) if path is not None else REPO, capture_output=True)
-    except OSError:
-        return False
-    return done.returncode == 0
