@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shlex
 import sys
 from pathlib import Path
 from typing import Annotated, Literal
@@ -108,7 +109,7 @@ def bench(
     if out is not None:
         from eval.report import write_result
 
-        write_result(out, result, command=" ".join(["cli", *sys.argv[1:]]))
+        write_result(out, result, command=shlex.join(["cli", *sys.argv[1:]]))
     if not json_output:
         for k, v in result.items():
             print(f"{k:>24}: {v}")
@@ -320,7 +321,8 @@ def evaluate(
         friction_dr: draw each world's friction from the training range (default: nominal).
         mass_dr: draw each world's added base mass from the training range (default: none).
         json_output: print only the JSON line.
-        table: long_jump / high_jump: success rate per gap width (0.3-0.9 m) / box height (0.2-0.7 m).
+        table: success rate per obstacle size (eval.jump.SWEEPS): gap widths for long_jump / leap, box
+            heights for high_jump / climb, bar clearances for crawl, slit widths for tilt; and the figure.
         rerun: write a Rerun recording (.rrd) of the first two episodes.
         out: also record the result here (e.g. assets/policies/NAME/eval/xi_1_1_1_1.json, read by the model card).
         seed: RNG seed.
@@ -349,7 +351,7 @@ def evaluate(
     if out is not None:
         from eval.report import write_model_card, write_result
 
-        write_result(out, result, command=" ".join(["cli", *sys.argv[1:]]))
+        write_result(out, result, command=shlex.join(["cli", *sys.argv[1:]]))
         if (out.parent.parent / "training.json").is_file():
             write_model_card(out.parent.parent)
     if not json_output:
@@ -450,7 +452,7 @@ def search(
     if result is not None:
         from eval.report import write_result
 
-        write_result(result, final, command=" ".join(["cli", *sys.argv[1:]]))
+        write_result(result, final, command=shlex.join(["cli", *sys.argv[1:]]))
     print(json.dumps(final))
 
 

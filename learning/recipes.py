@@ -130,10 +130,12 @@ class Skill:
     soft_obstacles: ObstacleRanges
     rewards: RewardScales = SKILL_REWARDS
     penetration: float = -1e-2  # both penetration terms, soft stage only
-    penetration_harder: float = 300.0  # episode's summed depth term: promote only below
-    penetration_easier: float = 5000.0  # demote above
+    # the episode's (depth, volume) sums per metre of obstacle passed: promote only below both,
+    # demote above either (physics.episode.next_level)
+    penetration_harder: tuple[float, float] = (300.0, 9000.0)
+    penetration_easier: tuple[float, float] = (5000.0, 10000.0)
     # soft stage's box length (m): a soft box cannot be stood on, so the stage is to get over a
-    # short one (the reference's blocks are 0.1-0.8 m long); None: the scene's platform
+    # short one (the reference's climb blocks are 0.1-0.2 m deep); None: the scene's platform
     soft_platform: float | None = None
 
 
@@ -142,15 +144,19 @@ def _cmd(lo, hi) -> CommandRanges:
 
 
 SKILLS = {
-    "climb": Skill(_cmd(0.8, 1.5), ObstacleRanges(box=(0.1, 0.5)), ObstacleRanges(box=(0.2, 0.6)),
-                   penetration_harder=1000.0, penetration_easier=1600.0, soft_platform=0.5),
+    # soft climb from 0.1 m, not the reference's 0.2: from a 0.2 m soft box (0.5 m long) the
+    # walking start learnt to stop in front of it (82 iterations, runs/climb-soft, session 8):
+    # at gamma 0.98 walking through cost more than the tracking it gave up
+    "climb": Skill(_cmd(0.8, 1.5), ObstacleRanges(box=(0.1, 0.5)), ObstacleRanges(box=(0.1, 0.6)),
+                   penetration_harder=(1000.0, 8000.0), penetration_easier=(1600.0, 12000.0), soft_platform=0.15),
     "leap": Skill(_cmd(1.0, 1.5), ObstacleRanges(gap=(0.2, 0.8)), ObstacleRanges(gap=(0.2, 0.8)),
                   rewards=dataclasses.replace(SKILL_REWARDS, collision=-0.5)),
     "crawl": Skill(_cmd(0.3, 0.8), ObstacleRanges(bar=(0.45, 0.22)), ObstacleRanges(bar=(0.45, 0.22)),
                    rewards=dataclasses.replace(SKILL_REWARDS, energy=-1e-2), penetration=-6e-2,
-                   penetration_harder=10.0, penetration_easier=400.0),
+                   penetration_harder=(10.0, 1500.0), penetration_easier=(400.0, 10000.0)),
     "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(slit=(0.40, 0.26)), ObstacleRanges(slit=(0.40, 0.26)),
-                  penetration=-2e-3, penetration_harder=100.0, penetration_easier=300.0),
+                  penetration=-2e-3, penetration_harder=(100.0, 4000.0),
+                  penetration_easier=(300.0, 10000.0)),
 }
 
 
@@ -166,6 +172,9 @@ def env_config(r: Recipe) -> EnvConfig:
         skill = SKILLS[r.task]
         commands, rewards = skill.commands, skill.rewards
         obstacles = skill.soft_obstacles if r.soft else skill.obstacles
+        # start on the easiest sizes (the reference: levels 0-2 of 20): a world started on a size
+        # it cannot pass learns to stop in front of it, and an 8 s episode moves a world one level
+        curriculum = dataclasses.replace(curriculum, init_max_level=2)
         if r.soft:
             rewards = dataclasses.replace(rewards, penetrate_depth=skill.penetration, penetrate_volume=skill.penetration)
             curriculum = dataclasses.replace(curriculum, penetration_harder=skill.penetration_harder,
@@ -196,10 +205,11 @@ def finetune_recipe(base: Recipe, xi, nworld: int, iterations: int, obstacle_siz
                     task: str | None = None, gamma: float = FINETUNE_GAMMA, seed: int = 0, device: str = "cpu",
                     checkpoint_every: int | None = None) -> Recipe:
     """Fine-tuning of the policy trained with `base` for one design (seed 000): design DR off
-    (every world xi), the hardest curriculum level or one obstacle size, gamma 0.99. The env's
-    other training randomisation (commands, friction, added mass) stays as it was."""
+    (every world xi), the hardest curriculum level or one obstacle size, gamma 0.99, hard
+    dynamics (a soft-stage policy is fine-tuned where it must work). The env's other training
+    randomisation (commands, friction, added mass) stays as it was."""
     return dataclasses.replace(
-        base, task=task or base.task, nworld=nworld, iterations=iterations, dr="none",
+        base, task=task or base.task, nworld=nworld, iterations=iterations, dr="none", soft=False,
         xi=tuple(float(v) for v in validate_xi(xi)), gamma=gamma, hardest=True, obstacle_size=obstacle_size,
         seed=seed, device=device, nshards=None, checkpoint_every=checkpoint_every or base.checkpoint_every,
     ).validate()

@@ -108,7 +108,7 @@ def collect(env: BatchedEnvLike, net: NetworkConfig, unroll: int, act, state: Tr
         prev_done = done
         episode_ends.append((done, env_state.last_return, env_state.last_length,
                              getattr(env_state, "last_success", jnp.zeros_like(done)),
-                             getattr(env_state, "last_penetration", jnp.zeros_like(env_state.reward))))
+                             getattr(env_state, "last_penetration", jnp.zeros((done.shape[0], 2)))))
         for name, v in env_state.terms.items():
             term_sums[name] = term_sums.get(name, 0.0) + jnp.mean(v)
     # the bootstrap value uses the statistics the last step was normalised with, no update
@@ -192,7 +192,9 @@ def train(
             if getattr(env, "cfg", None) is not None and env.cfg.task != "walk":
                 row["env/success_rate"] = float(success[ends].mean())  # physics.episode's one definition
             if getattr(env, "cfg", None) is not None and env.cfg.rewards.penetration():
-                row["env/episode_penetration"] = float(penetration[ends].mean())  # the curriculum's measure
+                # the curriculum's measures: the episode's sums per metre of obstacle passed
+                row["env/penetration_depth_per_m"] = float(penetration[ends][:, 0].mean())
+                row["env/penetration_volume_per_m"] = float(penetration[ends][:, 1].mean())
         for name, total in info["term_sums"].items():
             row[f"reward/{name}"] = float(total) / pcfg.unroll
         if hasattr(env, "rollout_metrics"):

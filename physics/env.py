@@ -122,8 +122,8 @@ class BatchedEnv:
             last_length=jnp.zeros(n, jnp.int32),
             last_progress=zeros,
             points=jnp.zeros((n, len(self.statics.points), 3)),
-            episode_penetration=zeros,
-            last_penetration=zeros,
+            episode_penetration=jnp.zeros((n, 2)),
+            last_penetration=jnp.zeros((n, 2)),
         )
         return self._reset_worlds(state, np.arange(n), k_sample, update_curriculum=False)
 

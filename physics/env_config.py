@@ -84,10 +84,11 @@ class CurriculumConfig:
     promote_distance: float = 4.0  # m walked (walk)
     demote_fraction: float = 0.5  # of the commanded distance (walk)
     # soft dynamics (seed 001): an obstacle world is promoted only if its episode's summed
-    # penetration depth term stayed under `penetration_harder`, demoted above `penetration_easier`
-    # (the reference's thresholds per skill; None: success alone decides)
-    penetration_harder: float | None = None
-    penetration_easier: float | None = None
+    # penetration (depth, volume) terms per metre of obstacle passed both stayed under
+    # `penetration_harder`, demoted if either went above `penetration_easier` (the reference's
+    # thresholds per skill; None: success alone decides)
+    penetration_harder: tuple[float, float] | None = None
+    penetration_easier: tuple[float, float] | None = None
 
 
 @dataclasses.dataclass(frozen=True)

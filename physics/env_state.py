@@ -74,8 +74,8 @@ class EnvState:
     last_length: jnp.ndarray  # (N,) its length in steps
     last_progress: jnp.ndarray  # (N,) its distance along the track (m)
     points: jnp.ndarray  # (N, P, 3) body sample points after the last step (P = 0: soft terms off)
-    episode_penetration: jnp.ndarray  # (N,) sum of the penetration depth term over the episode
-    last_penetration: jnp.ndarray  # (N,) that sum for the last finished episode per world
+    episode_penetration: jnp.ndarray  # (N, 2) sums of the penetration (depth, volume) terms over the episode
+    last_penetration: jnp.ndarray  # (N, 2) the last finished episode's sums per metre of obstacle passed
 
 
 # ---------------------------------------------------------------------------------------------

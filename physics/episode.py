@@ -114,12 +114,16 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
     success_hold, succeeded = success_update(there, fell, state.success_hold, state.succeeded, dt)
 
     points = body_points_now(st, state.xi, frame)
+    rel = points - jnp.concatenate([state.origin, jnp.zeros((state.origin.shape[0], 1))], 1)[:, None]
     if points.shape[1]:
-        rel = points - jnp.concatenate([state.origin, jnp.zeros((state.origin.shape[0], 1))], 1)[:, None]
         depth = penetration.depth(state.obstacle, state.start, state.size, rel, cfg.scene.platform_length)
         pen_depth, pen_volume = penetration.penalties(depth, points, state.points, dt, st.points.weight)
     else:
         pen_depth = pen_volume = jnp.zeros_like(base[:, 0])
+    episode_penetration = state.episode_penetration + jnp.stack([pen_depth, pen_volume], axis=1)
+    # the curriculum's measure (the reference's): the episode's sums per metre of obstacle passed
+    passed = penetration.passed_depth(state.obstacle, state.start, state.size, rel, cfg.scene.platform_length)
+    per_metre = episode_penetration / (passed[:, None] + 1e-12)
 
     goal_vec = state.goal - base[:, :2]
     goal_dir = goal_vec / jnp.maximum(jnp.linalg.norm(goal_vec, axis=1, keepdims=True), 1e-6)
@@ -179,8 +183,8 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
         last_length=jnp.where(done, step, state.last_length),
         last_progress=jnp.where(done, progress, state.last_progress),
         points=points,
-        episode_penetration=state.episode_penetration + pen_depth,
-        last_penetration=jnp.where(done, state.episode_penetration + pen_depth, state.last_penetration),
+        episode_penetration=episode_penetration,
+        last_penetration=jnp.where(done[:, None], per_metre, state.last_penetration),
     )
 
 
@@ -243,10 +247,10 @@ def next_level(cfg: EnvConfig, state: EnvState, mask):
     else:  # a staircase on success: each world settles near the size it clears half the time
         up = state.succeeded
         down = ~up
-        if cur.penetration_harder is not None:
-            up &= state.episode_penetration <= cur.penetration_harder
+        if cur.penetration_harder is not None:  # (depth, volume) per metre of obstacle passed
+            up &= jnp.all(state.last_penetration < jnp.asarray(cur.penetration_harder), axis=1)
         if cur.penetration_easier is not None:
-            down |= state.episode_penetration > cur.penetration_easier
+            down |= jnp.any(state.last_penetration > jnp.asarray(cur.penetration_easier), axis=1)
         down &= ~up
     down &= ~state.cut  # an episode cut short by a design change says nothing against its level
     level = state.level + up.astype(jnp.int32) - down.astype(jnp.int32)
@@ -299,5 +303,5 @@ def assemble(cfg: EnvConfig, st: Statics, state: EnvState, new: dict, size, mask
         succeeded=pick(jnp.zeros(n, bool), state.succeeded),
         episode_return=pick(jnp.zeros(n), state.episode_return),
         points=pick(body_points_now(st, pick(new["xi"], state.xi), frame), state.points),
-        episode_penetration=pick(jnp.zeros(n), state.episode_penetration),
+        episode_penetration=pick(jnp.zeros((n, 2)), state.episode_penetration),
     )

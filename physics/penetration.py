@@ -116,6 +116,23 @@ def _matrix(q):
     ], -2)
 
 
+def extent(kind, size, platform_length: float = PLATFORM_LENGTH) -> jnp.ndarray:
+    """(N,) length (m) along the track of each world's obstacle: a gap its width, the box, bar and
+    walls their scene lengths; 0 on flat ground."""
+    out = jnp.where(kind == int(Obstacle.GAP), size, 0.0)
+    out = jnp.where(kind == int(Obstacle.BOX), platform_length, out)
+    out = jnp.where(kind == int(Obstacle.BAR), BAR_LENGTH, out)
+    return jnp.where(kind == int(Obstacle.SLIT), SLIT_LENGTH, out)
+
+
+def passed_depth(kind, start, size, rel, platform_length: float = PLATFORM_LENGTH) -> jnp.ndarray:
+    """(N,) how far (m) into its obstacle the furthest sample point has got, at most the
+    obstacle's extent: the reference's curriculum divides an episode's penetration by it, so the
+    thresholds are per metre of obstacle passed. rel (N, P, 3) as in `depth`."""
+    furthest = rel[..., 0].max(axis=1) if rel.shape[1] else jnp.zeros_like(start)
+    return jnp.clip(furthest - start, 0.0, extent(kind, size, platform_length))
+
+
 def depth(kind, start, size, rel, platform_length: float = PLATFORM_LENGTH) -> jnp.ndarray:
     """(N, P) depth (m, >= 0; 0 outside) of points inside their world's obstacle.
 
@@ -126,11 +143,11 @@ def depth(kind, start, size, rel, platform_length: float = PLATFORM_LENGTH) -> j
     y, z = rel[..., 1], rel[..., 2]
     size_ = size[:, None]
     k = kind[:, None]
-    over = lambda length: (x >= 0.0) & (x <= length)  # noqa: E731
-    gap = jnp.where(over(size_) & (z < LEAP_CLEARANCE), LEAP_CLEARANCE - z, 0.0)
-    box = jnp.where(over(platform_length) & (z < size_), size_ - z, 0.0)
-    bar = jnp.where(over(BAR_LENGTH) & (z > size_), z - size_, 0.0)
-    slit = jnp.where(over(SLIT_LENGTH) & (jnp.abs(y) > size_ / 2), jnp.abs(y) - size_ / 2, 0.0)
+    over = (x >= 0.0) & (x <= extent(kind, size, platform_length)[:, None])
+    gap = jnp.where(over & (z < LEAP_CLEARANCE), LEAP_CLEARANCE - z, 0.0)
+    box = jnp.where(over & (z < size_), size_ - z, 0.0)
+    bar = jnp.where(over & (z > size_), z - size_, 0.0)
+    slit = jnp.where(over & (jnp.abs(y) > size_ / 2), jnp.abs(y) - size_ / 2, 0.0)
     out = jnp.where(k == int(Obstacle.GAP), gap, 0.0)
     out = jnp.where(k == int(Obstacle.BOX), box, out)
     out = jnp.where(k == int(Obstacle.BAR), bar, out)

@@ -242,6 +242,9 @@ def test_a_soft_stage_policy_is_evaluated_on_hard_dynamics():
         recipe = eval_recipe(soft, EvalConfig(task=task))
         env = env_config(recipe)
         assert not recipe.soft and not env.scene.soft and not env.rewards.penetration()
+    # and fine-tuned there too (the search's per-design fine-tunes)
+    tuned = finetune_recipe(Recipe.from_record(soft.meta["recipe"]), XI, 8, 1)
+    assert not tuned.soft and not env_config(tuned).scene.soft
 
 
 def test_skill_sweeps_set_each_size_and_take_the_hardest_passed(monkeypatch):

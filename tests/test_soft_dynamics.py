@@ -37,6 +37,16 @@ def test_penetration_depth_by_hand():
     assert not np.any(_depth(Obstacle.FLAT, 0.0, [[2.5, 0, 0.0]]))
 
 
+def test_passed_depth_by_hand():
+    """How far the furthest point got into the obstacle, at most its extent: the curriculum's
+    per-metre normalisation (a gap's extent is its width, the box the scene's platform)."""
+    kinds = jnp.asarray([int(Obstacle.BOX), int(Obstacle.BOX), int(Obstacle.GAP), int(Obstacle.BAR), int(Obstacle.FLAT)])
+    furthest = [START + 0.3, START - 0.5, START + 2.0, START + 0.1, START + 1.0]
+    rel = jnp.asarray([[[x, 0.0, 0.1], [x - 0.4, 0.0, 0.1]] for x in furthest], jnp.float32)  # (5, 2, 3)
+    got = penetration.passed_depth(kinds, jnp.full(5, START), jnp.asarray([0.4, 0.4, 0.5, 0.3, 0.0]), rel, platform_length=1.5)
+    np.testing.assert_allclose(got, [0.3, 0.0, 0.5, 0.1, 0.0], atol=1e-6)
+
+
 def test_penalties_by_hand():
     """Two points of weight 3, one 0.1 m inside moving 1 m/s, one outside at rest: depth
     3 x 0.1 (1 + 1e-3), volume 3 (1 + 1e-3)."""
@@ -133,7 +143,7 @@ def test_soft_obstacles_do_not_collide_and_hard_ones_do(lite3):
 
 
 def test_soft_climb_env_prices_the_box_and_its_curriculum_reads_penetration():
-    """In the env (soft climb), a robot spawned 0.3 m inside the box pays both penetration terms
+    """In the env (soft climb, a 0.4 m box), a robot spawned with its hind legs in the box pays both penetration terms
     from its first step, one 5 m before it pays nothing, one standing past it succeeds after the
     hold (a soft box is crossed, not stood on); a world that succeeded is promoted only if its
     episode's penetration stayed under the skill's threshold, and demoted above the other."""
@@ -147,25 +157,27 @@ def test_soft_climb_env_prices_the_box_and_its_curriculum_reads_penetration():
 
     base = env_config(Recipe(task="climb", soft=True, nworld=2, nshards=1))
     assert base.scene.soft and base.scene.platform_length == SKILLS["climb"].soft_platform
-    for start, inside in ((-0.3, True), (5.0, False), (-1.5, False)):
-        cfg = dataclasses.replace(base, obstacle_start=(start, start))
+    for start, inside in ((-0.25, True), (5.0, False), (-1.5, False)):
+        cfg = dataclasses.replace(base, obstacle_start=(start, start), obstacles=base.obstacles.fixed(0.4))
         with BatchedEnv(cfg) as env:
             state = env.step(env.reset(jax.random.PRNGKey(0)), np.zeros((2, 12), np.float32))
             depth, volume = np.asarray(state.terms["penetrate_depth"]), np.asarray(state.terms["penetrate_volume"])
             assert state.points.shape == (2, len(env.statics.points), 3)
             if inside:
                 assert np.all(depth < 0) and np.all(volume < 0)
+                assert np.all(np.asarray(state.episode_penetration) > 0)  # (depth, volume) summed
             elif start < 0:  # the box is behind the robot: across it, standing, from the first step
                 for _ in range(round(SUCCESS_HOLD_S / env.dt)):
                     state = env.step(state, np.zeros((2, 12), np.float32))
                 assert np.all(np.asarray(state.succeeded)) and not np.any(np.asarray(state.done))
             else:
                 assert not np.any(depth) and not np.any(volume)
-                skill = SKILLS["climb"]
-                low, high = skill.penetration_harder / 2, skill.penetration_easier * 2
-                between = (skill.penetration_harder + skill.penetration_easier) / 2
-                cases = [(True, low, 5), (True, high, 3), (True, between, 4), (False, low, 3)]  # (succeeded, pen, level)
+                harder, easier = (np.asarray(t) for t in (SKILLS["climb"].penetration_harder, SKILLS["climb"].penetration_easier))
+                low, high, between = harder / 2, easier * 2, (harder + easier) / 2
+                mixed = np.array([low[0], high[1]])  # little depth, too much volume: the volume gate decides
+                cases = [(True, low, 5), (True, high, 3), (True, between, 4), (False, low, 3), (True, mixed, 3),
+                         (True, np.array([low[0], between[1]]), 4)]  # (succeeded, per-metre sums, level)
                 for succeeded, pen, level in cases:
-                    done = state.replace(succeeded=jnp.full(2, succeeded), episode_penetration=jnp.full(2, pen, jnp.float32),
-                                         level=jnp.full(2, 4))
+                    done = state.replace(succeeded=jnp.full(2, succeeded), level=jnp.full(2, 4),
+                                         last_penetration=jnp.tile(jnp.asarray(pen, jnp.float32), (2, 1)))
                     np.testing.assert_array_equal(env._next_level(done, jnp.ones(2, bool)), [level] * 2, str((succeeded, pen)))
