@@ -302,6 +302,7 @@ def evaluate(
     mass_dr: bool = False,
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
     table: bool = False,
+    engine: Literal["warp", "mujoco", "mujoco-analytic"] = "warp",
     rerun: Path | None = None,
     out: Path | None = None,
     seed: int = 0,
@@ -323,6 +324,9 @@ def evaluate(
         json_output: print only the JSON line.
         table: success rate per obstacle size (eval.jump.SWEEPS): gap widths for long_jump / leap, box
             heights for high_jump / climb, bar clearances for crawl, slit widths for tilt; and the figure.
+        engine: warp: the training simulator; mujoco: sim2sim, the same evaluation in the training simulator
+            and in native MuJoCo (deployment solver, ray-cast height scan) side by side with the drop in points;
+            mujoco-analytic: native physics with the training engine's height scan (the perception swap).
         rerun: write a Rerun recording (.rrd) of the first two episodes.
         out: also record the result here (e.g. assets/policies/NAME/eval/xi_1_1_1_1.json, read by the model card).
         seed: RNG seed.
@@ -335,7 +339,7 @@ def evaluate(
     design = parse_xi(xi)
     check_task(task)
     condition = EvalCondition(command_vx=command, episode_s=episode_s, friction_dr=friction_dr, mass_dr=mass_dr,
-                              obstacle_size=size, layout=layout).validate()
+                              obstacle_size=size, layout=layout, engine=engine).validate()
     cfg = EvalConfig(task=task, xi=tuple(design.tolist()), episodes=episodes, condition=condition, seed=seed,
                      device=device, rerun=str(rerun) if rerun is not None else None)
     if table:
@@ -343,9 +347,20 @@ def evaluate(
 
         if task not in TABLE_TASKS:
             raise UserError(f"--table is for --task {' or '.join(TABLE_TASKS)}, got {task!r}")
-        result = sweep(str(checkpoint), cfg)
-        if not json_output:
-            print(format_table(result))
+        if engine == "warp":
+            result = sweep(str(checkpoint), cfg)
+            if not json_output:
+                print(format_table(result))
+        else:
+            from eval.sim2sim import compare_table, format_compare_table
+
+            result = compare_table(str(checkpoint), cfg)
+            if not json_output:
+                print(format_compare_table(result))
+    elif engine != "warp":
+        from eval.sim2sim import compare
+
+        result = compare(str(checkpoint), cfg)
     else:
         result = run_eval(str(checkpoint), cfg)
     if out is not None:

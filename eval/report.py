@@ -321,6 +321,31 @@ def _init_of(argv: list[str]) -> dict | None:
     return info
 
 
+def _sim2sim_lines(records: list[dict]) -> list[str]:
+    """Model-card lines of eval.sim2sim results: training simulator vs native MuJoCo."""
+    lines = []
+    for record in records:
+        r = record["result"]
+        engine = r["condition"]["engine"]
+        lines += ["", f"### Sim2sim: {r['task']} at xi = ({_cell(r['xi'])}), MuJoCo-Warp (training) vs {engine}", ""]
+        if "table" in r:
+            lines += [f"| {r['size_label']} | success (training sim) | success ({engine}) | drop (points) | episodes |",
+                      "|---|---|---|---|---|"]
+            lines += [f"| {row['size_m']:.2f} | {100 * row['success_rate_train']:.1f}% | {100 * row['success_rate']:.1f}% "
+                      f"| {row['drop_points']:+.1f} | {row['episodes']} |" for row in r["table"]]
+            figure = r["figure"]
+            lines += ["", f"{figure}: {_cell(r.get(figure + '_train'))} (training sim), {_cell(r[figure])} ({engine}); "
+                      f"measured at {provenance(record)}."]
+        else:
+            keys = list(r["drop_points"])
+            lines += ["| | " + " | ".join(keys) + " |", "|" + "---|" * (len(keys) + 1)]
+            lines += [f"| training sim | " + " | ".join(_cell(r["training_engine"][k]) for k in keys) + " |",
+                      f"| {engine} | " + " | ".join(_cell(r[k]) for k in keys) + " |",
+                      "| drop (points; m/s) | " + " | ".join(_cell(r["drop_points"][k]) for k in keys) + " |",
+                      "", f"{r['episodes']} episodes each; measured at {provenance(record)}."]
+    return lines
+
+
 def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> Path:
     """MODEL_CARD.md from training.json and every eval/*.json beside the policy; evaluations
     that are stale in `repo` (stale_note) are flagged."""
@@ -363,8 +388,9 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         lines += [f"**Stale:** {len(stale)} of {len(records)} evaluations below were measured before the last change of "
                   "the code their command runs, with no commit recorded, or on a dirty tree "
                   "(the 'measured at' column); re-run their commands.", ""]
-    plain = [r for r in records if "table" not in r["result"]]
-    sweeps = [r for r in records if "table" in r["result"]]
+    sim2sim = [r for r in records if "drop_points" in r["result"] or "success_rate_train" in (r["result"].get("table") or [{}])[0]]
+    plain = [r for r in records if "table" not in r["result"] and r not in sim2sim]
+    sweeps = [r for r in records if "table" in r["result"] and r not in sim2sim]
     if plain:
         keys = [k for k in EVAL_KEYS if any(k in r["result"] for r in plain)]
         lines += ["| " + " | ".join([*keys, "measured at"]) + " |", "|" + "---|" * (len(keys) + 1)]
@@ -393,6 +419,7 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         hardest = (max if larger else min)(row["size_m"] for row in r["table"])
         if r[key] and r[key] == hardest:
             lines += ["", "The hardest size of the sweep passed: the real figure may be better."]
+    lines += _sim2sim_lines(sim2sim)
     if records:
         lines += ["", f"Commands: {', '.join(sorted({r['command'] for r in records}))}.",
                   f"Machine: {records[0]['machine']}."]

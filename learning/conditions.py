@@ -17,6 +17,8 @@ import dataclasses
 import math
 from typing import Literal
 
+from physics.engines import ENGINES
+
 
 class ConditionError(ValueError):
     """A condition that cannot be measured (bad speed, size, length or start): a user error."""
@@ -34,6 +36,7 @@ class EvalCondition:
     obstacle_size: float | None = None  # m, gap width / box height of every world; None: the hardest training level
     obstacle_start: tuple[float, float] | None = None  # m ahead of the spawn, uniform; None: the env's default
     layout: Literal["flat", "rough", "parkour"] | None = None  # walking ground; None: the recipe's (obstacles: parkour)
+    engine: str = "warp"  # physics.engines.ENGINES: the training simulator, or native MuJoCo (sim2sim)
 
     def validate(self) -> "EvalCondition":
         if self.command_vx is not None and not (math.isfinite(self.command_vx) and 0.0 <= self.command_vx <= 3.0):
@@ -42,6 +45,8 @@ class EvalCondition:
             raise ConditionError(f"episode length must be in (0, 120] s, got {self.episode_s}")
         if self.obstacle_size is not None and not 0.0 < self.obstacle_size <= 1.5:
             raise ConditionError(f"obstacle size must be in (0, 1.5] m, got {self.obstacle_size}")
+        if self.engine not in ENGINES:
+            raise ConditionError(f"unknown engine {self.engine!r}; known: {', '.join(ENGINES)}")
         if self.obstacle_start is not None:
             low, high = self.obstacle_start
             if not 0.0 <= low <= high:

@@ -235,7 +235,7 @@ def condition_env(recipe: Recipe, condition: EvalCondition, xi, nworld: int) -> 
     if c.command_vx is not None:
         commands = CommandRanges(vx=(float(c.command_vx),) * 2, vy=(0.0, 0.0), yaw=(0.0, 0.0))
     start = env.obstacle_start if c.obstacle_start is None else tuple(float(v) for v in c.obstacle_start)
-    return dataclasses.replace(env, dr=dr, commands=commands, obstacle_start=start)
+    return dataclasses.replace(env, dr=dr, commands=commands, obstacle_start=start, engine=c.engine)
 
 
 def stated_condition(recipe: Recipe, condition: EvalCondition) -> dict:

@@ -42,7 +42,7 @@ class BatchedEnv:
         self.cfg = cfg
         robot = get_robot(cfg.robot)
         self.world = WorldSpec(robot, cfg.scene, cfg.options)
-        self.sim = BatchedSim(self.world, cfg.nworld, cfg.scan, cfg.nshards, cfg.device)
+        self.sim = BatchedSim(self.world, cfg.nworld, cfg.scan, cfg.nshards, cfg.device, engine=cfg.engine)
         idx = self.sim.index
         self.statics = Statics(
             default_pose=jnp.asarray(np.tile(robot.default_pose, 4), jnp.float32),

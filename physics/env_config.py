@@ -114,3 +114,4 @@ class EnvConfig:
     device: str = "cpu"
     nshards: int | None = None
     seed: int = 0
+    engine: str = "warp"  # physics.engines.ENGINES: MuJoCo-Warp (training) or native MuJoCo (sim2sim)

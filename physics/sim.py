@@ -38,6 +38,7 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
+from physics.engines import ENGINES
 from physics.heightmap import WorldGeoms, surface_height
 from physics.mjcf import model_index
 from physics.robot import Quadruped
@@ -137,10 +138,17 @@ class BatchedSim:
         device: str = "cpu",
         nconmax: int | None = None,
         njmax: int | None = None,
+        engine: str = "warp",
     ):
         """nconmax: contacts per world in each shard's shared pool, njmax: constraint rows per
-        world; None takes the layout's CAPACITY."""
-        self.world, self.nworld, self.scan, self.device = world, nworld, scan, device
+        world; None takes the layout's CAPACITY. engine: one of physics.engines.ENGINES."""
+        if engine not in ENGINES:
+            raise ValueError(f"unknown engine {engine!r}; known: {ENGINES}")
+        if engine != "warp":
+            from physics.native import DEPLOY_OPTIONS
+
+            world = dataclasses.replace(world, options=dataclasses.replace(DEPLOY_OPTIONS, timestep=world.options.timestep))
+        self.world, self.nworld, self.scan, self.device, self.engine = world, nworld, scan, device, engine
         default_ncon, default_nj = CAPACITY[world.scene.layout]
         self.nconmax = default_ncon if nconmax is None else int(nconmax)
         self.njmax = default_nj if njmax is None else int(njmax)
@@ -185,7 +193,7 @@ class BatchedSim:
             parent, child = ctx.Pipe()
             proc = ctx.Process(
                 target=_worker,
-                args=(world, self.nominal, int(lo), int(hi), names, scan, device, nconmax, njmax, child),
+                args=(world, self.nominal, int(lo), int(hi), names, scan, device, nconmax, njmax, engine, child),
                 daemon=True,
             )
             proc.start()
@@ -305,9 +313,20 @@ class BatchedSim:
 # Worker process
 
 
-def _worker(world: WorldSpec, nominal: Quadruped, lo, hi, names, scan, device, nconmax, njmax, conn):
+def attach(names: dict, lo: int, hi: int) -> tuple[dict, dict]:
+    """(shared memory handles, buffers of rows [lo, hi)) of a worker, from BatchedSim's names."""
+    shm = {k: shared_memory.SharedMemory(name=name) for k, (name, _) in names.items()}
+    return shm, {k: np.ndarray(shape, np.float32, buffer=shm[k].buf)[lo:hi] for k, (_, shape) in names.items()}
+
+
+def _worker(world: WorldSpec, nominal: Quadruped, lo, hi, names, scan, device, nconmax, njmax, engine, conn):
     try:
-        shard = _Shard(world, nominal, lo, hi, names, scan, device, nconmax, njmax)
+        if engine == "warp":
+            shard = _Shard(world, nominal, lo, hi, names, scan, device, nconmax, njmax)
+        else:  # "mujoco" or "mujoco-analytic" (ENGINES)
+            from physics.native import NativeShard
+
+            shard = NativeShard(world, nominal, lo, hi, names, scan, "analytic" if engine.endswith("analytic") else "ray")
         conn.send(("ok", None))
     except Exception:
         conn.send(("error", traceback.format_exc()))
@@ -336,8 +355,7 @@ class _Shard:
         self.wp, self.mjw = wp, mjw
         self.world, self.nominal, self.lo, self.hi = world, nominal, lo, hi
         self.n = n = hi - lo
-        self.shm = {k: shared_memory.SharedMemory(name=name) for k, (name, _) in names.items()}
-        self.buf = {k: np.ndarray(shape, np.float32, buffer=self.shm[k].buf)[lo:hi] for k, (_, shape) in names.items()}
+        self.shm, self.buf = attach(names, lo, hi)
         template = world_model(world, nominal, np.ones(4), TerrainParams.flat(1).row(0))
         self.index = model_index(template, nominal)
         self.host = {k: np.repeat(v[None], n, axis=0) for k, v in per_world_fields(template).items()}

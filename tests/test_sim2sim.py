@@ -1,0 +1,116 @@
+"""Sim2sim (physics.native): native MuJoCo behind the env's simulator interface builds the same
+observations as the batched env from the same state, with the deployment solver, and stays close
+to it on the same actions."""
+
+import dataclasses
+
+import jax
+import mujoco
+import numpy as np
+import pytest
+
+from learning.recipes import Recipe, env_config
+from physics.env import BatchedEnv
+from physics.native import DEPLOY_OPTIONS
+
+N = 4
+
+
+def _pair(cfg):
+    return BatchedEnv(dataclasses.replace(cfg, engine="warp")), BatchedEnv(dataclasses.replace(cfg, engine="mujoco"))
+
+
+def _same_state(env, state, qpos, qvel):
+    """The state with every world's simulator set to qpos / qvel (N, nq | nv)."""
+    env.sim.buf["reset_qpos"][:] = qpos
+    env.sim.buf["reset_qvel"][:] = qvel
+    env.sim.set_state(np.arange(N))
+    return state.replace(frame=env._frame())
+
+
+@pytest.mark.parametrize("task", ["climb", "long_jump"])
+def test_native_observations_equal_the_batched_ones(task):
+    """Same designs, terrain and a perturbed mid-stride state (robot 0.3 m before the obstacle, so
+    the scan sees it): proprioception to 1e-5, the height scan (mj_ray in native MuJoCo, analytic
+    in the batched env) and the foot probes to 1 mm, the other groups exactly."""
+    cfg = dataclasses.replace(env_config(Recipe(task=task, nworld=N, nshards=1, dr="spatial")), obstacle_start=(0.6, 0.6))
+    warp, native = _pair(cfg)
+    with warp, native:
+        s_w, s_n = (env.reset(jax.random.PRNGKey(3)) for env in (warp, native))
+        np.testing.assert_array_equal(np.asarray(s_w.xi), np.asarray(s_n.xi))
+        rng = np.random.default_rng(0)
+        qpos = warp.sim.buf["qpos"].copy()
+        qpos[:, 0] += 0.3
+        qpos[:, 3:7] += rng.normal(0, 0.05, (N, 4))
+        qpos[:, 3:7] /= np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True)
+        qpos[:, 7:] += rng.normal(0, 0.2, (N, 12))
+        qvel = rng.normal(0, 0.5, (N, warp.sim.nv)).astype(np.float32)
+        s_w, s_n = _same_state(warp, s_w, qpos, qvel), _same_state(native, s_n, qpos, qvel)
+        o_w, o_n = warp.observe(s_w), native.observe(s_n)
+        assert set(o_w) == set(o_n)
+        for name in o_w:
+            tol = {"proprio": 1e-5, "history": 1e-5, "height_scan": 1e-3}.get(name, 0.0)
+            np.testing.assert_allclose(np.asarray(o_n[name]), np.asarray(o_w[name]), atol=tol, rtol=0, err_msg=name)
+        scan = np.asarray(s_w.frame.heights)
+        assert np.ptp(scan) > 0.05, "the scan should see the obstacle"
+        np.testing.assert_allclose(native.sim.buf["foot_ground"], warp.sim.buf["foot_ground"], atol=1e-3)
+
+
+def test_native_engine_steps_deployment_physics_close_to_training():
+    """The native worlds use the deployment solver (Newton, elliptic, implicitfast), and the
+    training policy's standing action keeps both engines within 1 cm of base height over 1 s."""
+    cfg = env_config(Recipe(task="walk", nworld=N, nshards=1, layout="flat"))
+    warp, native = _pair(cfg)
+    with warp, native:
+        assert native.sim.world.options == dataclasses.replace(DEPLOY_OPTIONS, timestep=cfg.options.timestep)
+        model = native.sim.world  # compiled per world in the worker: check the solver it compiles with
+        from physics.world import world_model
+
+        m = world_model(model, native.sim.nominal, np.ones(4))
+        assert (m.opt.solver, m.opt.cone, m.opt.integrator) == (mujoco.mjtSolver.mjSOL_NEWTON, mujoco.mjtCone.mjCONE_ELLIPTIC,
+                                                                mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+        states = [env.reset(jax.random.PRNGKey(0)) for env in (warp, native)]
+        zero = np.zeros((N, 12), np.float32)  # action 0 = the default pose
+        for _ in range(round(1.0 / warp.dt)):
+            states = [env.step(s, zero) for env, s in zip((warp, native), states)]
+        z = [np.asarray(s.frame.qpos[:, 2]) for s in states]
+        assert not np.any(np.asarray(states[1].done))
+        np.testing.assert_allclose(z[1], z[0], atol=0.01)
+
+
+def test_sim2sim_table_runs_both_engines_and_subtracts(monkeypatch, tmp_path):
+    """eval.sim2sim.compare_table: one sweep in the training engine, one in native MuJoCo (the
+    env configs say so), rows merged with the drop in points; the model card shows both columns."""
+    import contextlib
+    from types import SimpleNamespace
+
+    from eval import jump, sim2sim
+    from eval.report import write_model_card, write_result
+    from eval.rollout import EvalConfig
+    from tests.test_report import _policy
+
+    engines = []
+
+    @contextlib.contextmanager
+    def fake_env(cfg):
+        engines.append(cfg.engine)
+        yield cfg
+
+    def fake_episodes(policy, env, seed):
+        passed = env.obstacles.gap[0] <= (0.5 if env.engine == "warp" else 0.4)
+        return SimpleNamespace(success=np.full(4, passed), returns=np.zeros(4), constraints={})
+
+    monkeypatch.setattr(jump, "BatchedEnv", fake_env)
+    monkeypatch.setattr(jump, "run_episodes", fake_episodes)
+    cfg = EvalConfig(task="long_jump", episodes=4)
+    result = sim2sim.compare_table("assets/policies/jump-pretrained", dataclasses.replace(
+        cfg, condition=dataclasses.replace(cfg.condition, engine="mujoco")))
+    n = len(jump.GAP_WIDTHS)
+    assert engines == ["warp"] * n + ["mujoco"] * n
+    assert result["jump_distance_m_train"] == 0.5 and result["jump_distance_m"] == 0.4
+    drops = {r["size_m"]: r["drop_points"] for r in result["table"]}
+    assert drops[0.5] == 100.0 and drops[0.4] == 0.0 and result["condition"]["engine"] == "mujoco"
+    policy = _policy(tmp_path / "jump", 40, 0.5)
+    write_result(policy / "eval" / "sim2sim.json", result, command="cli eval --engine mujoco --table")
+    card = write_model_card(policy).read_text()
+    assert "MuJoCo-Warp (training) vs mujoco" in card and "| 0.50 | 100.0% | 0.0% | +100.0 | 4 |" in card
