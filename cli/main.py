@@ -107,9 +107,7 @@ def bench(
 
         result = bench_peer(PeerBenchConfig(nworld=nworld))
     if out is not None:
-        from eval.report import write_result
-
-        write_result(out, result, command=shlex.join(["cli", *sys.argv[1:]]))
+        _record(out, result)
     if not json_output:
         for k, v in result.items():
             print(f"{k:>24}: {v}")
@@ -364,9 +362,9 @@ def evaluate(
     else:
         result = run_eval(str(checkpoint), cfg)
     if out is not None:
-        from eval.report import write_model_card, write_result
+        from eval.report import write_model_card
 
-        write_result(out, result, command=shlex.join(["cli", *sys.argv[1:]]))
+        _record(out, result)
         if (out.parent.parent / "training.json").is_file():
             write_model_card(out.parent.parent)
     if not json_output:
@@ -465,9 +463,7 @@ def search(
 
         final = run_search(cfg, progress)
     if result is not None:
-        from eval.report import write_result
-
-        write_result(result, final, command=shlex.join(["cli", *sys.argv[1:]]))
+        _record(result, final)
     print(json.dumps(final))
 
 
@@ -481,6 +477,18 @@ COMMANDS = {
     "finetune": finetune,
     "eval": evaluate,
 }
+
+
+_STARTED: dict = {}  # main()'s command line and the git state when it began
+
+
+def _record(path: Path, result: dict) -> None:
+    """Writes a result file with the command and the git state of the run's start, not of its
+    end: commits made while a long run goes on did not run in it."""
+    from eval.report import write_result
+
+    write_result(path, result, command=_STARTED.get("command") or shlex.join(["cli", *sys.argv[1:]]),
+                 git=_STARTED.get("git"))
 
 
 def user_errors() -> tuple[type[Exception], ...]:
@@ -497,6 +505,9 @@ def user_errors() -> tuple[type[Exception], ...]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    from learning.run_folder import git_state
+
+    _STARTED.update(command=shlex.join(["cli", *argv]), git=git_state())
     try:
         tyro.extras.subcommand_cli_from_dict(COMMANDS, args=argv, prog="cli")
     except user_errors() as err:

@@ -136,11 +136,13 @@ def machine() -> str:
     return f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores, {platform.python_implementation()} {platform.python_version()}"
 
 
-def write_result(path: str | Path, result: dict, command: str, repo: str | Path | None = None) -> Path:
-    """Writes the record atomically, with the git state of `repo` (default: this repository)."""
+def write_result(path: str | Path, result: dict, command: str, repo: str | Path | None = None,
+                 git: dict | None = None) -> Path:
+    """Writes the record atomically, with `git` (git_state() taken when the measurement began)
+    or else the git state of `repo` now (default: this repository)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    record = {"command": command, **git_state(repo), "machine": machine(), "result": result}
+    record = {"command": command, **(git if git is not None else git_state(repo)), "machine": machine(), "result": result}
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(record, indent=2) + "\n")
     tmp.replace(path)
