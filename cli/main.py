@@ -301,6 +301,8 @@ def evaluate(
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
     table: bool = False,
     engine: Literal["warp", "mujoco", "mujoco-analytic"] = "warp",
+    friction: float | None = None,
+    latency: float = 0.0,
     rerun: Path | None = None,
     out: Path | None = None,
     seed: int = 0,
@@ -325,6 +327,8 @@ def evaluate(
         engine: warp: the training simulator; mujoco: sim2sim, the same evaluation in the training simulator
             and in native MuJoCo (deployment solver, ray-cast height scan) side by side with the drop in points;
             mujoco-analytic: native physics with the training engine's height scan (the perception swap).
+        friction: every world's friction multiplier (a shift condition; default nominal).
+        latency: actuation latency, s, a multiple of 0.005 (a shift condition).
         rerun: write a Rerun recording (.rrd) of the first two episodes.
         out: also record the result here (e.g. assets/policies/NAME/eval/xi_1_1_1_1.json, read by the model card).
         seed: RNG seed.
@@ -337,7 +341,8 @@ def evaluate(
     design = parse_xi(xi)
     check_task(task)
     condition = EvalCondition(command_vx=command, episode_s=episode_s, friction_dr=friction_dr, mass_dr=mass_dr,
-                              obstacle_size=size, layout=layout, engine=engine).validate()
+                              obstacle_size=size, layout=layout, engine=engine, friction=friction,
+                              latency_s=latency).validate()
     cfg = EvalConfig(task=task, xi=tuple(design.tolist()), episodes=episodes, condition=condition, seed=seed,
                      device=device, rerun=str(rerun) if rerun is not None else None)
     if table:

@@ -37,6 +37,10 @@ class EvalCondition:
     obstacle_start: tuple[float, float] | None = None  # m ahead of the spawn, uniform; None: the env's default
     layout: Literal["flat", "rough", "parkour"] | None = None  # walking ground; None: the recipe's (obstacles: parkour)
     engine: str = "warp"  # physics.engines.ENGINES: the training simulator, or native MuJoCo (sim2sim)
+    # shift conditions (seed 001 5.1): every world's friction multiplier (None: nominal, or the
+    # training range with friction_dr), and an actuation latency (s, a multiple of 5 ms)
+    friction: float | None = None
+    latency_s: float = 0.0
 
     def validate(self) -> "EvalCondition":
         if self.command_vx is not None and not (math.isfinite(self.command_vx) and 0.0 <= self.command_vx <= 3.0):
@@ -45,6 +49,12 @@ class EvalCondition:
             raise ConditionError(f"episode length must be in (0, 120] s, got {self.episode_s}")
         if self.obstacle_size is not None and not 0.0 < self.obstacle_size <= 1.5:
             raise ConditionError(f"obstacle size must be in (0, 1.5] m, got {self.obstacle_size}")
+        if self.friction is not None and not (math.isfinite(self.friction) and 0.0 < self.friction <= 3.0):
+            raise ConditionError(f"friction multiplier must be in (0, 3], got {self.friction}")
+        if self.friction is not None and self.friction_dr:
+            raise ConditionError("a fixed friction and friction randomisation exclude each other")
+        if not (math.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 0.5) or abs(self.latency_s / 0.005 - round(self.latency_s / 0.005)) > 1e-6:
+            raise ConditionError(f"latency must be a multiple of 0.005 s in [0, 0.5], got {self.latency_s}")
         if self.engine not in ENGINES:
             raise ConditionError(f"unknown engine {self.engine!r}; known: {', '.join(ENGINES)}")
         if self.obstacle_start is not None:

@@ -229,13 +229,14 @@ def condition_env(recipe: Recipe, condition: EvalCondition, xi, nworld: int) -> 
         obstacle_size=c.obstacle_size, episode_s=c.episode_s or recipe.episode_s, layout=c.layout or recipe.layout,
     ).validate()
     env = env_config(r)
-    dr = dataclasses.replace(env.dr, friction=env.dr.friction if c.friction_dr else None,
-                             added_mass=env.dr.added_mass if c.mass_dr else None)
+    friction = env.dr.friction if c.friction_dr else None if c.friction is None else (float(c.friction),) * 2
+    dr = dataclasses.replace(env.dr, friction=friction, added_mass=env.dr.added_mass if c.mass_dr else None)
     commands = env.commands
     if c.command_vx is not None:
         commands = CommandRanges(vx=(float(c.command_vx),) * 2, vy=(0.0, 0.0), yaw=(0.0, 0.0))
     start = env.obstacle_start if c.obstacle_start is None else tuple(float(v) for v in c.obstacle_start)
-    return dataclasses.replace(env, dr=dr, commands=commands, obstacle_start=start, engine=c.engine)
+    return dataclasses.replace(env, dr=dr, commands=commands, obstacle_start=start, engine=c.engine,
+                               action_latency_s=float(c.latency_s))
 
 
 def stated_condition(recipe: Recipe, condition: EvalCondition) -> dict:

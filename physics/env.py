@@ -72,6 +72,13 @@ class BatchedEnv:
         self._next_level = jax.jit(functools.partial(episode.next_level, cfg))
         self._assemble = jax.jit(functools.partial(episode.assemble, cfg, self.statics))
         self._usage = _Usage()
+        # actuation latency: whole policy steps late, then substeps late within the step; the
+        # targets still in flight are the actuators' state, kept here beside the simulator's
+        latency = cfg.action_latency_s / cfg.options.timestep
+        if latency < 0 or abs(latency - round(latency)) > 1e-6:
+            raise ValueError(f"action latency must be a multiple of the {cfg.options.timestep} s timestep, got {cfg.action_latency_s}")
+        self._late_steps, self._late_substeps = divmod(int(round(latency)), cfg.substeps)
+        self._in_flight = np.zeros((cfg.nworld, self._late_steps + 2, 12), np.float32)  # oldest first
 
     # -- public API -----------------------------------------------------------------------
     def reset(self, key, levels=None) -> EnvState:
@@ -137,8 +144,12 @@ class BatchedEnv:
 
     def step(self, state: EnvState, action) -> EnvState:
         action = jnp.clip(jnp.asarray(action, jnp.float32), -self.cfg.action_clip, self.cfg.action_clip)
-        self.sim.buf["ctrl"][:] = self.targets(action)
-        self.sim.step(self.cfg.substeps)
+        self._in_flight[:, :-1] = self._in_flight[:, 1:]
+        self._in_flight[:, -1] = self.targets(action)
+        a = self._late_steps
+        self.sim.buf["ctrl"][:] = self._in_flight[:, -1 - a]  # issued `a` steps ago
+        self.sim.buf["ctrl_prev"][:] = self._in_flight[:, -2 - a]
+        self.sim.step(self.cfg.substeps, hold=self._late_substeps)
         self._usage.add(self.sim)
         state = self._transition(state, self._frame(), action)
         done = np.asarray(state.done)
@@ -178,6 +189,7 @@ class BatchedEnv:
         self.sim.buf["reset_qvel"][:] = np.asarray(state.frame.qvel)
         self.sim.reset(ids)
         self.sim.set_warmstart(np.asarray(snapshot["warmstart"]))
+        self._in_flight[:] = self.targets(np.asarray(state.action))[:, None]  # (latency runs only)
         return state
 
     def close(self) -> None:
@@ -216,6 +228,8 @@ class BatchedEnv:
             for f, m, c in zip(np.asarray(new["friction"])[ids], np.asarray(new["added_mass"])[ids], np.asarray(new["com_offset"])[ids])
         ]
         self.sim.respawn(ids, xi, terrain, physics, np.asarray(new["joint_noise"])[ids])
+        # a fresh episode holds its spawn pose (the workers' ctrl), with nothing in flight
+        self._in_flight[ids] = self.sim.buf["reset_qpos"][ids][:, None, self.sim.index.joint_qpos]
         return self._assemble(state, new, size, mask, level, self._frame())
 
     def _maybe_push(self, state: EnvState, reset: np.ndarray) -> EnvState:

@@ -115,3 +115,6 @@ class EnvConfig:
     nshards: int | None = None
     seed: int = 0
     engine: str = "warp"  # physics.engines.ENGINES: MuJoCo-Warp (training) or native MuJoCo (sim2sim)
+    # s from a policy action to the PD targets taking it, a multiple of the physics timestep
+    # (a sim2sim shift condition, seed 001 5.1; physics.env.BatchedEnv.step)
+    action_latency_s: float = 0.0

@@ -105,15 +105,18 @@ class NativeShard:
             mujoco.mj_kinematics(m, d)
             self._publish(i)
 
-    def step(self, substeps):
-        """Every world `substeps` physics steps with its ctrl row held; [contacts, contacts] of
-        the shard (native MuJoCo has no broadphase pool: its arena grows)."""
+    def step(self, substeps, hold=0):
+        """Every world `substeps` physics steps, its ctrl_prev row held for the first `hold` and
+        its ctrl row for the rest; [contacts, contacts] of the shard (native MuJoCo has no
+        broadphase pool: its arena grows)."""
         total = 0
         for i in range(self.n):
             m, d = self.models[i], self.datas[i]
-            d.ctrl[:] = self.buf["ctrl"][i]
+            d.ctrl[:] = self.buf["ctrl_prev" if hold else "ctrl"][i]
             ncon = nefc = 0
-            for _ in range(substeps):
+            for k in range(substeps):
+                if hold and k == hold:
+                    d.ctrl[:] = self.buf["ctrl"][i]
                 mujoco.mj_step(m, d)
                 ncon, nefc = max(ncon, d.ncon), max(nefc, d.nefc)
             self.buf["ncon"][i], self.buf["nefc"][i] = ncon, nefc

@@ -160,6 +160,7 @@ class BatchedSim:
         nscan = len(scan.points())
         shapes = {
             "ctrl": (nworld, template.nu),
+            "ctrl_prev": (nworld, template.nu),  # held for the first `hold` substeps (actuation latency)
             "reset_qpos": (nworld, self.nq),
             "reset_qvel": (nworld, self.nv),
             "spawn": (nworld, self.nq),
@@ -235,10 +236,13 @@ class BatchedSim:
         ]
         self._broadcast(msgs)
 
-    def step(self, substeps: int) -> None:
-        """Steps every world `substeps` physics steps with buf['ctrl'] held. Outputs land in self.buf
+    def step(self, substeps: int, hold: int = 0) -> None:
+        """Steps every world `substeps` physics steps, buf['ctrl_prev'] held for the first `hold`
+        of them (an actuation latency) and buf['ctrl'] for the rest. Outputs land in self.buf
         (with the capacity use ncon / nefc / overflow of these substeps) and self.pool_peak."""
-        self.pool_peak = np.array(self._broadcast([("step", (substeps,))] * len(self.shards)), int)
+        if not 0 <= hold < substeps:
+            raise ValueError(f"hold must be in [0, {substeps}) substeps, got {hold}")
+        self.pool_peak = np.array(self._broadcast([("step", (substeps, hold))] * len(self.shards)), int)
 
     def overflowed(self) -> np.ndarray:
         """(N,) bool: the world lost contacts or constraint rows in the last step() (capacity too small)."""
@@ -478,15 +482,17 @@ class _Shard:
         with self.wp.ScopedDevice(self.device):
             return {k: getattr(self.m, k).numpy()[i].copy() for k in self.host}
 
-    def step(self, substeps):
+    def step(self, substeps, hold=0):
         """Returns [broadphase pairs, contacts] of the shard's pool, peak over the substeps."""
         wp, d = self.wp, self.d
         with wp.ScopedDevice(self.device):
-            d.ctrl.assign(self.buf["ctrl"])
+            d.ctrl.assign(self.buf["ctrl_prev" if hold else "ctrl"])
             d.overflow.zero_()  # sticky in mujoco_warp
             for counter in (self.peak_ncon, self.peak_nefc, self.peak_pool):
                 counter.zero_()
-            for _ in range(substeps):
+            for k in range(substeps):
+                if hold and k == hold:
+                    d.ctrl.assign(self.buf["ctrl"])
                 self.mjw.step(self.m, d)
                 # peaks on the device: two small launches per substep, no host sync
                 wp.launch(self._count_contacts, dim=self.naconmax, inputs=[d.nacon, self.naconmax, d.contact.worldid],

@@ -114,3 +114,39 @@ def test_sim2sim_table_runs_both_engines_and_subtracts(monkeypatch, tmp_path):
     write_result(policy / "eval" / "sim2sim.json", result, command="cli eval --engine mujoco --table")
     card = write_model_card(policy).read_text()
     assert "MuJoCo-Warp (training) vs mujoco" in card and "| 0.50 | 100.0% | 0.0% | +100.0 | 4 |" in card
+
+
+def test_latency_delays_the_targets_exactly():
+    """A 20 ms actuation latency (one policy step) is the same run as no latency with every
+    action issued one step later: the first step holds the spawn pose. A 5 ms one holds the
+    previous targets for one substep."""
+    from learning.conditions import ConditionError, EvalCondition
+    from learning.recipes import condition_env
+
+    base = condition_env(Recipe(task="walk", nworld=2, nshards=1, layout="flat"), EvalCondition(), (1.0,) * 4, 2)
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-0.5, 0.5, (6, 2, 12)).astype(np.float32)
+    runs = {}
+    for latency in (0.0, 0.02, 0.005):
+        with BatchedEnv(dataclasses.replace(base, engine="mujoco", action_latency_s=latency)) as env:
+            state = env.reset(jax.random.PRNGKey(0))
+            hold = (env.sim.buf["qpos"][:, env.sim.index.joint_qpos] - env.default_pose) / env.action_scale
+            seq = [hold.astype(np.float32), *actions[:-1]] if latency == 0.0 else list(actions)
+            ctrl = []
+            for a in seq:
+                state = env.step(state, a)
+                ctrl.append((env.sim.buf["ctrl_prev"].copy(), env.sim.buf["ctrl"].copy()))
+            runs[latency] = (np.asarray(state.frame.qpos), ctrl, env.targets)
+    np.testing.assert_allclose(runs[0.02][0], runs[0.0][0], atol=1e-6)
+    prev, now = runs[0.005][1][1]
+    targets = runs[0.005][2]
+    np.testing.assert_allclose(now, targets(actions[1]), atol=1e-6)
+    np.testing.assert_allclose(prev, targets(actions[0]), atol=1e-6)
+    with pytest.raises(ConditionError, match="latency"):
+        EvalCondition(latency_s=0.003).validate()
+    # the friction shift: every world at the given multiplier, not with randomisation
+    recipe = Recipe(task="walk", nworld=2, nshards=1, layout="flat")
+    assert condition_env(recipe, EvalCondition(friction=0.4), (1.0,) * 4, 2).dr.friction == (0.4, 0.4)
+    assert condition_env(recipe, EvalCondition(), (1.0,) * 4, 2).dr.friction is None
+    with pytest.raises(ConditionError, match="exclude"):
+        EvalCondition(friction=0.4, friction_dr=True).validate()
