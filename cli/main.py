@@ -240,6 +240,79 @@ def pretrain(
     _run_training(recipe, out, False, init, "pretrain")
 
 
+def distill(
+    teacher: Path,
+    out: Path = Path("runs/distill"),
+    task: str | None = None,
+    network: Literal["mlp", "gru"] = "gru",
+    gru_size: int = 256,
+    nworld: int = 4096,
+    iterations: int = 100,
+    teacher_prob: float = 1.0,
+    teacher_decay: float = 1.0 - 1.0 / 2000.0,
+    learning_rate: float = 1e-3,
+    seed: int = 0,
+    checkpoint_every: int = 10,
+    resume: Path | None = None,
+    device: str = "cpu",
+) -> None:
+    """Distil a teacher policy into a student by DAgger (learning.distill): e.g. the MLP walking
+    policy into a GRU one that PPO then continues (`cli pretrain --init OUT/checkpoint --network gru`).
+
+    Args:
+        teacher: the teacher's checkpoint folder.
+        out: run folder (config.json, metrics.jsonl, checkpoint/).
+        task: the env's task; default the teacher's (its recipe: layout, DR, rewards).
+        network: the student's network, mlp | gru.
+        gru_size: the student's GRU width.
+        nworld: parallel worlds.
+        iterations: DAgger iterations in total (a resumed run counts the ones done).
+        teacher_prob: probability that the teacher drives a world's episode at iteration 0 (0: the
+            student always drives, Extreme Parkour; 1: Robot Parkour Learning).
+        teacher_decay: that probability's factor per iteration (RPL: 1 - 1/2000).
+        learning_rate: Adam step size.
+        seed: RNG seed.
+        checkpoint_every: iterations between checkpoints.
+        resume: continue this run folder from its latest checkpoint (its own config).
+        device: Warp device.
+    """
+    from learning.checkpoint import load_policy
+    from learning.distill import DistillConfig, distill as run_distill
+    from learning.recipes import Recipe, env_config, train_config
+    from learning.train import to_jsonable
+    from physics.env import BatchedEnv
+
+    if resume is not None:
+        stored = json.loads((resume / "config.json").read_text()) if (resume / "config.json").is_file() else None
+        if stored is None or "distill" not in stored:
+            raise UserError(f"cannot resume {resume}: no distillation config.json there")
+        recipe, teacher, out = _recipe_of_run(resume), Path(stored["teacher"]), resume
+        d = stored["distill"]
+        cfg = DistillConfig(**{**{k: v for k, v in d.items() if k != "network"}, "iterations": iterations,
+                               "network": train_config(recipe).network})
+    else:
+        if (out / "checkpoint").exists():
+            raise UserError(f"{out} already holds a run; pass --resume {out} or another --out")
+        policy = load_policy(teacher)
+        base = Recipe.from_record(policy.meta.get("recipe", {}))
+        try:
+            recipe = dataclasses.replace(base, task=task or base.task, network=network, gru_size=gru_size, nworld=nworld,
+                                         iterations=iterations, seed=seed, checkpoint_every=checkpoint_every,
+                                         device=device, nshards=None).validate()
+        except ValueError as err:
+            raise UserError(str(err)) from None
+        if not (0.0 <= teacher_prob <= 1.0 and 0.0 <= teacher_decay <= 1.0):
+            raise UserError(f"teacher probability and decay must be in [0, 1], got {teacher_prob}, {teacher_decay}")
+        cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
+                            teacher_decay=teacher_decay, learning_rate=learning_rate, network=train_config(recipe).network)
+    with BatchedEnv(env_config(recipe)) as env:
+        state = run_distill(env, recipe.nworld, cfg, teacher, out, resume=resume is not None,
+                            config_record={"recipe": to_jsonable(recipe)}, meta={"recipe": to_jsonable(recipe)},
+                            progress=lambda it, row: print(json.dumps({k: row[k] for k in row if not k.startswith("loss")}),
+                                                           flush=True))
+    print(json.dumps({"run": str(out), "iterations": int(state.iteration), "checkpoint": str(out / "checkpoint")}))
+
+
 def finetune(
     checkpoint: Path,
     xi: str,
@@ -480,6 +553,7 @@ COMMANDS = {
     "report": report,
     "pretrain": pretrain,
     "finetune": finetune,
+    "distill": distill,
     "eval": evaluate,
 }
 

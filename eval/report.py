@@ -323,13 +323,22 @@ def _init_of(argv: list[str]) -> dict | None:
     return info
 
 
+def _shift(record: dict) -> str:
+    """", friction x0.4, latency 0.04 s" for a result measured under sim2sim shift conditions."""
+    c = record["result"].get("condition") or {}
+    parts = ([f"friction x{c['friction']:g}"] if c.get("friction") is not None else []) + (
+        [f"latency {c['latency_s']:g} s"] if c.get("latency_s") else [])
+    return "".join(f", {p}" for p in parts)
+
+
 def _sim2sim_lines(records: list[dict]) -> list[str]:
     """Model-card lines of eval.sim2sim results: training simulator vs native MuJoCo."""
     lines = []
     for record in records:
         r = record["result"]
-        engine = r["condition"]["engine"]
-        lines += ["", f"### Sim2sim: {r['task']} at xi = ({_cell(r['xi'])}), MuJoCo-Warp (training) vs {engine}", ""]
+        engine = r["condition"].get("engine", "warp")
+        lines += ["", f"### Sim2sim: {r['task']} at xi = ({_cell(r['xi'])}), MuJoCo-Warp (training) vs {engine}"
+                  f"{_shift(record)}", ""]
         if "table" in r:
             lines += [f"| {r['size_label']} | success (training sim) | success ({engine}) | drop (points) | episodes |",
                       "|---|---|---|---|---|"]
@@ -395,9 +404,12 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
     sweeps = [r for r in records if "table" in r["result"] and r not in sim2sim]
     if plain:
         keys = [k for k in EVAL_KEYS if any(k in r["result"] for r in plain)]
-        lines += ["| " + " | ".join([*keys, "measured at"]) + " |", "|" + "---|" * (len(keys) + 1)]
-        lines += ["| " + " | ".join([*(_cell(r["result"].get(k)) for k in keys), provenance(r)]) + " |" for r in plain]
-        walks = [r["result"] for r in plain if r["result"].get("task", "walk") == "walk"]
+        shifted = any(_shift(r) for r in plain)
+        lines += ["| " + " | ".join([*keys, *(["shift"] if shifted else []), "measured at"]) + " |",
+                  "|" + "---|" * (len(keys) + 1 + shifted)]
+        lines += ["| " + " | ".join([*(_cell(r["result"].get(k)) for k in keys), *([_shift(r)[2:] or "none"] if shifted else []),
+                                     provenance(r)]) + " |" for r in plain]
+        walks = [r["result"] for r in plain if r["result"].get("task", "walk") == "walk" and not _shift(r)]
         if walks:
             met = sum(_meets_walk_target(r) for r in walks)
             lines += ["", f"Walking target (survival >= {WALK_TARGET['survival_rate']:.0%}, forward velocity >= "
@@ -408,7 +420,7 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         # records before the "figure" field are long_jump / high_jump tables
         key = r.get("figure") or ("jump_distance_m" if r["task"] == "long_jump" else "jump_height_m")
         label = r.get("size_label") or ("gap width (m)" if r["task"] == "long_jump" else "box height (m)")
-        lines += ["", f"### {r['task']} at xi = ({_cell(r['xi'])})", "",
+        lines += ["", f"### {r['task']} at xi = ({_cell(r['xi'])}){_shift(record)}", "",
                   f"| {label} | success | episodes | mean return |", "|---|---|---|---|"]
         lines += [f"| {row['size_m']:.2f} | {100 * row['success_rate']:.1f}% | {row['episodes']} | {row['mean_return']:.2f} |"
                   for row in r["table"]]

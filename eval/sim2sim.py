@@ -28,7 +28,7 @@ def compare(checkpoint_dir: str, cfg: EvalConfig) -> dict:
     """`cli eval` in the training engine and in cfg.condition.engine: the latter's result, with
     "training_engine" (the former's figures) and "drop_points" (training minus native, in
     percentage points for rates, m/s for the forward velocity)."""
-    train = evaluate(checkpoint_dir, _on(cfg, "warp"))
+    train = evaluate(checkpoint_dir, dataclasses.replace(_on(cfg, "warp"), rerun=None))  # --rerun traces the native leg
     native = evaluate(checkpoint_dir, cfg)
     keys = [k for k in (*RATES, "forward_velocity_mps") if k in train]
     drop = {k: round((100.0 if k in RATES else 1.0) * (train[k] - native[k]), 6) for k in keys}

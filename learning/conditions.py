@@ -20,6 +20,9 @@ from typing import Literal
 from physics.engines import ENGINES
 
 
+SINCE_SIM2SIM = {"engine": "warp", "friction": None, "latency_s": 0.0}  # keys added later, and their defaults
+
+
 class ConditionError(ValueError):
     """A condition that cannot be measured (bad speed, size, length or start): a user error."""
 
@@ -67,6 +70,11 @@ class EvalCondition:
         """JSON form, as result files and the search record state it."""
         d = dataclasses.asdict(self)
         d["obstacle_start"] = list(self.obstacle_start) if self.obstacle_start is not None else None
+        # stated only when set: records from before these keys (searches to resume, their
+        # fresh-measurement caches) state the same condition as today's defaults
+        for key, default in SINCE_SIM2SIM.items():
+            if d[key] == default:
+                del d[key]
         return d
 
     @classmethod

@@ -118,7 +118,7 @@ def collect(env: BatchedEnvLike, net: NetworkConfig, unroll: int, act, state: Tr
     return state.replace(key=key), rollout, last_value, Collector(env_state, h, prev_done), info
 
 
-def _start_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, key, levels=None) -> Collector:
+def start_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, key, levels=None) -> Collector:
     return Collector(env.reset(key, levels=levels if levels is not None and len(levels) == nworld else None),
                      networks.initial_hidden(net, nworld), jnp.zeros(nworld, bool))
 
@@ -147,15 +147,15 @@ def train(
         if run is None or not (run / "checkpoint").is_dir():
             raise checkpoint.CheckpointError(f"nothing to resume in {run}: no checkpoint/ folder")
         state, levels = checkpoint.load_train_state(run / "checkpoint", state)
-        _truncate_metrics(run, int(state.iteration))
-        collector = _resume_collector(env, nworld, net, run / "checkpoint", start_key, int(state.iteration), levels)
+        truncate_metrics(run, int(state.iteration))
+        collector = resume_collector(env, nworld, net, run / "checkpoint", start_key, int(state.iteration), levels)
     else:
         if init_policy is not None:
             policy = checkpoint.load_policy(init_policy)
             checkpoint.added_actor_groups(policy, net, env.obs_dims)  # refuse before writing anything
             if "final_learning_rate" in policy.meta:  # continue at the rate the KL schedule had reached
                 state = state.replace(learning_rate=jnp.asarray(policy.meta["final_learning_rate"], jnp.float32))
-        collector = _start_collector(env, nworld, net, jax.random.fold_in(start_key, 0))
+        collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, 0))
         if init_policy is not None:
             policy = checkpoint.widen_actor(policy, net, env.obs_dims, env.observe(collector.env_state))
             state = state.replace(params=policy.params, actor_stats=policy.actor_stats, critic_stats=policy.critic_stats)
@@ -165,7 +165,7 @@ def train(
             record = {"train": to_jsonable(cfg), **git_state(), "command": sys.argv, "machine": _machine(),
                       **(config_record or {})}
             (run / "config.json").write_text(json.dumps(record, indent=2))
-            _truncate_metrics(run, 0)  # rows of an earlier start that never reached a checkpoint
+            truncate_metrics(run, 0)  # rows of an earlier start that never reached a checkpoint
 
     act = jax.jit(functools.partial(ppo.observe_and_act, net))
     update = jax.jit(functools.partial(ppo.update, pcfg, net))
@@ -208,7 +208,7 @@ def train(
             last = it + 1 == cfg.iterations
             if (it + 1) % cfg.checkpoint_every == 0 or last:
                 levels = np.asarray(env_state.level) if hasattr(env_state, "level") else None
-                extra = {"collector.msgpack": _collector_bytes(env, collector)}
+                extra = {"collector.msgpack": collector_bytes(env, collector)}
                 checkpoint.save(run / "checkpoint", state, net, env.obs_dims, meta or {}, levels, extra)
                 if (it + 1) % cfg.keep_every == 0 or last:
                     checkpoint.save(run / "checkpoints" / f"iter_{it + 1:06d}", state, net, env.obs_dims, meta or {}, levels,
@@ -219,18 +219,18 @@ def train(
     return state, history
 
 
-def _collector_bytes(env: BatchedEnvLike, c: Collector) -> bytes | None:
+def collector_bytes(env: BatchedEnvLike, c: Collector) -> bytes | None:
     """The collector as bytes, or None for an env that cannot snapshot its state."""
     if not hasattr(env, "snapshot"):
         return None
     return serialization.to_bytes(jax.device_get({"env": env.snapshot(c.env_state), "h": c.h, "prev_done": c.prev_done}))
 
 
-def _resume_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, ckpt: Path, start_key, iteration: int,
+def resume_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, ckpt: Path, start_key, iteration: int,
                       levels) -> Collector:
     """The saved collector when the checkpoint has one of this many worlds; otherwise fresh
     episodes (with the saved curriculum levels) from a key of the iteration."""
-    fresh = _start_collector(env, nworld, net, jax.random.fold_in(start_key, iteration), levels)
+    fresh = start_collector(env, nworld, net, jax.random.fold_in(start_key, iteration), levels)
     file = ckpt / "collector.msgpack"
     if not (hasattr(env, "restore") and file.is_file()):
         return fresh
@@ -247,7 +247,7 @@ def _resume_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, ckpt
     return Collector(env.restore(raw["env"]), tuple(jnp.asarray(x) for x in raw["h"]), jnp.asarray(raw["prev_done"]))
 
 
-def _truncate_metrics(run: Path, iteration: int) -> None:
+def truncate_metrics(run: Path, iteration: int) -> None:
     """Drop metric rows past the checkpoint (a kill between the two writes would repeat them)."""
     rows = [r for r in read_metrics(run) if r["iteration"] <= iteration]
     tmp = run / "metrics.jsonl.tmp"

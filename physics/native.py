@@ -46,6 +46,15 @@ def ray_heights(model: mujoco.MjModel, data: mujoco.MjData, x: np.ndarray, y: np
     return np.maximum(np.where(dist >= 0, RAY_TOP - dist, NO_SURFACE), NO_SURFACE)
 
 
+# what counts as an overflow of a native world: arena full (contacts or constraint rows dropped),
+# or a diverging step that MuJoCo silently answers by resetting the world to qpos0
+_WARNINGS = (mujoco.mjtWarning.mjWARN_CONTACTFULL, mujoco.mjtWarning.mjWARN_CNSTRFULL, mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+def _warnings(d: mujoco.MjData) -> tuple[int, ...]:
+    return tuple(int(d.warning[w].number) for w in _WARNINGS)
+
+
 class NativeShard:
     """Worlds [lo, hi) of the batch, each in its own native MuJoCo model (see the module doc).
 
@@ -114,14 +123,14 @@ class NativeShard:
             m, d = self.models[i], self.datas[i]
             d.ctrl[:] = self.buf["ctrl_prev" if hold else "ctrl"][i]
             ncon = nefc = 0
+            warned = _warnings(d)  # MuJoCo's counters only grow: compare across this step
             for k in range(substeps):
                 if hold and k == hold:
                     d.ctrl[:] = self.buf["ctrl"][i]
                 mujoco.mj_step(m, d)
                 ncon, nefc = max(ncon, d.ncon), max(nefc, d.nefc)
             self.buf["ncon"][i], self.buf["nefc"][i] = ncon, nefc
-            full = d.warning[mujoco.mjtWarning.mjWARN_CONTACTFULL].number + d.warning[mujoco.mjtWarning.mjWARN_CNSTRFULL].number
-            self.buf["overflow"][i] = 1.0 if full else 0.0
+            self.buf["overflow"][i] = 1.0 if _warnings(d) != warned else 0.0
             self.buf["contact"][i] = self._contacts(d)
             self.buf["torque"][i] = d.actuator_force
             self._publish(i)
@@ -159,7 +168,9 @@ class NativeShard:
         b["foot_ground"][i] = height[nscan:].reshape(4, 5)
 
     def fields(self, world_id):
-        return per_world_fields(self.models[world_id - self.lo])
+        """The world's per-world fields, and its solver settings as the worker compiled them."""
+        m = self.models[world_id - self.lo]
+        return {**per_world_fields(m), "opt": (int(m.opt.solver), int(m.opt.cone), int(m.opt.integrator), int(m.opt.iterations))}
 
     def get_warmstart(self):
         return np.stack([d.qacc_warmstart.copy() for d in self.datas]).astype(np.float32)

@@ -179,7 +179,7 @@ class BatchedSim:
         }
         self._shm = {k: shared_memory.SharedMemory(create=True, size=max(4, 4 * int(np.prod(s)))) for k, s in shapes.items()}
         self.buf = {k: np.ndarray(s, np.float32, buffer=self._shm[k].buf) for k, s in shapes.items()}
-        nshards = nshards or default_nshards(device)
+        nshards = nshards or default_nshards("cpu" if engine != "warp" else device)  # native MuJoCo runs on the CPU
         nshards = max(1, min(nshards, nworld))
         bounds = np.linspace(0, nworld, nshards + 1).astype(int)
         self.shards = list(zip(bounds[:-1], bounds[1:]))

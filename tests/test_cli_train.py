@@ -77,6 +77,12 @@ def test_bad_input_exits_nonzero(tmp_path):
     assert result.returncode == 2 and "unknown task 'backflip'" in result.stderr
     result = _cli("finetune", "--checkpoint", str(tmp_path), "--xi", "1.5,1,1,1")
     assert result.returncode == 2 and "front_thigh = 1.5" in result.stderr
+    result = _cli("distill", "--teacher", str(tmp_path / "none"), "--out", str(tmp_path / "d"))
+    assert result.returncode == 2 and "checkpoint folder not found" in result.stderr
+    result = _cli("distill", "--teacher", "assets/policies/walk-pretrained", "--resume", str(tmp_path))
+    assert result.returncode == 2 and "no distillation config.json" in result.stderr
+    result = _cli("eval", "--checkpoint", "assets/policies/walk-pretrained", "--latency", "0.003", "--json")
+    assert result.returncode == 2 and "latency must be a multiple of 0.005 s" in result.stderr
 
 
 def test_search_killed_and_rerun_records_each_evaluation_once(killed_and_resumed, tmp_path):

@@ -76,6 +76,9 @@ def test_native_engine_steps_deployment_physics_close_to_training():
         z = [np.asarray(s.frame.qpos[:, 2]) for s in states]
         assert not np.any(np.asarray(states[1].done))
         np.testing.assert_allclose(z[1], z[0], atol=0.01)
+        contact = [np.asarray(s.frame.contact) for s in states]  # both: the four feet down, the same bodies touching
+        assert contact[0][:, :4].all() and not contact[0][:, 4:9].any()  # no base or thigh on the ground
+        np.testing.assert_array_equal(contact[1], contact[0])
 
 
 def test_sim2sim_table_runs_both_engines_and_subtracts(monkeypatch, tmp_path):
@@ -150,3 +153,31 @@ def test_latency_delays_the_targets_exactly():
     assert condition_env(recipe, EvalCondition(), (1.0,) * 4, 2).dr.friction is None
     with pytest.raises(ConditionError, match="exclude"):
         EvalCondition(friction=0.4, friction_dr=True).validate()
+
+
+@pytest.mark.parametrize("engine", ["warp", "mujoco"])
+def test_a_held_substep_is_a_step_split_in_two(engine):
+    """sim.step(4, hold=1) with ctrl_prev = X, ctrl = Y is step(1) at X then step(3) at Y, from the
+    same state and warm start, in both engines (the latency's substep part)."""
+    cfg = dataclasses.replace(env_config(Recipe(task="walk", nworld=2, nshards=1, layout="flat")), engine=engine)
+    with BatchedEnv(cfg) as env:
+        env.reset(jax.random.PRNGKey(0))
+        sim, rng = env.sim, np.random.default_rng(2)
+        x, y = (env.targets(rng.uniform(-1, 1, (2, 12))) for _ in range(2))
+        q0, v0, w0 = sim.buf["qpos"].copy(), sim.buf["qvel"].copy(), sim.warmstart()
+        sim.buf["ctrl_prev"][:], sim.buf["ctrl"][:] = x, y
+        sim.step(4, hold=1)
+        held = sim.buf["qpos"].copy()
+        sim.buf["reset_qpos"][:], sim.buf["reset_qvel"][:] = q0, v0
+        sim.set_state(np.arange(2))
+        sim.set_warmstart(w0)
+        sim.buf["ctrl"][:] = x
+        sim.step(1)
+        sim.buf["ctrl"][:] = y
+        sim.step(3)
+        np.testing.assert_allclose(sim.buf["qpos"], held, atol=1e-6)
+        assert np.abs(held - q0).max() > 1e-3  # it moved
+        if engine == "mujoco":  # the worker compiled its worlds with the deployment solver
+            opt = sim.get_fields(0)["opt"]
+            assert opt[:3] == (int(mujoco.mjtSolver.mjSOL_NEWTON), int(mujoco.mjtCone.mjCONE_ELLIPTIC),
+                               int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)) and opt[3] == DEPLOY_OPTIONS.iterations

@@ -165,7 +165,16 @@ def test_soft_climb_env_prices_the_box_and_its_curriculum_reads_penetration():
             assert state.points.shape == (2, len(env.statics.points), 3)
             if inside:
                 assert np.all(depth < 0) and np.all(volume < 0)
-                assert np.all(np.asarray(state.episode_penetration) > 0)  # (depth, volume) summed
+                summed = np.asarray(state.episode_penetration)  # (depth, volume), raw
+                assert np.all(summed > 0)
+                # the episode ends at the next step: its sums per metre passed, the whole 0.15 m
+                # box (the trunk's front is past it), are what the curriculum reads
+                state = env.step(state.replace(step=jnp.full(2, env.max_steps - 1)), np.zeros((2, 12), np.float32))
+                assert np.all(np.asarray(state.done))
+                scale = SKILLS["climb"].penetration * env.dt
+                raw = np.stack([np.asarray(state.terms[k]) / scale for k in ("penetrate_depth", "penetrate_volume")], 1)
+                np.testing.assert_allclose(np.asarray(state.last_penetration), (summed + raw) / cfg.scene.platform_length,
+                                           rtol=1e-4)
             elif start < 0:  # the box is behind the robot: across it, standing, from the first step
                 for _ in range(round(SUCCESS_HOLD_S / env.dt)):
                     state = env.step(state, np.zeros((2, 12), np.float32))

@@ -1,0 +1,208 @@
+"""DAgger: a student policy learns a teacher's actions on the states it visits (seed 001's
+distillation of the skill teachers; Extreme Parkour's, with the student always driving).
+
+Every iteration rolls every world `unroll` steps. A world is driven by the teacher with
+probability teacher_prob * teacher_decay^iteration, drawn when its episode starts (Robot Parkour
+Learning: 1 and 1 - 1/2000; Extreme Parkour: 0, the student always drives), otherwise by the
+student's mean action; either way the teacher's action on that state is the label. The student
+is an ActorCritic of its own (MLP or GRU, its own observation groups and normalisers): its actor
+minimises the squared error to the labels over whole sequences (truncated BPTT from the
+rollout's entering hidden state, as PPO's update), its critic regresses the rollout's GAE
+returns, and its exploration noise is the teacher's, so the result starts PPO as it is
+(`cli pretrain --init`). The run folder and its resume are learning.train's (config.json,
+metrics.jsonl, checkpoint/ with the collector), plus the teacher's hidden state and which worlds
+it drives (distill.msgpack).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import serialization
+
+from learning import checkpoint, networks, ppo
+from learning.networks import ActorCritic, NetworkConfig
+from learning.run_folder import git_state
+from learning.train import (BatchedEnvLike, Collector, collector_bytes, plot_curve, resume_collector, start_collector,
+                            to_jsonable, truncate_metrics)
+
+
+@dataclasses.dataclass(frozen=True)
+class DistillConfig:
+    iterations: int = 100
+    checkpoint_every: int = 10
+    seed: int = 0
+    unroll: int = 24  # steps per world per iteration
+    epochs: int = 5
+    minibatches: int = 4
+    learning_rate: float = 1e-3
+    max_grad_norm: float = 1.0
+    teacher_prob: float = 1.0  # the teacher drives a world's episode with this probability at iteration 0 ...
+    teacher_decay: float = 1.0 - 1.0 / 2000.0  # ... times this per iteration
+    gamma: float = 0.98  # the critic's returns
+    lam: float = 0.95
+    value_coef: float = 1.0
+    network: NetworkConfig = NetworkConfig()  # the student's
+
+    def teacher_share(self, iteration) -> jnp.ndarray:
+        return self.teacher_prob * self.teacher_decay ** jnp.asarray(iteration, jnp.float32)
+
+
+def _optimizer(cfg: DistillConfig):
+    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.learning_rate))
+
+
+def loss(params, model: ActorCritic, cfg: DistillConfig, batch: dict):
+    """(loss, metrics) over a minibatch of whole sequences [T, b]: squared action error to the
+    teacher's labels plus value_coef x the critic's squared error to the returns."""
+    mean, value, _ = model.apply(params, batch["actor_x"], batch["critic_x"], batch["prev_done"], batch["h0"])
+    action_loss = jnp.mean(jnp.sum((mean - batch["label"]) ** 2, axis=-1))
+    value_loss = jnp.mean((value - batch["returns"]) ** 2)
+    return action_loss + cfg.value_coef * value_loss, {"distill/action_loss": action_loss, "distill/value_loss": value_loss}
+
+
+def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value):
+    """Epochs x minibatches over whole sequences (minibatches split the worlds)."""
+    model = ActorCritic(cfg.network)
+    optimizer = _optimizer(cfg)
+    _, returns = ppo.gae(rollout["reward"], rollout["value"], rollout["done"], rollout["truncated"], last_value,
+                         cfg.gamma, cfg.lam)
+    data = {k: rollout[k] for k in ("actor_x", "critic_x", "prev_done", "label")} | {"returns": returns}
+    batch = data["actor_x"].shape[1]
+    mb = batch // cfg.minibatches
+    grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg), has_aux=True)
+
+    def minibatch_step(carry, idx):
+        params, opt_state = carry
+        sub = {k: jnp.take(v, idx, axis=1) for k, v in data.items()}
+        sub["h0"] = tuple(jnp.take(h, idx, axis=0) for h in rollout["h0"])
+        (_, metrics), grads = grad_fn(params, batch=sub)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        return (optax.apply_updates(params, updates), opt_state), metrics
+
+    def epoch(carry, key):
+        perm = jax.random.permutation(key, batch)[: mb * cfg.minibatches].reshape(cfg.minibatches, mb)
+        return jax.lax.scan(minibatch_step, carry, perm)
+
+    key, sub = jax.random.split(state.key)
+    (params, opt_state), metrics = jax.lax.scan(epoch, (state.params, state.opt_state), jax.random.split(sub, cfg.epochs))
+    metrics = jax.tree.map(jnp.mean, metrics)
+    state = state.replace(params=params, opt_state=opt_state, key=key, iteration=state.iteration + 1)
+    return state, metrics
+
+
+def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, th, drives):
+    """One rollout of `unroll` steps; returns (state, rollout, last_value, collector, th, drives, info)."""
+    student_act, teacher_act = acts
+    net = cfg.network
+    env_state, h, prev_done, h0 = c.env_state, c.h, c.prev_done, c.h
+    key = state.key
+    cols = {k: [] for k in ("actor_x", "critic_x", "label", "value", "reward", "done", "truncated", "prev_done")}
+    ends, driven = [], []
+    share = cfg.teacher_share(state.iteration)
+    for _ in range(cfg.unroll):
+        key, k_act, k_draw = jax.random.split(key, 3)
+        obs = env.observe(env_state)
+        state, (_, _, value, mean, h, actor_x, critic_x) = student_act(state, obs, h, k_act)
+        label, th = teacher_act(obs, th)
+        env_state = env.step(env_state, jnp.where(drives[:, None], label, mean))
+        done = env_state.done
+        h = tuple(jnp.where(done[:, None], 0.0, x) for x in h)
+        th = tuple(jnp.where(done[:, None], 0.0, x) for x in th)
+        driven.append(jnp.mean(drives))
+        drives = jnp.where(done, jax.random.uniform(k_draw, done.shape) < share, drives)  # drawn per episode
+        for name, v in (("actor_x", actor_x), ("critic_x", critic_x), ("label", label), ("value", value),
+                        ("reward", env_state.reward), ("done", done), ("truncated", env_state.truncated),
+                        ("prev_done", prev_done)):
+            cols[name].append(v)
+        prev_done = done
+        ends.append((done, env_state.last_return, env_state.last_length, getattr(env_state, "last_success", jnp.zeros_like(done))))
+    _, _, last_value, _, _, _, _ = ppo.act(net, state, env.observe(env_state), h, key)
+    rollout = {k: jnp.stack(v) for k, v in cols.items()} | {"h0": h0}
+    info = {"ends": ends, "teacher_share": float(jnp.mean(jnp.stack(driven)))}
+    return state.replace(key=key), rollout, last_value, Collector(env_state, h, prev_done), th, drives, info
+
+
+def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dir: str | Path, run_dir: str | Path,
+            resume: bool = False, config_record: dict | None = None, meta: dict | None = None,
+            progress: Callable[[int, dict], None] | None = None) -> ppo.TrainState:
+    """Distils the teacher at `teacher_dir` into cfg.network for cfg.iterations iterations in
+    total (resuming counts the ones done). Returns the student's final state."""
+    run = Path(run_dir)
+    teacher = checkpoint.load_policy(teacher_dir)
+    checkpoint.check_inputs(teacher, env.obs_dims)
+    teacher_state = checkpoint.policy_as_state(teacher)
+    net = cfg.network
+    template = ppo.init_state(ppo.PPOConfig(learning_rate=cfg.learning_rate), net, env.obs_dims, jax.random.PRNGKey(cfg.seed))
+    params = jax.tree.map(lambda x: x, template.params)
+    params["params"]["log_std"] = jnp.asarray(teacher.params["params"]["log_std"], jnp.float32)  # the teacher's noise
+    state = template.replace(params=params, opt_state=_optimizer(cfg).init(params))
+    start_key = jax.random.PRNGKey(cfg.seed + 1)
+    th = networks.initial_hidden(teacher.network, nworld)
+    drives = jnp.asarray(np.random.default_rng(cfg.seed).uniform(size=nworld) < cfg.teacher_prob)
+    if resume:
+        if not (run / "checkpoint").is_dir():
+            raise checkpoint.CheckpointError(f"nothing to resume in {run}: no checkpoint/ folder")
+        state, levels = checkpoint.load_train_state(run / "checkpoint", state)
+        truncate_metrics(run, int(state.iteration))
+        collector = resume_collector(env, nworld, net, run / "checkpoint", start_key, int(state.iteration), levels)
+        extra = run / "checkpoint" / "distill.msgpack"
+        if extra.is_file():
+            saved = serialization.from_bytes({"th": th, "drives": drives}, extra.read_bytes())
+            th, drives = tuple(jnp.asarray(x) for x in saved["th"]), jnp.asarray(saved["drives"])
+    else:
+        if (run / "checkpoint").exists():
+            raise checkpoint.CheckpointError(f"{run} already holds a run; resume it or pick another folder")
+        run.mkdir(parents=True, exist_ok=True)
+        record = {"distill": to_jsonable(cfg), "teacher": str(teacher_dir), **git_state(), "command": sys.argv,
+                  **(config_record or {})}
+        (run / "config.json").write_text(json.dumps(record, indent=2))
+        truncate_metrics(run, 0)
+        collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, 0))
+
+    acts = (jax.jit(functools.partial(ppo.observe_and_act, net)),
+            jax.jit(lambda obs, h: _teacher_act(teacher.network, teacher_state, obs, h)))
+    step = jax.jit(functools.partial(update, cfg))
+    steps_per_iter = nworld * cfg.unroll
+    for it in range(int(state.iteration), cfg.iterations):
+        t0 = time.perf_counter()
+        state, rollout, last_value, collector, th, drives, info = collect(env, cfg, acts, state, collector, th, drives)
+        state, metrics = step(state, rollout, last_value)
+        jax.block_until_ready(state.params)
+        row = {"iteration": it + 1, "env_steps": (it + 1) * steps_per_iter, **{k: float(v) for k, v in metrics.items()},
+               "distill/teacher_share": info["teacher_share"], "train/steps_per_s": steps_per_iter / (time.perf_counter() - t0)}
+        done, returns, lengths, success = (np.asarray(jnp.stack(c)) for c in zip(*info["ends"]))
+        if done.any():
+            row["train/episode_return"] = float(returns[done].mean())
+            row["train/episode_length"] = float(lengths[done].mean())
+            if getattr(env, "cfg", None) is not None and env.cfg.task != "walk":
+                row["env/success_rate"] = float(success[done].mean())
+        if hasattr(collector.env_state, "level"):
+            row["env/level_mean"] = float(jnp.mean(collector.env_state.level))
+        with open(run / "metrics.jsonl", "a") as f:
+            f.write(json.dumps(row) + "\n")
+        if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
+            levels = np.asarray(collector.env_state.level) if hasattr(collector.env_state, "level") else None
+            extra = {"collector.msgpack": collector_bytes(env, collector),
+                     "distill.msgpack": serialization.to_bytes(jax.device_get({"th": th, "drives": drives}))}
+            checkpoint.save(run / "checkpoint", state, net, env.obs_dims, meta or {}, levels, extra)
+            plot_curve(run)
+        if progress is not None:
+            progress(it + 1, row)
+    return state
+
+
+def _teacher_act(net: NetworkConfig, state: ppo.TrainState, obs: dict, h):
+    """The teacher's mean action on obs (its own groups and frozen normalisers) and its new hidden state."""
+    action, _, _, _, h, _, _ = ppo.act(net, state, obs, h, jax.random.PRNGKey(0), deterministic=True)
+    return action, h
