@@ -376,6 +376,7 @@ def evaluate(
     engine: Literal["warp", "mujoco", "mujoco-analytic"] = "warp",
     friction: float | None = None,
     latency: float = 0.0,
+    terrain_noise: float = 0.0,
     rerun: Path | None = None,
     out: Path | None = None,
     seed: int = 0,
@@ -402,6 +403,7 @@ def evaluate(
             mujoco-analytic: native physics with the training engine's height scan (the perception swap).
         friction: every world's friction multiplier (a shift condition; default nominal).
         latency: actuation latency, s, a multiple of 0.005 (a shift condition).
+        terrain_noise: height (m) of undulations on the parkour floor (a shift condition).
         rerun: write a Rerun recording (.rrd) of the first two episodes.
         out: also record the result here (e.g. assets/policies/NAME/eval/xi_1_1_1_1.json, read by the model card).
         seed: RNG seed.
@@ -415,7 +417,7 @@ def evaluate(
     check_task(task)
     condition = EvalCondition(command_vx=command, episode_s=episode_s, friction_dr=friction_dr, mass_dr=mass_dr,
                               obstacle_size=size, layout=layout, engine=engine, friction=friction,
-                              latency_s=latency).validate()
+                              latency_s=latency, terrain_noise_m=terrain_noise).validate()
     cfg = EvalConfig(task=task, xi=tuple(design.tolist()), episodes=episodes, condition=condition, seed=seed,
                      device=device, rerun=str(rerun) if rerun is not None else None)
     if table:

@@ -327,7 +327,8 @@ def _shift(record: dict) -> str:
     """", friction x0.4, latency 0.04 s" for a result measured under sim2sim shift conditions."""
     c = record["result"].get("condition") or {}
     parts = ([f"friction x{c['friction']:g}"] if c.get("friction") is not None else []) + (
-        [f"latency {c['latency_s']:g} s"] if c.get("latency_s") else [])
+        [f"latency {c['latency_s']:g} s"] if c.get("latency_s") else []) + (
+        [f"terrain noise {c['terrain_noise_m']:g} m"] if c.get("terrain_noise_m") else [])
     return "".join(f", {p}" for p in parts)
 
 

@@ -20,7 +20,7 @@ from typing import Literal
 from physics.engines import ENGINES
 
 
-SINCE_SIM2SIM = {"engine": "warp", "friction": None, "latency_s": 0.0}  # keys added later, and their defaults
+SINCE_SIM2SIM = {"engine": "warp", "friction": None, "latency_s": 0.0, "terrain_noise_m": 0.0}  # keys added later, and their defaults
 
 
 class ConditionError(ValueError):
@@ -44,6 +44,7 @@ class EvalCondition:
     # training range with friction_dr), and an actuation latency (s, a multiple of 5 ms)
     friction: float | None = None
     latency_s: float = 0.0
+    terrain_noise_m: float = 0.0  # parkour: undulations of this height on the floor (scene.SceneConfig.floor_noise)
 
     def validate(self) -> "EvalCondition":
         if self.command_vx is not None and not (math.isfinite(self.command_vx) and 0.0 <= self.command_vx <= 3.0):
@@ -58,6 +59,8 @@ class EvalCondition:
             raise ConditionError("a fixed friction and friction randomisation exclude each other")
         if not (math.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 0.5) or abs(self.latency_s / 0.005 - round(self.latency_s / 0.005)) > 1e-6:
             raise ConditionError(f"latency must be a multiple of 0.005 s in [0, 0.5], got {self.latency_s}")
+        if not (math.isfinite(self.terrain_noise_m) and 0.0 <= self.terrain_noise_m <= 0.1):
+            raise ConditionError(f"terrain noise must be in [0, 0.1] m, got {self.terrain_noise_m}")
         if self.engine not in ENGINES:
             raise ConditionError(f"unknown engine {self.engine!r}; known: {', '.join(ENGINES)}")
         if self.obstacle_start is not None:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
-from learning.conditions import EvalCondition
+from learning.conditions import ConditionError, EvalCondition
 from learning.networks import NetworkConfig
 from learning.ppo import PPOConfig
 from learning.train import TrainConfig
@@ -235,8 +235,13 @@ def condition_env(recipe: Recipe, condition: EvalCondition, xi, nworld: int) -> 
     if c.command_vx is not None:
         commands = CommandRanges(vx=(float(c.command_vx),) * 2, vy=(0.0, 0.0), yaw=(0.0, 0.0))
     start = env.obstacle_start if c.obstacle_start is None else tuple(float(v) for v in c.obstacle_start)
+    scene = env.scene
+    if c.terrain_noise_m:
+        if scene.layout != "parkour":
+            raise ConditionError(f"terrain noise is a shift of the parkour layout's floor, not of {scene.layout!r}")
+        scene = dataclasses.replace(scene, floor_noise=float(c.terrain_noise_m))
     return dataclasses.replace(env, dr=dr, commands=commands, obstacle_start=start, engine=c.engine,
-                               action_latency_s=float(c.latency_s))
+                               action_latency_s=float(c.latency_s), scene=scene)
 
 
 def stated_condition(recipe: Recipe, condition: EvalCondition) -> dict:

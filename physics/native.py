@@ -29,6 +29,7 @@ from physics.world import per_world_fields, spawn_qpos, world_model
 DEPLOY_OPTIONS = SimOptions(solver="newton", cone="elliptic", integrator="implicitfast", iterations=100,
                             ls_iterations=50)
 PERCEPTIONS = ("ray", "analytic")
+RAY_NUDGE = 1e-6  # m
 RAY_TOP = 10.0  # m: the scan's rays start this high (above every obstacle) and point down
 _DOWN = np.array([0.0, 0.0, -1.0])
 _WORLD_ONLY = np.array([g == WORLD_GROUP for g in range(6)], np.uint8)
@@ -41,7 +42,9 @@ def ray_heights(model: mujoco.MjModel, data: mujoco.MjData, x: np.ndarray, y: np
     pnt = np.array([0.0, 0.0, RAY_TOP])
     dist = np.empty(len(x))
     for k, (px, py) in enumerate(zip(x.tolist(), y.tolist())):
-        pnt[0], pnt[1] = px, py
+        # 1 um off the point: mj_ray can pass between the triangles of a heightfield along a
+        # grid line (seen on the terrain-noise floor at y = 0)
+        pnt[0], pnt[1] = px + RAY_NUDGE, py + RAY_NUDGE
         dist[k] = mujoco.mj_ray(model, data, pnt, _DOWN, _WORLD_ONLY, 1, -1, geom)
     return np.maximum(np.where(dist >= 0, RAY_TOP - dist, NO_SURFACE), NO_SURFACE)
 

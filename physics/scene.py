@@ -7,7 +7,8 @@ Three layouts, each one model structure (one Warp compile):
             10 m below.
   (Everything unused is parked below: the height scan sees the topmost surface.)
   parkour - floor boxes with a gap between them, a platform, an overhead bar, two walls and
-            four stairs; a world shows one obstacle (TerrainParams.obstacle) and parks the rest.
+            four stairs; a world shows one obstacle (TerrainParams.obstacle) and parks the rest;
+            with `floor_noise`, an undulating heightfield on the floor on each side of it.
 The track runs along +x from the spawn point at the origin.
 """
 
@@ -20,7 +21,7 @@ import mujoco
 import numpy as np
 
 from physics.mjcf import WORLD_CONAFFINITY, WORLD_CONTYPE, WORLD_GROUP
-from physics.terrain import HEIGHTFIELDS, Obstacle, TerrainParams
+from physics.terrain import HEIGHTFIELDS, Obstacle, TerrainParams, fractal_noise
 
 # Obstacle extents along the track (m); the success checks and the penetration depth read them
 PLATFORM_LENGTH = 1.5  # the box (high jump / climb) top
@@ -29,6 +30,8 @@ BAR_HEIGHT = 0.5  # bar underside to top: too tall to hop over, so the only way 
 SLIT_LENGTH = 1.5  # the tilt walls
 WALL_HEIGHT = 0.8
 
+NOISE_LENGTH = 3.0  # m of undulating floor on each side of the obstacle (SceneConfig.floor_noise)
+NOISE_SAMPLES = 61  # per side: 5 cm along the track
 PARKED_BELOW = -10.0  # unused geoms wait here, under the pit, out of every broadphase and scan
 
 
@@ -53,6 +56,9 @@ class SceneConfig:
     soft: bool = False
     floor_friction: float = 1.0
     stair_run: float = 0.3
+    # parkour: fractal undulations of this height (m) on the floor before and after the obstacle
+    # (a sim2sim terrain shift, seed 001 5.1; 0: flat floors, no heightfield in the model)
+    floor_noise: float = 0.0
 
 
 STAIRS = 4
@@ -68,7 +74,7 @@ def geom_names(cfg: SceneConfig) -> list[str]:
     if cfg.layout == "parkour":
         return ["pit", "floor_near", "floor_far", "platform", "bar", "wall_left", "wall_right"] + [
             f"stair{k}" for k in range(STAIRS)
-        ]
+        ] + (["noise_near", "noise_far"] if cfg.floor_noise > 0 else [])
     raise ValueError(f"unknown scene layout {cfg.layout!r}; known: flat, rough, parkour")
 
 
@@ -88,6 +94,13 @@ def add_scene(spec: mujoco.MjSpec, cfg: SceneConfig, hfield_data: bool = True) -
             geom.type = mujoco.mjtGeom.mjGEOM_PLANE
             geom.size = [0, 0, 0.05]
             geom.pos = [0, 0, 0.0 if name == "floor" else -1.0]
+        elif name.startswith("noise_"):  # NOISE_LENGTH x track width, its far (near) edge at the obstacle
+            n = NOISE_SAMPLES if hfield_data else 2
+            data = fractal_noise(n, seed=7 if name == "noise_near" else 8) if hfield_data else np.zeros((2, 2))
+            spec.add_hfield(name=name, size=[NOISE_LENGTH / 2, cfg.track_width / 2, cfg.floor_noise, 0.1], nrow=n, ncol=n,
+                            userdata=data.ravel().tolist())
+            geom.type = mujoco.mjtGeom.mjGEOM_HFIELD
+            geom.hfieldname = name
         elif name.startswith("hfield"):
             k = int(name[len("hfield"):])
             kind, amplitude, seed = cfg.heightfields[k]
@@ -142,9 +155,12 @@ def place_parkour(spec: mujoco.MjSpec, cfg: SceneConfig, t: dict) -> None:
         x0 = start + k * cfg.stair_run
         z = (0.0, (k + 1) * size) if kind == Obstacle.STAIRS else (lo, hi)
         _box(spec, f"stair{k}", x0, x0 + 1.2, -w, w, *z)
+    if cfg.floor_noise > 0:
+        spec.geom("noise_near").pos = [start - NOISE_LENGTH / 2, 0.0, 0.0]
+        spec.geom("noise_far").pos = [start + gap + NOISE_LENGTH / 2, 0.0, 0.0]
 
 
 def max_rough_height(cfg: SceneConfig, terrain: dict) -> float:
     if cfg.layout == "rough" and terrain["rough"] >= 0:
         return float(cfg.heightfields[int(terrain["rough"])][1])
-    return 0.0
+    return cfg.floor_noise if cfg.layout == "parkour" else 0.0

@@ -181,3 +181,28 @@ def test_a_held_substep_is_a_step_split_in_two(engine):
             opt = sim.get_fields(0)["opt"]
             assert opt[:3] == (int(mujoco.mjtSolver.mjSOL_NEWTON), int(mujoco.mjtCone.mjCONE_ELLIPTIC),
                                int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)) and opt[3] == DEPLOY_OPTIONS.iterations
+
+
+def test_terrain_noise_undulates_the_floor_the_scan_sees():
+    """The terrain shift puts fractal heightfields on the parkour floor on both sides of the
+    obstacle: the scan of both engines sees bumps up to the noise height where it was flat, the
+    same bumps (mj_ray vs analytic to 1 mm), and the robot spawns above them."""
+    from learning.conditions import ConditionError, EvalCondition
+    from learning.recipes import condition_env
+
+    recipe = Recipe(task="long_jump", nworld=2, nshards=1)
+    flat = condition_env(recipe, EvalCondition(), (1.0,) * 4, 2)
+    noisy = condition_env(recipe, EvalCondition(terrain_noise_m=0.05), (1.0,) * 4, 2)
+    assert noisy.scene.floor_noise == 0.05 and flat.scene.floor_noise == 0.0
+    scans = {}
+    for name, cfg in (("flat", flat), ("warp", noisy), ("mujoco", dataclasses.replace(noisy, engine="mujoco"))):
+        with BatchedEnv(cfg) as env:
+            state = env.reset(jax.random.PRNGKey(0))
+            scans[name] = np.asarray(state.frame.heights)[:, :44]  # the rows behind and under the robot: floor
+            feet = env.sim.buf["foot_pos"][..., 2] - env.sim.buf["foot_ground"][..., 0]
+            assert feet.min() > 0.0  # spawned above the bumps
+    assert np.abs(scans["flat"]).max() < 1e-6
+    assert 0.01 < scans["warp"].max() <= 0.05 + 1e-6
+    np.testing.assert_allclose(scans["mujoco"], scans["warp"], atol=1e-3)
+    with pytest.raises(ConditionError, match="parkour"):
+        condition_env(Recipe(task="walk", nworld=2, layout="flat"), EvalCondition(terrain_noise_m=0.05), (1.0,) * 4, 2)
