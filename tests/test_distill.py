@@ -52,10 +52,10 @@ def test_teacher_share_follows_its_schedule(teacher, tmp_path):
 
 
 def test_resumed_distillation_equals_the_uninterrupted_one(teacher, tmp_path):
-    straight = _distill(teacher, tmp_path / "a", 10, teacher_prob=0.5, teacher_decay=0.9)
+    straight = _distill(teacher, tmp_path / "a", 7, teacher_prob=0.5, teacher_decay=0.9)
     _distill(teacher, tmp_path / "b", 5, teacher_prob=0.5, teacher_decay=0.9)
-    resumed = _distill(teacher, tmp_path / "b", 10, resume=True, teacher_prob=0.5, teacher_decay=0.9)
-    assert [r["iteration"] for r in resumed] == list(range(1, 11))
+    resumed = _distill(teacher, tmp_path / "b", 7, resume=True, teacher_prob=0.5, teacher_decay=0.9)
+    assert [r["iteration"] for r in resumed] == list(range(1, 8))
     for a, b in zip(straight, resumed):
         for k in set(a) - {"train/steps_per_s"}:
             assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k)

@@ -28,12 +28,12 @@ def _same_state(env, state, qpos, qvel):
     return state.replace(frame=env._frame())
 
 
-@pytest.mark.parametrize("task", ["climb", "long_jump"])
-def test_native_observations_equal_the_batched_ones(task):
-    """Same designs, terrain and a perturbed mid-stride state (robot 0.3 m before the obstacle, so
-    the scan sees it): proprioception to 1e-5, the height scan (mj_ray in native MuJoCo, analytic
-    in the batched env) and the foot probes to 1 mm, the other groups exactly."""
-    cfg = dataclasses.replace(env_config(Recipe(task=task, nworld=N, nshards=1, dr="spatial")), obstacle_start=(0.6, 0.6))
+def test_native_observations_equal_the_batched_ones():
+    """Same designs, terrain and a perturbed mid-stride state (robot 0.3 m before the box, so the
+    scan sees it): proprioception to 1e-5, the height scan (mj_ray in native MuJoCo, analytic in
+    the batched env) and the foot probes to 1 mm, the other groups exactly. (Gaps and heightfields:
+    test_terrain_noise_undulates_the_floor_the_scan_sees.)"""
+    cfg = dataclasses.replace(env_config(Recipe(task="climb", nworld=N, nshards=1, dr="spatial")), obstacle_start=(0.6, 0.6))
     warp, native = _pair(cfg)
     with warp, native:
         s_w, s_n = (env.reset(jax.random.PRNGKey(3)) for env in (warp, native))
@@ -186,23 +186,24 @@ def test_a_held_substep_is_a_step_split_in_two(engine):
 def test_terrain_noise_undulates_the_floor_the_scan_sees():
     """The terrain shift puts fractal heightfields on the parkour floor on both sides of the
     obstacle: the scan of both engines sees bumps up to the noise height where it was flat, the
-    same bumps (mj_ray vs analytic to 1 mm), and the robot spawns above them."""
+    same bumps and the same gap (mj_ray vs analytic to 1 mm), and the robot spawns above them."""
     from learning.conditions import ConditionError, EvalCondition
     from learning.recipes import condition_env
 
     recipe = Recipe(task="long_jump", nworld=2, nshards=1)
-    flat = condition_env(recipe, EvalCondition(), (1.0,) * 4, 2)
-    noisy = condition_env(recipe, EvalCondition(terrain_noise_m=0.05), (1.0,) * 4, 2)
+    flat = condition_env(recipe, EvalCondition(obstacle_start=(0.8, 0.8)), (1.0,) * 4, 2)
+    noisy = condition_env(recipe, EvalCondition(obstacle_start=(0.8, 0.8), terrain_noise_m=0.05), (1.0,) * 4, 2)
     assert noisy.scene.floor_noise == 0.05 and flat.scene.floor_noise == 0.0
     scans = {}
     for name, cfg in (("flat", flat), ("warp", noisy), ("mujoco", dataclasses.replace(noisy, engine="mujoco"))):
         with BatchedEnv(cfg) as env:
             state = env.reset(jax.random.PRNGKey(0))
-            scans[name] = np.asarray(state.frame.heights)[:, :44]  # the rows behind and under the robot: floor
+            scans[name] = np.asarray(state.frame.heights)  # the first 44: floor behind and under the robot
             feet = env.sim.buf["foot_pos"][..., 2] - env.sim.buf["foot_ground"][..., 0]
             assert feet.min() > 0.0  # spawned above the bumps
-    assert np.abs(scans["flat"]).max() < 1e-6
-    assert 0.01 < scans["warp"].max() <= 0.05 + 1e-6
+    assert np.abs(scans["flat"][:, :44]).max() < 1e-6
+    assert 0.01 < scans["warp"][:, :44].max() <= 0.05 + 1e-6
+    assert scans["warp"].min() == -1.0  # the gap's pit, 0.8 m ahead
     np.testing.assert_allclose(scans["mujoco"], scans["warp"], atol=1e-3)
     with pytest.raises(ConditionError, match="parkour"):
         condition_env(Recipe(task="walk", nworld=2, layout="flat"), EvalCondition(terrain_noise_m=0.05), (1.0,) * 4, 2)
