@@ -24,13 +24,20 @@ def _git(args: list[str], path: str | Path | None) -> str | None:
     return done.stdout.strip()
 
 
+# Tracked files that only record figures (result files, evaluation records, the pages generated
+# from them): an earlier command of the same series writing one changes no later figure
+RECORDS = ("results/", "assets/policies/*/eval/", "assets/policies/*/MODEL_CARD.md", "README.md", "docs/")
+
+
 def git_state(path: str | Path | None = None) -> dict:
-    """{"git_commit": HEAD's sha or "unknown", "git_dirty": tracked files differ from HEAD, or None
-    where it cannot be told}. Untracked files do not count: a stray notes file changes no figure."""
+    """{"git_commit": HEAD's sha or "unknown", "git_dirty": tracked files other than RECORDS differ
+    from HEAD, or None where it cannot be told}. Untracked files do not count either: a stray
+    notes file changes no figure."""
     commit = _git(["rev-parse", "HEAD"], path)
     if not commit:
         return {"git_commit": "unknown", "git_dirty": None}
-    status = _git(["status", "--porcelain", "--untracked-files=no"], path)
+    status = _git(["status", "--porcelain", "--untracked-files=no", "--", ".", *(f":(exclude,glob){p}" for p in
+                                                                             (r + "**" if r.endswith("/") else r for r in RECORDS))], path)
     return {"git_commit": commit, "git_dirty": None if status is None else bool(status)}
 
 

@@ -115,6 +115,11 @@ def test_write_result_records_the_commit_and_whether_the_tree_was_dirty(tmp_path
     (repo / "notes.txt").write_text("untracked: changes no figure\n")
     clean = json.loads(write_result(tmp_path / "clean.json", {"x": 1.0}, "cli demo", repo=repo).read_text())
     assert (clean["git_commit"], clean["git_dirty"]) == (head, False)
+    _commit(repo, "assets/policies/walk/eval/xi_1.json", "{}\n")
+    head = _commit(repo, "README.md", "# r\n")
+    (repo / "assets/policies/walk/eval/xi_1.json").write_text('{"x": 2}\n')  # an earlier result of the series
+    (repo / "README.md").write_text("# r2\n")
+    assert json.loads(write_result(tmp_path / "c2.json", {"x": 1.0}, "cli demo", repo=repo).read_text())["git_dirty"] is False
     (repo / "physics" / "sim.py").write_text("a = 2\n")
     dirty = json.loads(write_result(tmp_path / "dirty.json", {"x": 1.0}, "cli demo", repo=repo).read_text())
     assert (dirty["git_commit"], dirty["git_dirty"]) == (head, True)
