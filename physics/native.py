@@ -22,7 +22,7 @@ import numpy as np
 
 from physics.heightmap import NO_SURFACE, WorldGeoms, surface_height
 from physics.mjcf import WORLD_GROUP, SimOptions, model_index
-from physics.sim import FOOT_PROBE_XY, ScanConfig, attach
+from physics.sim import FOOT_PROBE_XY, ScanConfig, ShardCommands, attach
 from physics.terrain import TerrainParams
 from physics.world import per_world_fields, spawn_qpos, world_model
 
@@ -58,11 +58,11 @@ def _warnings(d: mujoco.MjData) -> tuple[int, ...]:
     return tuple(int(d.warning[w].number) for w in _WARNINGS)
 
 
-class NativeShard:
+class NativeShard(ShardCommands):
     """Worlds [lo, hi) of the batch, each in its own native MuJoCo model (see the module doc).
 
-    Same commands as physics.sim._Shard (configure, respawn, write_state, step, fields,
-    get/set_warmstart, release), same shared buffers."""
+    Same commands as physics.sim._Shard (configure, write_state, step, fields, get/set_warmstart,
+    release; respawn from ShardCommands), same shared buffers."""
 
     def __init__(self, world, nominal, lo, hi, names, scan: ScanConfig, perception: str = "ray"):
         if perception not in PERCEPTIONS:
@@ -92,14 +92,6 @@ class NativeShard:
             i = world_id - self.lo
             self.models[i], self.datas[i] = model, mujoco.MjData(model)
             self.buf["spawn"][i] = spawn_qpos(model, self.world, row)
-
-    def respawn(self, ids, xi, terrain: TerrainParams, physics, joint_noise):
-        self.configure(ids, xi, terrain, physics)
-        rows = np.asarray(ids) - self.lo
-        self.buf["reset_qpos"][rows] = self.buf["spawn"][rows]
-        self.buf["reset_qpos"][rows, 7:] += joint_noise
-        self.buf["reset_qvel"][rows] = 0.0
-        self.write_state(ids, True)
 
     def write_state(self, ids, fresh: bool):
         """As _Shard.write_state: qpos/qvel from the reset rows; a fresh episode also clears the

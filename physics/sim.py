@@ -346,7 +346,21 @@ def _worker(world: WorldSpec, nominal: Quadruped, lo, hi, names, scan, device, n
     shard.release()
 
 
-class _Shard:
+class ShardCommands:
+    """What every kind of shard (this module's _Shard, physics.native.NativeShard) does the same
+    way on top of its own configure / write_state."""
+
+    def respawn(self, ids, xi, terrain: TerrainParams, physics, joint_noise):
+        """configure() + a fresh episode at the spawn pose (+ joint_noise) for worlds `ids`."""
+        self.configure(ids, xi, terrain, physics)
+        rows = np.asarray(ids) - self.lo
+        self.buf["reset_qpos"][rows] = self.buf["spawn"][rows]
+        self.buf["reset_qpos"][rows, 7:] += joint_noise
+        self.buf["reset_qvel"][rows] = 0.0
+        self.write_state(ids, True)
+
+
+class _Shard(ShardCommands):
     """Worlds [lo, hi) of the batch in one mujoco_warp Model/Data."""
 
     def __init__(self, world, nominal, lo, hi, names, scan: ScanConfig, device, nconmax, njmax):
@@ -433,14 +447,6 @@ class _Shard:
         if len(ids):
             with self.wp.ScopedDevice(self.device):
                 self._upload_fields(np.asarray(ids) - self.lo)
-
-    def respawn(self, ids, xi, terrain: TerrainParams, physics, joint_noise):
-        self.configure(ids, xi, terrain, physics)
-        rows = np.asarray(ids) - self.lo
-        self.buf["reset_qpos"][rows] = self.buf["spawn"][rows]
-        self.buf["reset_qpos"][rows, 7:] += joint_noise
-        self.buf["reset_qvel"][rows] = 0.0
-        self.write_state(ids, True)
 
     def write_state(self, ids, fresh: bool):
         """qpos/qvel rows from the reset buffers; a fresh episode also clears the solver warm
