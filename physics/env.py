@@ -144,11 +144,14 @@ class BatchedEnv:
 
     def step(self, state: EnvState, action) -> EnvState:
         action = jnp.clip(jnp.asarray(action, jnp.float32), -self.cfg.action_clip, self.cfg.action_clip)
-        self._in_flight[:, :-1] = self._in_flight[:, 1:]
-        self._in_flight[:, -1] = self.targets(action)
-        a = self._late_steps
-        self.sim.buf["ctrl"][:] = self._in_flight[:, -1 - a]  # issued `a` steps ago
-        self.sim.buf["ctrl_prev"][:] = self._in_flight[:, -2 - a]
+        if self._late_steps or self._late_substeps:
+            self._in_flight[:, :-1] = self._in_flight[:, 1:]
+            self._in_flight[:, -1] = self.targets(action)
+            a = self._late_steps
+            self.sim.buf["ctrl"][:] = self._in_flight[:, -1 - a]  # issued `a` steps ago
+            self.sim.buf["ctrl_prev"][:] = self._in_flight[:, -2 - a]
+        else:  # training: no queue in the hot path
+            self.sim.buf["ctrl"][:] = self.targets(action)
         self.sim.step(self.cfg.substeps, hold=self._late_substeps)
         self._usage.add(self.sim)
         state = self._transition(state, self._frame(), action)

@@ -121,9 +121,10 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
     else:
         pen_depth = pen_volume = jnp.zeros_like(base[:, 0])
     episode_penetration = state.episode_penetration + jnp.stack([pen_depth, pen_volume], axis=1)
-    # the curriculum's measure (the reference's): the episode's sums per metre of obstacle passed
-    passed = penetration.passed_depth(state.obstacle, state.start, state.size, rel, cfg.scene.platform_length)
-    per_metre = episode_penetration / (passed[:, None] + 1e-12)
+    per_metre = episode_penetration  # zeros without the soft terms
+    if points.shape[1]:  # the curriculum's measure (the reference's): the sums per metre of obstacle passed
+        passed = penetration.passed_depth(state.obstacle, state.start, state.size, rel, cfg.scene.platform_length)
+        per_metre = episode_penetration / (passed[:, None] + 1e-12)
 
     goal_vec = state.goal - base[:, :2]
     goal_dir = goal_vec / jnp.maximum(jnp.linalg.norm(goal_vec, axis=1, keepdims=True), 1e-6)
