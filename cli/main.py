@@ -194,6 +194,7 @@ def pretrain(
     checkpoint_every: int = 25,
     resume: Path | None = None,
     init: Path | None = None,
+    init_std: float | None = None,
     device: str = "cpu",
 ) -> None:
     """Pre-train one policy across leg scales (spatial DR over xi ~ U(0.6, 1.4)^4, gamma_reg).
@@ -217,6 +218,8 @@ def pretrain(
         checkpoint_every: iterations between checkpoints.
         resume: continue this run folder from its latest checkpoint (its own config).
         init: start from this policy's weights and normalisers (e.g. walking -> jumping).
+        init_std: with --init, restart the policy's action noise at this std (a new skill needs
+            exploration that a converged walker's ~0.2 no longer gives); default: the policy's own.
         device: Warp device.
     """
     from learning.checkpoint import load_policy
@@ -228,7 +231,9 @@ def pretrain(
         return
     recipe = Recipe(task=task, layout=layout, nworld=nworld, iterations=iterations, dr=dr, gamma=gamma,
                     network=network, gru_size=gru_size, soft=soft, actor_design=actor_design, seed=seed,
-                    checkpoint_every=checkpoint_every, device=device)
+                    checkpoint_every=checkpoint_every, device=device, init_std=init_std)
+    if init_std is not None and (init is None or init_std <= 0):
+        raise UserError("--init-std needs --init and a positive std")
     try:
         recipe.validate()
     except ValueError as err:

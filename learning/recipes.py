@@ -71,6 +71,7 @@ class Recipe:
     obstacle_size: float | None = None  # m: one gap width / box height for every world; None: by level
     device: str = "cpu"
     nshards: int | None = None
+    init_std: float | None = None  # started from another policy: its action noise restarts at this std
 
     def validate(self) -> "Recipe":
         check_task(self.task)
@@ -265,6 +266,7 @@ def train_config(r: Recipe) -> TrainConfig:
         iterations=r.iterations,
         checkpoint_every=r.checkpoint_every,
         seed=r.seed,
+        init_std=r.init_std,
         ppo=PPOConfig(gamma=r.gamma, unroll=r.unroll),
         network=net,
     )

@@ -51,6 +51,7 @@ class TrainConfig:
     checkpoint_every: int = 25
     keep_every: int = 250  # also keep a snapshot every this many iterations
     seed: int = 0
+    init_std: float | None = None  # with init_policy: the action noise restarts at this std
     ppo: PPOConfig = PPOConfig()
     network: NetworkConfig = NetworkConfig()
 
@@ -158,7 +159,11 @@ def train(
         collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, 0))
         if init_policy is not None:
             policy = checkpoint.widen_actor(policy, net, env.obs_dims, env.observe(collector.env_state))
-            state = state.replace(params=policy.params, actor_stats=policy.actor_stats, critic_stats=policy.critic_stats)
+            params = policy.params
+            if cfg.init_std is not None:
+                log_std = jnp.full_like(params["params"]["log_std"], jnp.log(cfg.init_std))
+                params = {**params, "params": {**params["params"], "log_std": log_std}}
+            state = state.replace(params=params, actor_stats=policy.actor_stats, critic_stats=policy.critic_stats)
     if run is not None:
         run.mkdir(parents=True, exist_ok=True)
         if not resume:

@@ -20,6 +20,7 @@ ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
 WORLD_CONTYPE, WORLD_CONAFFINITY = 1, 2
 WORLD_GROUP = 0  # ray casts (height scan) see only this geom group
 ROBOT_GROUP = 1
+DEPTH_CAMERA = "depth"  # the head camera's name in every robot model (RobotConfig.camera)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,6 +92,10 @@ def robot_spec(robot: Quadruped, cfg: RobotConfig, options: SimOptions = SimOpti
             else:
                 geom.type = mujoco.mjtGeom.mjGEOM_SPHERE
                 geom.size = [shape.size[0], 0, 0]
+
+    cam = cfg.camera  # a camera adds no dynamics: the physics of a model is the same with it
+    bodies[robot.names.base].add_camera(name=DEPTH_CAMERA, pos=list(cam.pos), quat=_quat(cam.rotation()),
+                                        fovy=cam.fovy_deg, resolution=[cam.width, cam.height])
 
     gains = joint_gain_scales(np.asarray(robot.xi), cfg.eta_coeffs)
     for k, joint_name in enumerate(robot.actuated_joints()):

@@ -64,7 +64,7 @@ class NativeShard(ShardCommands):
     Same commands as physics.sim._Shard (configure, write_state, step, fields, get/set_warmstart,
     release; respawn from ShardCommands), same shared buffers."""
 
-    def __init__(self, world, nominal, lo, hi, names, scan: ScanConfig, perception: str = "ray"):
+    def __init__(self, world, nominal, lo, hi, names, scan: ScanConfig, perception: str = "ray", camera: bool = False):
         if perception not in PERCEPTIONS:
             raise ValueError(f"unknown perception {perception!r}; known: {PERCEPTIONS}")
         self.world, self.nominal, self.lo, self.hi = world, nominal, lo, hi
@@ -78,6 +78,7 @@ class NativeShard(ShardCommands):
         self.slot_of_body = np.full(template.nbody, -1)
         self.slot_of_body[self.index.contact_bodies] = np.arange(len(self.index.contact_bodies))
         self.models = [template] * self.n
+        self.cameras = [None] * self.n  # physics.camera.NativeDepth of a world's model, made when first rendered
         self.datas = [mujoco.MjData(template) for _ in range(self.n)]
         spawn = spawn_qpos(template, world, TerrainParams.flat(1).row(0))
         for key in ("spawn", "reset_qpos"):
@@ -91,6 +92,9 @@ class NativeShard(ShardCommands):
             model = world_model(self.world, self.nominal, xi[k], row, physics[k])
             i = world_id - self.lo
             self.models[i], self.datas[i] = model, mujoco.MjData(model)
+            if self.cameras[i] is not None:
+                self.cameras[i].close()
+                self.cameras[i] = None
             self.buf["spawn"][i] = spawn_qpos(model, self.world, row)
 
     def write_state(self, ids, fresh: bool):
@@ -162,6 +166,14 @@ class NativeShard(ShardCommands):
         b["heights"][i] = height[:nscan]
         b["foot_ground"][i] = height[nscan:].reshape(4, 5)
 
+    def render_depth(self):
+        from physics.camera import NativeDepth
+
+        for i, (m, d) in enumerate(zip(self.models, self.datas)):
+            if self.cameras[i] is None:
+                self.cameras[i] = NativeDepth(m)
+            self.buf["depth"][i] = self.cameras[i].render(d)
+
     def fields(self, world_id):
         """The world's per-world fields, and its solver settings as the worker compiled them."""
         m = self.models[world_id - self.lo]
@@ -175,5 +187,8 @@ class NativeShard(ShardCommands):
             d.qacc_warmstart[:] = row
 
     def release(self):
+        for cam in self.cameras:
+            if cam is not None:
+                cam.close()
         for shm in self.shm.values():
             shm.close()

@@ -139,9 +139,11 @@ class BatchedSim:
         nconmax: int | None = None,
         njmax: int | None = None,
         engine: str = "warp",
+        camera: bool = False,
     ):
         """nconmax: contacts per world in each shard's shared pool, njmax: constraint rows per
-        world; None takes the layout's CAPACITY. engine: one of physics.engines.ENGINES."""
+        world; None takes the layout's CAPACITY. engine: one of physics.engines.ENGINES.
+        camera: the workers can render the head depth camera (render_depth, buf['depth'])."""
         if engine not in ENGINES:
             raise ValueError(f"unknown engine {engine!r}; known: {ENGINES}")
         if engine != "warp":
@@ -149,6 +151,11 @@ class BatchedSim:
 
             world = dataclasses.replace(world, options=dataclasses.replace(DEPLOY_OPTIONS, timestep=world.options.timestep))
         self.world, self.nworld, self.scan, self.device, self.engine = world, nworld, scan, device, engine
+        self.camera = camera
+        if camera and engine != "warp":
+            from physics.camera import use_egl
+
+            use_egl()  # the spawned workers inherit it before they import mujoco
         default_ncon, default_nj = CAPACITY[world.scene.layout]
         self.nconmax = default_ncon if nconmax is None else int(nconmax)
         self.njmax = default_nj if njmax is None else int(njmax)
@@ -177,6 +184,10 @@ class BatchedSim:
             "nefc": (nworld,),
             "overflow": (nworld,),
         }
+        if camera:
+            from physics.camera import resolution
+
+            shapes["depth"] = (nworld, *resolution(template))  # raw depth (m), 0 = nothing hit
         self._shm = {k: shared_memory.SharedMemory(create=True, size=max(4, 4 * int(np.prod(s)))) for k, s in shapes.items()}
         self.buf = {k: np.ndarray(s, np.float32, buffer=self._shm[k].buf) for k, s in shapes.items()}
         nshards = nshards or default_nshards("cpu" if engine != "warp" else device)  # native MuJoCo runs on the CPU
@@ -194,7 +205,7 @@ class BatchedSim:
             parent, child = ctx.Pipe()
             proc = ctx.Process(
                 target=_worker,
-                args=(world, self.nominal, int(lo), int(hi), names, scan, device, nconmax, njmax, engine, child),
+                args=(world, self.nominal, int(lo), int(hi), names, scan, device, nconmax, njmax, engine, camera, child),
                 daemon=True,
             )
             proc.start()
@@ -243,6 +254,14 @@ class BatchedSim:
         if not 0 <= hold < substeps:
             raise ValueError(f"hold must be in [0, {substeps}) substeps, got {hold}")
         self.pool_peak = np.array(self._broadcast([("step", (substeps, hold))] * len(self.shards)), int)
+
+    def render_depth(self) -> None:
+        """Every world's head-camera depth at its current pose into buf['depth'] (N, h, w), m,
+        0 where nothing was hit (physics.camera). Each shard renders all its worlds: call it
+        at the camera's rate, not every step."""
+        if not self.camera:
+            raise RuntimeError("this simulator was made without camera=True")
+        self._broadcast([("render_depth", ())] * len(self.shards))
 
     def overflowed(self) -> np.ndarray:
         """(N,) bool: the world lost contacts or constraint rows in the last step() (capacity too small)."""
@@ -323,14 +342,15 @@ def attach(names: dict, lo: int, hi: int) -> tuple[dict, dict]:
     return shm, {k: np.ndarray(shape, np.float32, buffer=shm[k].buf)[lo:hi] for k, (_, shape) in names.items()}
 
 
-def _worker(world: WorldSpec, nominal: Quadruped, lo, hi, names, scan, device, nconmax, njmax, engine, conn):
+def _worker(world: WorldSpec, nominal: Quadruped, lo, hi, names, scan, device, nconmax, njmax, engine, camera, conn):
     try:
         if engine == "warp":
-            shard = _Shard(world, nominal, lo, hi, names, scan, device, nconmax, njmax)
+            shard = _Shard(world, nominal, lo, hi, names, scan, device, nconmax, njmax, camera)
         else:  # "mujoco" or "mujoco-analytic" (ENGINES)
             from physics.native import NativeShard
 
-            shard = NativeShard(world, nominal, lo, hi, names, scan, "analytic" if engine.endswith("analytic") else "ray")
+            shard = NativeShard(world, nominal, lo, hi, names, scan, "analytic" if engine.endswith("analytic") else "ray",
+                                camera)
         conn.send(("ok", None))
     except Exception:
         conn.send(("error", traceback.format_exc()))
@@ -363,7 +383,7 @@ class ShardCommands:
 class _Shard(ShardCommands):
     """Worlds [lo, hi) of the batch in one mujoco_warp Model/Data."""
 
-    def __init__(self, world, nominal, lo, hi, names, scan: ScanConfig, device, nconmax, njmax):
+    def __init__(self, world, nominal, lo, hi, names, scan: ScanConfig, device, nconmax, njmax, camera=False):
         import warp as wp
 
         wp.config.quiet = True
@@ -402,6 +422,14 @@ class _Shard(ShardCommands):
             self.slot_of_body = np.full(template.nbody, -1)
             self.slot_of_body[self.index.contact_bodies] = np.arange(len(self.index.contact_bodies))
             self.write_state(np.arange(lo, hi), True)
+            if camera:
+                from physics.camera import WarpDepth
+
+                self.depth = WarpDepth(mjw, template, self.m, self.d, n)
+
+    def render_depth(self):
+        with self.wp.ScopedDevice(self.device):
+            self.buf["depth"][:] = self.depth.render()
 
     def _upload_fields(self, rows=None):
         """Copy host fields to the device model: all worlds, or only `rows` (a reset touches a

@@ -259,6 +259,13 @@ def test_finetune_starts_at_the_adapted_learning_rate(tmp_path):
     tuned, _ = train(env, env.nworld, cfg, None, init_policy=tmp_path / "pre" / "checkpoint")
     assert float(tuned.learning_rate) == pytest.approx(float(state.learning_rate))
     assert float(state.learning_rate) != pytest.approx(5e-2)
+    # the same weights, and the policy's own noise unless init_std restarts it (a new skill)
+    np.testing.assert_allclose(np.asarray(tuned.params["params"]["log_std"]), np.asarray(saved.params["params"]["log_std"]))
+    noisy, _ = train(env, env.nworld, dataclasses.replace(cfg, init_std=0.5), None, init_policy=tmp_path / "pre" / "checkpoint")
+    np.testing.assert_allclose(np.asarray(noisy.params["params"]["log_std"]), np.log(0.5), rtol=1e-6)
+    same = jax.tree.leaves({k: v for k, v in noisy.params["params"].items() if k != "log_std"})
+    for a, b in zip(same, jax.tree.leaves({k: v for k, v in saved.params["params"].items() if k != "log_std"})):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_a_policy_starts_a_run_whose_actor_reads_more_groups(tmp_path):

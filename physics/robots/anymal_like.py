@@ -4,7 +4,7 @@ Written by us to prove that the name map carries another 12-DoF URDF; see its RE
 """
 
 from physics.robot import LegNames, NameMap
-from physics.robots import ASSETS, RobotConfig
+from physics.robots import ASSETS, DepthCamera, RobotConfig
 
 _PREFIX = {"FL": "LF", "FR": "RF", "HL": "LH", "HR": "RH"}
 
@@ -37,4 +37,5 @@ CONFIG = RobotConfig(
     joint_damping=0.1,
     foot_friction=1.0,
     action_scale=0.25,
+    camera=DepthCamera(pos=(0.28, 0.0, 0.05)),  # trunk box 0.53 x 0.27 x 0.2 m: 1.5 cm ahead of its face
 )

@@ -4,7 +4,7 @@ Figures and their sources: assets/robots/lite3/README.md.
 """
 
 from physics.robot import LegNames, NameMap
-from physics.robots import ASSETS, RobotConfig
+from physics.robots import ASSETS, DepthCamera, RobotConfig
 
 NAMES = NameMap(
     base="TORSO",
@@ -37,4 +37,5 @@ CONFIG = RobotConfig(
     joint_damping=0.05,
     foot_friction=1.0,
     action_scale=0.25,
+    camera=DepthCamera(pos=(0.19, 0.0, 0.03)),  # trunk box 0.35 x 0.184 x 0.08 m: 1.5 cm ahead of its face
 )
