@@ -72,9 +72,9 @@ def export(
 
 
 def bench(
-    target: Annotated[Literal["sim", "train", "peer"], tyro.conf.Positional],
+    target: Annotated[Literal["sim", "train", "peer", "render"], tyro.conf.Positional],
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
-    nworld: int = 4096,
+    nworld: int | None = None,
     policy_steps: int = 40,
     scan: bool = True,
     device: str = "cpu",
@@ -84,27 +84,35 @@ def bench(
 
     Args:
         target: 'sim' (batched env vs native MuJoCo), 'train' (PPO end to end vs env only) or
-            'peer' (brax PPO on MJX, in a venv of its own made on first use, then ours: the ratio).
+            'peer' (brax PPO on MJX, in a venv of its own made on first use, then ours: the ratio)
+            or 'render' (the head depth camera's frames/s vs physics steps/s on the parkour track).
         json_output: print only the JSON line.
-        nworld: worlds of the batched env.
+        nworld: worlds of the batched env (default 4096; render: 256, the distillation's).
         policy_steps: timed policy steps.
         scan: include the height scan.
         device: Warp device ('cpu', 'cuda:0').
         out: also write the JSON here (results/bench_<target>.json feeds `cli report`).
     """
-    if target == "sim":
+    if target == "render":
+        from eval.bench import RenderBenchConfig, bench_render
+
+        result = bench_render(RenderBenchConfig(nworld=nworld or 256, device=device))
+    elif target == "sim":
         from eval.bench import SimBenchConfig, bench_sim
 
+        nworld = nworld or 4096
         result = bench_sim(SimBenchConfig(nworld=nworld, policy_steps=policy_steps, scan=scan, device=device))
     elif target == "train":
         from eval.bench import TrainBenchConfig, bench_train
 
+        nworld = nworld or 4096
         result = bench_train(TrainBenchConfig(nworld=nworld, device=device))
     else:
         if device != "cpu":
             raise UserError("bench peer runs on the CPU (the peer venv installs CPU JAX); drop --device")
         from eval.peer import PeerBenchConfig, bench_peer
 
+        nworld = nworld or 4096
         result = bench_peer(PeerBenchConfig(nworld=nworld))
     if out is not None:
         _record(out, result)
@@ -246,11 +254,12 @@ def pretrain(
 
 
 def distill(
-    teacher: Path,
+    teachers: Annotated[tuple[Path, ...], tyro.conf.arg(aliases=("--teacher",))] = (),
     out: Path = Path("runs/distill"),
     task: str | None = None,
     network: Literal["mlp", "gru"] = "gru",
     gru_size: int = 256,
+    vision: bool = False,
     nworld: int = 4096,
     iterations: int = 100,
     teacher_prob: float = 1.0,
@@ -261,15 +270,18 @@ def distill(
     resume: Path | None = None,
     device: str = "cpu",
 ) -> None:
-    """Distil a teacher policy into a student by DAgger (learning.distill): e.g. the MLP walking
-    policy into a GRU one that PPO then continues (`cli pretrain --init OUT/checkpoint --network gru`).
+    """Distil teacher policies into a student by DAgger (learning.distill): e.g. the MLP walking
+    policy into a GRU one that PPO then continues (`cli pretrain --init OUT/checkpoint --network gru`),
+    or the skill teachers into one depth-camera student (--teachers ... --task parkour --vision).
 
     Args:
-        teacher: the teacher's checkpoint folder.
+        teachers: the teachers' checkpoint folders (--teacher for one); several: each world's
+            teacher is the one whose task has the world's obstacle.
         out: run folder (config.json, metrics.jsonl, checkpoint/).
-        task: the env's task; default the teacher's (its recipe: layout, DR, rewards).
+        task: the env's task; default the first teacher's (its recipe: layout, DR, rewards).
         network: the student's network, mlp | gru.
         gru_size: the student's GRU width.
+        vision: the student sees proprioception and the head depth camera only (seed 001).
         nworld: parallel worlds.
         iterations: DAgger iterations in total (a resumed run counts the ones done).
         teacher_prob: probability that the teacher drives a world's episode at iteration 0 (0: the
@@ -291,17 +303,23 @@ def distill(
         stored = json.loads((resume / "config.json").read_text()) if (resume / "config.json").is_file() else None
         if stored is None or "distill" not in stored:
             raise UserError(f"cannot resume {resume}: no distillation config.json there")
-        recipe, teacher, out = _recipe_of_run(resume), Path(stored["teacher"]), resume
+        recipe, out = _recipe_of_run(resume), resume
+        teachers = tuple(Path(t) for t in stored.get("teachers", [stored.get("teacher")]))
         d = stored["distill"]
         cfg = DistillConfig(**{**{k: v for k, v in d.items() if k != "network"}, "iterations": iterations,
                                "network": train_config(recipe).network})
     else:
         if (out / "checkpoint").exists():
             raise UserError(f"{out} already holds a run; pass --resume {out} or another --out")
-        policy = load_policy(teacher)
+        if not teachers:
+            raise UserError("name the teacher(s): --teachers DIR [DIR ...]")
+        policy = load_policy(teachers[0])
+        for t in teachers[1:]:
+            load_policy(t)  # a missing or corrupt checkpoint fails before any world is built
         base = Recipe.from_record(policy.meta.get("recipe", {}))
         try:
             recipe = dataclasses.replace(base, task=task or base.task, network=network, gru_size=gru_size, nworld=nworld,
+                                         vision=vision,
                                          iterations=iterations, seed=seed, checkpoint_every=checkpoint_every,
                                          device=device, nshards=None).validate()
         except ValueError as err:
@@ -311,10 +329,13 @@ def distill(
         cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
                             teacher_decay=teacher_decay, learning_rate=learning_rate, network=train_config(recipe).network)
     with BatchedEnv(env_config(recipe)) as env:
-        state = run_distill(env, recipe.nworld, cfg, teacher, out, resume=resume is not None,
-                            config_record={"recipe": to_jsonable(recipe)}, meta={"recipe": to_jsonable(recipe)},
-                            progress=lambda it, row: print(json.dumps({k: row[k] for k in row if not k.startswith("loss")}),
-                                                           flush=True))
+        try:
+            state = run_distill(env, recipe.nworld, cfg, teachers, out, resume=resume is not None,
+                                config_record={"recipe": to_jsonable(recipe)}, meta={"recipe": to_jsonable(recipe)},
+                                progress=lambda it, row: print(json.dumps({k: row[k] for k in row if not k.startswith("loss")}),
+                                                               flush=True))
+        except ValueError as err:  # teachers that do not cover the task's obstacles
+            raise UserError(str(err)) from None
     print(json.dumps({"run": str(out), "iterations": int(state.iteration), "checkpoint": str(out / "checkpoint")}))
 
 

@@ -160,3 +160,61 @@ def bench_train(cfg: TrainBenchConfig) -> dict:
         "ppo": f"{train_cfg.ppo.epochs} epochs x {train_cfg.ppo.minibatches} minibatches",
         "device": cfg.device,
     }
+
+
+@dataclasses.dataclass(frozen=True)
+class RenderBenchConfig:
+    nworld: int = 256  # Robot Parkour Learning distils with 256 worlds
+    steps: int = 20  # timed policy steps and timed renders, alternating
+    robot: str = "lite3"
+    device: str = "cpu"
+    seed: int = 0
+
+
+def bench_render(cfg: RenderBenchConfig) -> dict:
+    """The head camera against the physics on the parkour track (every world at a gap or a box),
+    in one run: render + pipeline (physics.depth.frame: noise, crop, resize) per frame vs one
+    policy step of physics. At the camera's 10 Hz a frame comes every depth.period_s / dt policy
+    steps: render_share = that frame's cost over the cost of those steps with it."""
+    from learning.recipes import Recipe, env_config
+    from physics import depth as depth_camera
+    from physics.depth import DepthConfig
+
+    depth_cfg = DepthConfig()
+    env_cfg = dataclasses.replace(
+        env_config(Recipe(task="multi", robot=cfg.robot, nworld=cfg.nworld, dr="none", device=cfg.device, seed=cfg.seed)),
+        depth=depth_cfg,
+    )
+    rng = np.random.default_rng(cfg.seed)
+    with BatchedEnv(env_cfg) as env:
+        state = env.reset(jax.random.PRNGKey(cfg.seed))
+        frame = jax.jit(depth_camera.frame, static_argnums=2)
+        key = jax.random.PRNGKey(cfg.seed)
+        step_time = render_time = 0.0
+        for k in range(cfg.steps + 1):  # the first of each is warm-up (compile)
+            actions = (rng.normal(size=(cfg.nworld, 12)) * 0.5).astype(np.float32)
+            t0 = time.perf_counter()
+            env.sim.buf["ctrl"][:] = env.targets(actions)
+            env.sim.step(env_cfg.substeps)
+            t1 = time.perf_counter()
+            env.sim.render_depth()
+            image = jax.block_until_ready(frame(key, jax.numpy.asarray(env.sim.buf["depth"]), depth_cfg))
+            t2 = time.perf_counter()
+            if k:
+                step_time += t1 - t0
+                render_time += t2 - t1
+        h, w = env.sim.buf["depth"].shape[1:]
+        dt = env.dt
+    per_step, per_frame = step_time / cfg.steps, render_time / cfg.steps
+    steps_per_frame = depth_cfg.period_s / dt
+    return {
+        "render_frames_per_s": round(cfg.nworld / per_frame, 1),
+        "physics_policy_steps_per_s": round(cfg.nworld / per_step, 1),
+        "render_share": round(per_frame / (per_frame + steps_per_frame * per_step), 4),
+        "render_resolution": f"{w}x{h}",
+        "image": f"{image.shape[2]}x{image.shape[1]}",
+        "frames_per_s_of_camera": round(1.0 / depth_cfg.period_s, 1),
+        "nworld": cfg.nworld,
+        "shards": len(env.sim.shards),
+        "device": cfg.device,
+    }

@@ -3,7 +3,8 @@ commanded vs actual velocity, reward terms and foot contacts, on a `step` timeli
 
 Entities (per traced world w):  world{w}/terrain/<geom>, world{w}/robot/<body> (Transform3D,
 with its collision shapes as children), world{w}/contacts (Points3D), world{w}/velocity/
-{command,actual}, world{w}/reward/<term>.
+{command,actual}, world{w}/reward/<term>, and with a head camera world{w}/camera/depth (the
+image the policy saw, at its latency, in metres).
 """
 
 from __future__ import annotations
@@ -73,6 +74,10 @@ class Tracer:
             rec.log(f"world{w}/velocity/actual", rr.Scalars(float(state.frame.qvel[w, 0])))
             for name, value in state.terms.items():
                 rec.log(f"world{w}/reward/{name}", rr.Scalars(float(value[w])))
+        if self.env.cfg.depth is not None:  # what the policy saw this step, in metres
+            seen = np.asarray(self.env.observe(state)["depth"]).reshape(-1, *self.env.cfg.depth.size)
+            for w in range(self.worlds):
+                rec.log(f"world{w}/camera/depth", rr.DepthImage(seen[w] * self.env.cfg.depth.far_m, meter=1.0))
         self.t += 1
 
     def close(self):

@@ -134,8 +134,8 @@ def load_policy(path: str | Path) -> Policy:
     net, dims = header["network"], header["obs_dims"]
     template = {
         "params": networks.init_params(net, dims, jax.random.PRNGKey(0)),
-        "actor_stats": RunningStats.zeros(sum(dims[n] for n in net.actor_obs)),
-        "critic_stats": RunningStats.zeros(sum(dims[n] for n in net.critic_obs)),
+        "actor_stats": RunningStats.zeros(networks.vector_dim(dims, net.actor_obs)),
+        "critic_stats": RunningStats.zeros(networks.vector_dim(dims, net.critic_obs)),
     }
     restored = _restore(template, path / "policy.msgpack")
     return Policy(net, dims, header["meta"], restored["params"], restored["actor_stats"], restored["critic_stats"])
@@ -201,6 +201,9 @@ def added_actor_groups(policy: Policy, net: NetworkConfig, obs_dims: dict) -> tu
     if net.actor_obs[: len(old.actor_obs)] != old.actor_obs or dataclasses.replace(net, actor_obs=old.actor_obs) != old:
         raise CheckpointError(f"the starting policy was trained with network {old}; this run has {net}")
     check_inputs(policy, obs_dims)
+    if networks.image_groups(extra):
+        raise CheckpointError(f"a policy cannot start reading images {networks.image_groups(extra)}: "
+                              "distil a student instead (cli distill)")
     missing = [n for n in extra if n not in obs_dims]
     if missing:
         raise CheckpointError(f"observation groups {missing} are not provided; available: {sorted(obs_dims)}")

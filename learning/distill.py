@@ -1,7 +1,9 @@
 """DAgger: a student policy learns a teacher's actions on the states it visits (seed 001's
 distillation of the skill teachers; Extreme Parkour's, with the student always driving).
 
-Every iteration rolls every world `unroll` steps. A world is driven by the teacher with
+Every iteration rolls every world `unroll` steps. With several teachers (the skill teachers), a
+world's teacher is the one whose task has the obstacle kind the world is engaging (its recipe's
+task in physics.env_config.TASK_OBSTACLES; on the parkour track a world has one obstacle). A world is driven by the teacher with
 probability teacher_prob * teacher_decay^iteration, drawn when its episode starts (Robot Parkour
 Learning: 1 and 1 - 1/2000; Extreme Parkour: 0, the student always drives), otherwise by the
 student's mean action; either way the teacher's action on that state is the label. The student
@@ -33,6 +35,8 @@ from flax import serialization
 from learning import checkpoint, networks, ppo
 from learning.networks import ActorCritic, NetworkConfig
 from learning.run_folder import git_state
+from physics.env_config import TASK_OBSTACLES
+from physics.terrain import Obstacle
 from learning.train import (BatchedEnvLike, Collector, collector_bytes, plot_curve, resume_collector, start_collector,
                             to_jsonable, truncate_metrics)
 
@@ -101,8 +105,23 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value)
     return state, metrics
 
 
+def teacher_table(tasks: list[str]) -> np.ndarray:
+    """(len(Obstacle),) int: the index of the teacher (by its task) for each obstacle kind, -1
+    for none. One teacher takes every kind; a kind claimed by two teachers is an error."""
+    if len(tasks) == 1:
+        return np.zeros(len(Obstacle), int)
+    table = np.full(len(Obstacle), -1)
+    for k, task in enumerate(tasks):
+        for kind in TASK_OBSTACLES[task]:
+            if table[kind] >= 0:
+                raise ValueError(f"teachers {tasks[table[kind]]!r} and {task!r} both claim obstacle {Obstacle(kind).name}")
+            table[kind] = k
+    return table
+
+
 def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, th, drives):
-    """One rollout of `unroll` steps; returns (state, rollout, last_value, collector, th, drives, info)."""
+    """One rollout of `unroll` steps; returns (state, rollout, last_value, collector, th, drives, info).
+    th: every teacher's hidden state; a world's label is its own teacher's action (acts[1])."""
     student_act, teacher_act = acts
     net = cfg.network
     env_state, h, prev_done, h0 = c.env_state, c.h, c.prev_done, c.h
@@ -114,11 +133,12 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         key, k_act, k_draw = jax.random.split(key, 3)
         obs = env.observe(env_state)
         state, (_, _, value, mean, h, actor_x, critic_x) = student_act(state, obs, h, k_act)
-        label, th = teacher_act(obs, th)
+        obstacle = getattr(env_state, "obstacle", None)
+        label, th = teacher_act(obs, th, jnp.zeros(h[0].shape[0], jnp.int32) if obstacle is None else obstacle)
         env_state = env.step(env_state, jnp.where(drives[:, None], label, mean))
         done = env_state.done
         h = tuple(jnp.where(done[:, None], 0.0, x) for x in h)
-        th = tuple(jnp.where(done[:, None], 0.0, x) for x in th)
+        th = jax.tree.map(lambda x: jnp.where(done[:, None], 0.0, x), th)
         driven.append(jnp.mean(drives))
         drives = jnp.where(done, jax.random.uniform(k_draw, done.shape) < share, drives)  # drawn per episode
         for name, v in (("actor_x", actor_x), ("critic_x", critic_x), ("label", label), ("value", value),
@@ -133,22 +153,31 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
     return state.replace(key=key), rollout, last_value, Collector(env_state, h, prev_done), th, drives, info
 
 
-def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dir: str | Path, run_dir: str | Path,
+def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, run_dir: str | Path,
             resume: bool = False, config_record: dict | None = None, meta: dict | None = None,
             progress: Callable[[int, dict], None] | None = None) -> ppo.TrainState:
-    """Distils the teacher at `teacher_dir` into cfg.network for cfg.iterations iterations in
-    total (resuming counts the ones done). Returns the student's final state."""
+    """Distils the teacher(s) at `teacher_dirs` (a folder or a list; several: one per skill, see
+    teacher_table) into cfg.network for cfg.iterations iterations in total (resuming counts the
+    ones done). Returns the student's final state."""
     run = Path(run_dir)
-    teacher = checkpoint.load_policy(teacher_dir)
-    checkpoint.check_inputs(teacher, env.obs_dims)
-    teacher_state = checkpoint.policy_as_state(teacher)
+    teacher_dirs = [teacher_dirs] if isinstance(teacher_dirs, (str, Path)) else list(teacher_dirs)
+    teachers = [checkpoint.load_policy(d) for d in teacher_dirs]
+    for t in teachers:
+        checkpoint.check_inputs(t, env.obs_dims)
+    table = teacher_table([t.meta.get("recipe", {}).get("task", "walk") for t in teachers])
+    kinds = TASK_OBSTACLES[env.cfg.task] if getattr(env, "cfg", None) is not None else ()
+    missing = [Obstacle(k).name for k in kinds if table[k] < 0]
+    if missing:
+        raise ValueError(f"no teacher for obstacles {missing} of task {env.cfg.task!r}")
+    teacher = teachers[0]  # whose exploration noise the student takes
+    teacher_states = [checkpoint.policy_as_state(t) for t in teachers]
     net = cfg.network
     template = ppo.init_state(ppo.PPOConfig(learning_rate=cfg.learning_rate), net, env.obs_dims, jax.random.PRNGKey(cfg.seed))
     params = jax.tree.map(lambda x: x, template.params)
     params["params"]["log_std"] = jnp.asarray(teacher.params["params"]["log_std"], jnp.float32)  # the teacher's noise
     state = template.replace(params=params, opt_state=_optimizer(cfg).init(params))
     start_key = jax.random.PRNGKey(cfg.seed + 1)
-    th = networks.initial_hidden(teacher.network, nworld)
+    th = [networks.initial_hidden(t.network, nworld) for t in teachers]
     drives = jnp.asarray(np.random.default_rng(cfg.seed).uniform(size=nworld) < cfg.teacher_prob)
     if resume:
         if not (run / "checkpoint").is_dir():
@@ -158,20 +187,23 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dir: s
         collector = resume_collector(env, nworld, net, run / "checkpoint", start_key, int(state.iteration), levels)
         extra = run / "checkpoint" / "distill.msgpack"
         if extra.is_file():
-            saved = serialization.from_bytes({"th": th, "drives": drives}, extra.read_bytes())
-            th, drives = tuple(jnp.asarray(x) for x in saved["th"]), jnp.asarray(saved["drives"])
+            raw = serialization.msgpack_restore(extra.read_bytes())
+            if len(teachers) == 1 and isinstance(raw["th"], dict) and "0" in raw["th"] and not isinstance(raw["th"]["0"], dict):
+                raw["th"] = {"0": raw["th"]}  # written by the one-teacher version: th was one hidden state
+            saved = serialization.from_state_dict({"th": th, "drives": drives}, raw)
+            th, drives = jax.tree.map(jnp.asarray, saved["th"]), jnp.asarray(saved["drives"])
     else:
         if (run / "checkpoint").exists():
             raise checkpoint.CheckpointError(f"{run} already holds a run; resume it or pick another folder")
         run.mkdir(parents=True, exist_ok=True)
-        record = {"distill": to_jsonable(cfg), "teacher": str(teacher_dir), **git_state(), "command": sys.argv,
+        record = {"distill": to_jsonable(cfg), "teachers": [str(d) for d in teacher_dirs], **git_state(), "command": sys.argv,
                   **(config_record or {})}
         (run / "config.json").write_text(json.dumps(record, indent=2))
         truncate_metrics(run, 0)
         collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, 0))
 
     acts = (jax.jit(functools.partial(ppo.observe_and_act, net)),
-            jax.jit(lambda obs, h: _teacher_act(teacher.network, teacher_state, obs, h)))
+            jax.jit(functools.partial(_teachers_act, [t.network for t in teachers], teacher_states, jnp.asarray(table))))
     step = jax.jit(functools.partial(update, cfg))
     steps_per_iter = nworld * cfg.unroll
     for it in range(int(state.iteration), cfg.iterations):
@@ -206,3 +238,16 @@ def _teacher_act(net: NetworkConfig, state: ppo.TrainState, obs: dict, h):
     """The teacher's mean action on obs (its own groups and frozen normalisers) and its new hidden state."""
     action, _, _, _, h, _, _ = ppo.act(net, state, obs, h, jax.random.PRNGKey(0), deterministic=True)
     return action, h
+
+
+def _teachers_act(nets, states, table, obs: dict, hs, obstacle):
+    """Every teacher's action on every world; each world takes its own teacher's (table[obstacle])."""
+    out = [_teacher_act(n, s, obs, h) for n, s, h in zip(nets, states, hs)]
+    return pick_labels(jnp.stack([a for a, _ in out]), table, obstacle), [h for _, h in out]
+
+
+def pick_labels(actions, table, obstacle):
+    """actions [K, N, A] of K teachers, table (kinds,) teacher per obstacle kind, obstacle (N,)
+    -> [N, A]: each world's own teacher's action."""
+    pick = jnp.take(table, obstacle)
+    return jnp.take_along_axis(actions, pick[None, :, None], axis=0)[0]

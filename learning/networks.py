@@ -16,6 +16,13 @@ import jax
 import jax.numpy as jnp
 
 
+# Observation groups read as images (physics.depth's (h, w) frames flattened): a CNN encodes
+# them, the running normaliser leaves them alone (a pixel that is nearly always far has nearly
+# no variance, so a near obstacle there would sit at the 5-sigma clip), and they come last in a
+# network's input vector.
+IMAGE_GROUPS = ("depth",)
+
+
 @dataclasses.dataclass(frozen=True)
 class NetworkConfig:
     """Architecture; saved beside every checkpoint so it loads without the training code."""
@@ -28,6 +35,13 @@ class NetworkConfig:
     activation: str = "elu"
     init_noise_std: float = 1.0
     action_dim: int = 12
+    # the image encoder of seed 001's student (used when an observation group is an image):
+    # conv channels, kernels, max-pool strides, LeakyReLU, then a dense latent
+    image_hw: tuple[int, int] = (48, 64)
+    image_channels: tuple[int, ...] = (16, 32, 32)
+    image_kernels: tuple[int, ...] = (5, 4, 3)
+    image_pools: tuple[int, ...] = (2, 2, 1)
+    image_latent: int = 128
 
 
 @jax.custom_jvp
@@ -60,6 +74,24 @@ class MLP(nn.Module):
         for width in self.hidden:
             x = act(nn.Dense(width, kernel_init=nn.initializers.orthogonal(jnp.sqrt(2.0)))(x))
         return nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
+
+
+class ImageEncoder(nn.Module):
+    """Depth frames x [N, h * w] in [0, 1] -> latent [N, latent]: conv (valid) -> max-pool ->
+    LeakyReLU per layer, then one dense layer."""
+
+    cfg: NetworkConfig
+
+    @nn.compact
+    def __call__(self, x):
+        c = self.cfg
+        x = x.reshape(x.shape[0], *c.image_hw, 1)
+        for ch, k, p in zip(c.image_channels, c.image_kernels, c.image_pools):
+            x = nn.Conv(ch, (k, k), padding="VALID")(x)
+            if p > 1:
+                x = nn.max_pool(x, (p, p), strides=(p, p))
+            x = nn.leaky_relu(x)
+        return nn.leaky_relu(nn.Dense(c.image_latent)(x.reshape(x.shape[0], -1)))
 
 
 class _ResetGRU(nn.Module):
@@ -102,10 +134,20 @@ class ActorCritic(nn.Module):
         if c.gru_size:
             self.actor_rnn = Recurrent(c.gru_size)
             self.critic_rnn = Recurrent(c.gru_size)
+        if image_groups(c.actor_obs):
+            self.actor_image = ImageEncoder(c)
+        if image_groups(c.critic_obs):
+            self.critic_image = ImageEncoder(c)
 
     def __call__(self, actor_x, critic_x, first, h0):
         """actor_x [T, B, Da], critic_x [T, B, Dc], first [T, B] (step t starts an episode),
-        h0 (actor [B, H], critic [B, H]) -> mean [T, B, A], value [T, B], h_T."""
+        h0 (actor [B, H], critic [B, H]) -> mean [T, B, A], value [T, B], h_T. An input with
+        image groups ends with them (networks.inputs): they are encoded first."""
+        c = self.cfg
+        if image_groups(c.actor_obs):
+            actor_x = _encode(self.actor_image, actor_x, len(image_groups(c.actor_obs)) * _pixels(c))
+        if image_groups(c.critic_obs):
+            critic_x = _encode(self.critic_image, critic_x, len(image_groups(c.critic_obs)) * _pixels(c))
         if self.cfg.gru_size:
             actor_x, ha = self.actor_rnn(actor_x, first, h0[0])
             critic_x, hc = self.critic_rnn(critic_x, first, h0[1])
@@ -120,6 +162,39 @@ def _flat(mlp, x):
     contract over every leading dimension) run ~1.3x faster on 2-D operands."""
     y = mlp(x.reshape(-1, x.shape[-1]))
     return y.reshape(*x.shape[:-1], y.shape[-1])  # not -1: an empty batch has no size to infer
+
+
+def _pixels(cfg: NetworkConfig) -> int:
+    return cfg.image_hw[0] * cfg.image_hw[1]
+
+
+def _encode(encoder, x, n_image: int):
+    """x [..., D] whose last n_image entries are one image -> [..., D - n_image + latent]."""
+    lead = x.shape[:-1]
+    vec, img = x[..., : x.shape[-1] - n_image], x[..., x.shape[-1] - n_image :]
+    latent = encoder(img.reshape(-1, n_image))
+    return jnp.concatenate([vec, latent.reshape(*lead, -1)], axis=-1)
+
+
+def image_groups(names: Sequence[str]) -> tuple[str, ...]:
+    return tuple(n for n in names if n in IMAGE_GROUPS)
+
+
+def vector_groups(names: Sequence[str]) -> tuple[str, ...]:
+    """The groups of `names` the running normaliser takes in (all but the images), in order."""
+    return tuple(n for n in names if n not in IMAGE_GROUPS)
+
+
+def vector_dim(obs_dims: dict[str, int], names: Sequence[str]) -> int:
+    return sum(obs_dims[n] for n in vector_groups(names))
+
+
+def inputs(obs: dict, names: Sequence[str], stats) -> jnp.ndarray:
+    """A network's input [B, D]: its vector groups normalised by `stats` (ppo.RunningStats),
+    then its image groups as they are."""
+    x = stats.normalize(concat_groups(obs, vector_groups(names)))
+    images = image_groups(names)
+    return jnp.concatenate([x, concat_groups(obs, images)], axis=-1) if images else x
 
 
 def initial_hidden(cfg: NetworkConfig, batch: int):

@@ -109,8 +109,8 @@ def init_state(cfg: PPOConfig, net: NetworkConfig, obs_dims: dict[str, int], key
     return TrainState(
         params=params,
         opt_state=make_optimizer(cfg).init(params),
-        actor_stats=RunningStats.zeros(sum(obs_dims[n] for n in net.actor_obs)),
-        critic_stats=RunningStats.zeros(sum(obs_dims[n] for n in net.critic_obs)),
+        actor_stats=RunningStats.zeros(networks.vector_dim(obs_dims, net.actor_obs)),
+        critic_stats=RunningStats.zeros(networks.vector_dim(obs_dims, net.critic_obs)),
         learning_rate=jnp.asarray(cfg.learning_rate),
         key=key,
         iteration=jnp.asarray(0),
@@ -181,8 +181,8 @@ def act(net: NetworkConfig, state: TrainState, obs: dict, h, key, deterministic:
     """One policy step for B worlds: returns action, log_prob, value, mean, h', actor_x, critic_x.
     h must already be zero for worlds starting an episode."""
     model = ActorCritic(net)
-    actor_x = state.actor_stats.normalize(networks.concat_groups(obs, net.actor_obs))
-    critic_x = state.critic_stats.normalize(networks.concat_groups(obs, net.critic_obs))
+    actor_x = networks.inputs(obs, net.actor_obs, state.actor_stats)
+    critic_x = networks.inputs(obs, net.critic_obs, state.critic_stats)
     no_reset = jnp.zeros((1, actor_x.shape[0]), bool)
     mean, value, h = model.apply(state.params, actor_x[None], critic_x[None], no_reset, h)
     mean, value = mean[0], value[0]
@@ -198,8 +198,8 @@ def observe_and_act(net: NetworkConfig, state: TrainState, obs: dict, h, key):
     seeded by one reset frame (joint velocities all zero) clipped ~99% of those inputs at 5
     sigma for the first iterations. Returns (state with new stats, act's outputs)."""
     state = state.replace(
-        actor_stats=state.actor_stats.update(networks.concat_groups(obs, net.actor_obs)),
-        critic_stats=state.critic_stats.update(networks.concat_groups(obs, net.critic_obs)),
+        actor_stats=state.actor_stats.update(networks.concat_groups(obs, networks.vector_groups(net.actor_obs))),
+        critic_stats=state.critic_stats.update(networks.concat_groups(obs, networks.vector_groups(net.critic_obs))),
     )
     return state, act(net, state, obs, h, key)
 

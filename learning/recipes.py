@@ -17,6 +17,7 @@ from learning.conditions import ConditionError, EvalCondition
 from learning.networks import NetworkConfig
 from learning.ppo import PPOConfig
 from learning.train import TrainConfig
+from physics.depth import DepthConfig
 from physics.env_config import (PARKOUR_TERMINATIONS, TASK_OBSTACLES, CommandRanges, CurriculumConfig,
                                 DomainRandomization, EnvConfig, Terminations)
 from physics.rewards import RewardScales
@@ -72,6 +73,7 @@ class Recipe:
     device: str = "cpu"
     nshards: int | None = None
     init_std: float | None = None  # started from another policy: its action noise restarts at this std
+    vision: bool = False  # seed 001's student: the actor sees proprioception and the depth camera only
 
     def validate(self) -> "Recipe":
         check_task(self.task)
@@ -183,6 +185,7 @@ def env_config(r: Recipe) -> EnvConfig:
             if skill.soft_platform is not None:
                 scene = dataclasses.replace(scene, platform_length=skill.soft_platform)
     return EnvConfig(
+        depth=DepthConfig() if r.vision else None,
         task=r.task,
         robot=r.robot,
         scene=scene,
@@ -262,6 +265,9 @@ def train_config(r: Recipe) -> TrainConfig:
     teacher = ("obstacle", "explicit_privileged", "privileged") if r.task in SKILLS else ()
     net = NetworkConfig(gru_size=r.gru_size if gru else 0, actor_hidden=(128, 64) if gru else (256, 128, 64),
                         actor_obs=("proprio", "height_scan") + teacher + (("design",) if r.actor_design else ()))
+    if r.vision:  # Robot Parkour Learning's student: CNN latent + proprioception -> GRU -> [512, 256, 128]
+        net = dataclasses.replace(net, actor_obs=("proprio",) + (("design",) if r.actor_design else ()) + ("depth",),
+                                  actor_hidden=(512, 256, 128))
     return TrainConfig(
         iterations=r.iterations,
         checkpoint_every=r.checkpoint_every,

@@ -29,6 +29,7 @@ class DepthConfig:
     latency_s: tuple[float, float] = (0.20, 0.26)  # per episode, uniform
     # stereo-camera noise on the raw depth (m): Gaussian, its std by distance, and thin vertical
     # stripes of a wrong value (the reference's "full block artifacts", 3 px wide)
+    noise: bool = True
     noise_std_near: float = 0.02
     noise_std_far: float = 0.08
     noise_far_m: float = 2.0
@@ -53,7 +54,9 @@ def process(raw: jnp.ndarray, cfg: DepthConfig = DepthConfig()) -> jnp.ndarray:
 
 
 def add_noise(key, raw: jnp.ndarray, cfg: DepthConfig = DepthConfig()) -> jnp.ndarray:
-    """raw (N, H, W) m with stereo-like noise; a miss stays a miss."""
+    """raw (N, H, W) m with stereo-like noise (unchanged when cfg.noise is off); a miss stays a miss."""
+    if not cfg.noise:
+        return jnp.asarray(raw, jnp.float32)
     k_gauss, k_stripe, k_col, k_val = jax.random.split(key, 4)
     std = jnp.where(raw > cfg.noise_far_m, cfg.noise_std_far, cfg.noise_std_near)
     noisy = jnp.maximum(raw + std * jax.random.normal(k_gauss, raw.shape), 1e-3)
@@ -104,6 +107,11 @@ def push(stream: DepthStream, frame: jnp.ndarray, t: jnp.ndarray, mask: jnp.ndar
         time=jnp.where(mask[:, None], time, stream.time),
         latency=stream.latency,
     )
+
+
+def frame(key, raw: jnp.ndarray, cfg: DepthConfig = DepthConfig()) -> jnp.ndarray:
+    """The image (N, *cfg.size) of a render raw (N, H, W): noise, then the pipeline."""
+    return process(add_noise(key, raw, cfg), cfg)
 
 
 def observe(stream: DepthStream, t: jnp.ndarray) -> jnp.ndarray:

@@ -21,7 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from physics import episode
+from physics import depth, episode
+from physics.depth import DepthConfig, DepthStream
 from physics.env_config import TASK_OBSTACLES, EnvConfig
 from physics.env_state import PRIVILEGED_DIM, PROPRIO_DIM, EnvState, Frame, Statics, observe
 from physics.penetration import BodyPoints, body_points
@@ -42,7 +43,8 @@ class BatchedEnv:
         self.cfg = cfg
         robot = get_robot(cfg.robot)
         self.world = WorldSpec(robot, cfg.scene, cfg.options)
-        self.sim = BatchedSim(self.world, cfg.nworld, cfg.scan, cfg.nshards, cfg.device, engine=cfg.engine)
+        self.sim = BatchedSim(self.world, cfg.nworld, cfg.scan, cfg.nshards, cfg.device, engine=cfg.engine,
+                              camera=cfg.depth is not None)
         idx = self.sim.index
         self.statics = Statics(
             default_pose=jnp.asarray(np.tile(robot.default_pose, 4), jnp.float32),
@@ -66,6 +68,12 @@ class BatchedEnv:
             "design": 4,
             "obstacle": 2 + len(Obstacle) + 2,
         }
+        if cfg.depth is not None:
+            self.obs_dims["depth"] = int(np.prod(cfg.depth.size))
+            self._depth_every = max(1, int(round(cfg.depth.period_s / self.dt)))  # policy steps per frame
+            self._depth_frame = jax.jit(functools.partial(depth.frame, cfg=cfg.depth))
+            self._depth_push = jax.jit(depth.push)
+            self._depth_start = jax.jit(functools.partial(depth.start, cfg=cfg.depth))
         self._transition = jax.jit(functools.partial(episode.transition, cfg, self.statics, self.dt, self.max_steps))
         self._observe = jax.jit(functools.partial(observe, cfg, self.statics))
         self._sample = jax.jit(functools.partial(episode.sample, cfg), static_argnums=(1,))
@@ -131,6 +139,7 @@ class BatchedEnv:
             points=jnp.zeros((n, len(self.statics.points), 3)),
             episode_penetration=jnp.zeros((n, 2)),
             last_penetration=jnp.zeros((n, 2)),
+            depth=DepthStream.zeros(n, cfg.depth) if cfg.depth is not None else DepthStream.zeros(n, DepthConfig(size=(0, 0))),
         )
         return self._reset_worlds(state, np.arange(n), k_sample, update_curriculum=False)
 
@@ -155,6 +164,8 @@ class BatchedEnv:
         self.sim.step(self.cfg.substeps, hold=self._late_substeps)
         self._usage.add(self.sim)
         state = self._transition(state, self._frame(), action)
+        if self.cfg.depth is not None and int(state.total_steps) % self._depth_every == 0:
+            state = self._render(state)
         done = np.asarray(state.done)
         if bool(episode.temporal_cut(self.cfg, state.total_steps)):  # temporal DR: the next episodes share a new design
             key, sub = jax.random.split(state.key)
@@ -167,6 +178,14 @@ class BatchedEnv:
         if self.cfg.dr.push_interval_s > 0:  # worlds mid-episode; a world that just reset is not pushed
             state = self._maybe_push(state, done)
         return state
+
+    def _render(self, state: EnvState) -> EnvState:
+        """A camera frame for every world at its pose after this step, taken at its episode time."""
+        self.sim.render_depth()
+        key, sub = jax.random.split(state.key)
+        image = self._depth_frame(sub, jnp.asarray(self.sim.buf["depth"]))
+        every = jnp.ones(self.cfg.nworld, bool)
+        return state.replace(key=key, depth=self._depth_push(state.depth, image, state.step * self.dt, every))
 
     def rollout_metrics(self) -> dict[str, float]:
         """Constraint capacity use since the last call (training logs it every iteration, `cli
@@ -233,7 +252,12 @@ class BatchedEnv:
         self.sim.respawn(ids, xi, terrain, physics, np.asarray(new["joint_noise"])[ids])
         # a fresh episode holds its spawn pose (the workers' ctrl), with nothing in flight
         self._in_flight[ids] = self.sim.buf["reset_qpos"][ids][:, None, self.sim.index.joint_qpos]
-        return self._assemble(state, new, size, mask, level, self._frame())
+        state = self._assemble(state, new, size, mask, level, self._frame())
+        if self.cfg.depth is not None:  # no frame of the new episode yet: far everywhere until the first is old enough
+            key, sub = jax.random.split(state.key)
+            blank = jnp.ones((n, *self.cfg.depth.size))
+            state = state.replace(key=key, depth=self._depth_start(state.depth, mask, blank, sub))
+        return state
 
     def _maybe_push(self, state: EnvState, reset: np.ndarray) -> EnvState:
         """Every push_interval_s of its episode a world gets a random horizontal velocity kick

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+from physics.depth import DepthConfig
 from physics import rewards
 from physics.mjcf import SimOptions
 from physics.scene import SceneConfig
@@ -22,6 +23,8 @@ TASK_OBSTACLES = {
     "tilt": (Obstacle.SLIT,),
     "stairs": (Obstacle.STAIRS,),
     "run": (Obstacle.FLAT,),
+    # seed 001's distillation track: every skill's obstacle (and flat ground for `run`)
+    "parkour": (Obstacle.FLAT, Obstacle.GAP, Obstacle.BOX, Obstacle.BAR, Obstacle.SLIT),
 }
 
 
@@ -118,3 +121,6 @@ class EnvConfig:
     # s from a policy action to the PD targets taking it, a multiple of the physics timestep
     # (a sim2sim shift condition, seed 001 5.1; physics.env.BatchedEnv.step)
     action_latency_s: float = 0.0
+    # the head depth camera (seed 001's student): None = no camera; else the `depth` observation
+    # group (N, h * w), physics.depth's pipeline, rendered every depth.period_s
+    depth: DepthConfig | None = None

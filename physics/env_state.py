@@ -11,6 +11,8 @@ import jax.numpy as jnp
 from flax import struct
 
 from physics.env_config import EnvConfig
+from physics import depth as depth_camera
+from physics.depth import DepthStream
 from physics.penetration import BodyPoints
 from physics.terrain import Obstacle
 
@@ -76,6 +78,7 @@ class EnvState:
     points: jnp.ndarray  # (N, P, 3) body sample points after the last step (P = 0: soft terms off)
     episode_penetration: jnp.ndarray  # (N, 2) sums of the penetration (depth, volume) terms over the episode
     last_penetration: jnp.ndarray  # (N, 2) the last finished episode's sums per metre of obstacle passed
+    depth: DepthStream  # the head camera's recent frames (h = w = 0 without a camera)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -148,7 +151,11 @@ def observe(cfg: EnvConfig, st: Statics, state: EnvState) -> dict[str, jnp.ndarr
     goal_base = jnp.stack([c * goal_rel[:, 0] + s * goal_rel[:, 1], -s * goal_rel[:, 0] + c * goal_rel[:, 1]], axis=1)
     obstacle = jax.nn.one_hot(state.obstacle, len(Obstacle))
     to_obstacle = (state.origin[:, 0] + state.start - frame.qpos[:, 0])[:, None]
-    return {
+    camera = {}
+    if cfg.depth is not None:  # the frame at least the camera latency old, flattened
+        image = depth_camera.observe(state.depth, state.step * (cfg.options.timestep * cfg.substeps))
+        camera["depth"] = image.reshape(image.shape[0], -1)
+    return camera | {
         "proprio": state.history[:, -1],
         "explicit_privileged": lin_vel * 2.0,
         "privileged": privileged,

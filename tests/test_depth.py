@@ -2,6 +2,7 @@
 latency stream, and the batched renderer against native MuJoCo's and against the planar depth
 of a box face computed by hand."""
 
+import dataclasses
 import functools
 
 import jax
@@ -114,3 +115,34 @@ def test_batched_and_native_depth_images_agree_within_a_centimetre():
     a, b = (np.asarray(depth.process(_render(engine)[0])) * far for engine in ("warp", "mujoco"))
     assert np.abs(a - b).max() < 0.01
     assert np.any(a == far) and np.any(a < 0.5 * far)  # both misses and near surfaces are in view
+
+
+def test_env_observes_the_camera_at_its_rate_and_latency():
+    """The `depth` group: far everywhere until the episode's first frame is a latency old, then
+    the box ahead; frames every depth.period_s (5 policy steps)."""
+    from physics.env import BatchedEnv
+    from physics.env_config import DomainRandomization
+    from learning.recipes import Recipe, env_config
+
+    base = env_config(Recipe(task="climb", nworld=2, obstacle_size=0.4, dr="none", nshards=1))
+    cfg = dataclasses.replace(base, depth=DepthConfig(noise=False), obstacle_start=(0.8, 0.8),
+                              dr=DomainRandomization(mode="none", friction=None, added_mass=None))
+    with BatchedEnv(cfg) as env:
+        assert env.obs_dims["depth"] == 48 * 64
+        state = env.reset(jax.random.PRNGKey(0))
+        hold = np.zeros((2, 12), np.float32)
+        seen, frames = [], []
+        for _ in range(20):
+            state = env.step(state, hold)
+            seen.append(np.asarray(env.observe(state)["depth"]).reshape(2, 48, 64))
+            frames.append(np.asarray(state.depth.time[:, 0]))
+    t = np.array([float(k + 1) * env.dt for k in range(20)])
+    latency = np.asarray(state.depth.latency)
+    for w in range(2):
+        first = np.flatnonzero(np.array(frames)[:, w] > 0)[0]  # the episode's first frame was taken at step `first`
+        visible = t >= t[first] + latency[w] - 1e-6
+        assert (~visible).sum() >= 10 and visible.sum() >= 3
+        assert all(np.all(seen[k][w] == 1.0) for k in np.flatnonzero(~visible))  # blank before
+        assert all(seen[k][w].min() < 0.8 for k in np.flatnonzero(visible))  # the 0.4 m box 0.6 m ahead
+    times = np.unique(np.array(frames)[:, 0])
+    np.testing.assert_allclose(np.diff(times[times > 0]), 5 * env.dt, atol=1e-6)

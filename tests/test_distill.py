@@ -59,3 +59,49 @@ def test_resumed_distillation_equals_the_uninterrupted_one(teacher, tmp_path):
     for a, b in zip(straight, resumed):
         for k in set(a) - {"train/steps_per_s"}:
             assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k)
+
+
+def test_each_world_learns_from_the_teacher_of_its_obstacle():
+    """Skill teachers split the parkour track by obstacle kind (their recipes' tasks)."""
+    from learning.distill import pick_labels, teacher_table
+    from physics.terrain import Obstacle
+
+    table = teacher_table(["leap", "climb", "run"])
+    assert table[Obstacle.GAP] == 0 and table[Obstacle.BOX] == 1 and table[Obstacle.FLAT] == 2
+    assert table[Obstacle.BAR] == -1  # nobody crawls: distill() refuses a track that has bars
+    assert np.all(teacher_table(["walk"]) == 0)  # one teacher takes every world
+    with pytest.raises(ValueError, match="both claim"):
+        teacher_table(["leap", "long_jump"])
+    actions = np.stack([np.full((3, 12), k, np.float32) for k in range(3)])  # teacher k says k
+    worlds = np.array([int(Obstacle.BOX), int(Obstacle.FLAT), int(Obstacle.GAP)])
+    np.testing.assert_array_equal(np.asarray(pick_labels(actions, table, worlds))[:, 0], [1, 2, 0])
+
+
+def test_a_depth_student_keeps_images_out_of_the_normaliser_and_loads_without_training_code(tmp_path):
+    """Seed 001's student: CNN [16, 32, 32] / [5, 4, 3] / pools [2, 2, 1] -> 128 latent with
+    proprioception into a GRU; the image passes raw (a near obstacle in a rarely-near pixel is
+    not clipped at 5 sigma), and its checkpoint loads as any other (learning.checkpoint)."""
+    import jax
+    import jax.numpy as jnp
+
+    from learning import checkpoint, networks, ppo
+    from learning.networks import NetworkConfig
+
+    dims = {"proprio": 45, "depth": 48 * 64, "privileged": 13}
+    net = NetworkConfig(actor_obs=("proprio", "depth"), critic_obs=("proprio", "privileged"), gru_size=32, actor_hidden=(32,))
+    state = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(0))
+    enc = state.params["params"]["actor_image"]
+    assert [enc[f"Conv_{i}"]["kernel"].shape for i in range(3)] == [(5, 5, 1, 16), (4, 4, 16, 32), (3, 3, 32, 32)]
+    # 48x64 -conv5-> 44x60 -pool2-> 22x30 -conv4-> 19x27 -pool2-> 9x13 -conv3-> 7x11 x 32 channels
+    assert enc["Dense_0"]["kernel"].shape == (7 * 11 * 32, 128)
+    assert state.actor_stats.mean.shape == (45,)  # proprioception only
+    obs = {"proprio": jnp.ones((4, 45)), "depth": jnp.full((4, 48 * 64), 0.25), "privileged": jnp.zeros((4, 13))}
+    state, out = ppo.observe_and_act(net, state, obs, networks.initial_hidden(net, 4), jax.random.PRNGKey(1))
+    actor_x = np.asarray(out[5])
+    assert actor_x.shape == (4, 45 + 48 * 64) and np.all(actor_x[:, 45:] == 0.25)
+    checkpoint.save(tmp_path / "student", state, net, dims, {})
+    loaded = checkpoint.load_policy(tmp_path / "student")
+    again = ppo.act(net, checkpoint.policy_as_state(loaded), obs, networks.initial_hidden(net, 4), jax.random.PRNGKey(1),
+                    deterministic=True)[0]
+    mean = ppo.act(net, state, obs, networks.initial_hidden(net, 4), jax.random.PRNGKey(1), deterministic=True)[0]
+    np.testing.assert_allclose(np.asarray(again), np.asarray(mean), atol=1e-6)
