@@ -150,7 +150,10 @@ SKILLS = {
     # soft climb from 0.1 m, not the reference's 0.2: from a 0.2 m soft box (0.5 m long) the
     # walking start learnt to stop in front of it (82 iterations, runs/climb-soft, session 8):
     # at gamma 0.98 walking through cost more than the tracking it gave up
-    "climb": Skill(_cmd(0.8, 1.5), ObstacleRanges(box=(0.1, 0.5)), ObstacleRanges(box=(0.1, 0.6)),
+    # hard climb from 0.05 m, below the tables' 0.1 m: the walking policy clears 0.05 m 7 times
+    # in 16 and is stuck in front of 0.1 m every time, where a hard-only run from it found no
+    # success in 40 iterations (runs/climb-hard099, session 9); 0.05 m steps make the first levels
+    "climb": Skill(_cmd(0.8, 1.5), ObstacleRanges(box=(0.05, 0.5)), ObstacleRanges(box=(0.1, 0.6)),
                    penetration_harder=(1000.0, 8000.0), penetration_easier=(1600.0, 12000.0), soft_platform=0.15),
     "leap": Skill(_cmd(1.0, 1.5), ObstacleRanges(gap=(0.2, 0.8)), ObstacleRanges(gap=(0.2, 0.8)),
                   rewards=dataclasses.replace(SKILL_REWARDS, collision=-0.5)),
