@@ -479,6 +479,35 @@ def evaluate(
     print(json.dumps(result))
 
 
+def ablate(
+    name: Annotated[Literal["dr", "gamma", "finetune"], tyro.conf.Positional],
+    out: Path | None = None,
+    preset: Literal["smoke", "cpu", "full"] = "cpu",
+    result: Path | None = None,
+    json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
+) -> None:
+    """Run one of seed 000's ablations (eval.ablate), resumable: rerun the same command after a
+    kill and it trains on from the arms' checkpoints and reuses their scores.
+
+    Args:
+        name: dr (Table 1: spatial / temporal / no design randomisation), gamma (Fig. 1: 0.98 vs
+            0.99), finetune (Fig. 2: fine-tuning vs scratch per design, and zero-shot).
+        out: the ablation's folder (one run folder per arm and seed); default runs/ablate/NAME.
+        preset: budget: smoke (seconds, for tests), cpu (this 2-core machine), full (the paper's, a GPU).
+        result: the result JSON; default results/ablate_NAME.json (smoke: OUT/result.json).
+        json_output: print only the JSON line.
+    """
+    from eval.ablate import PRESETS, ablations
+
+    out = out or Path("runs/ablate") / name
+    result = result or (out / "result.json" if preset == "smoke" else Path("results") / f"ablate_{name}.json")
+    res = ablations()[name](out, PRESETS[preset], progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    _record(result, res)
+    if not json_output:
+        print(f"{name} ({preset}): written to {result}")
+    print(json.dumps({k: v for k, v in res.items() if k not in ("arms", "designs")} | {"result": str(result)}))
+
+
 def ship(run: Path, name: str, dest: Path = Path("assets/policies")) -> None:
     """Copy a run's latest policy (no optimiser state) to DEST/NAME with a model card.
 
@@ -574,6 +603,7 @@ def search(
 
 
 COMMANDS = {
+    "ablate": ablate,
     "search": search,
     "ship": ship,
     "export": export,

@@ -49,6 +49,8 @@ class DomainRandomization:
     xi_low: float = 0.6
     xi_high: float = 1.4
     fixed_xi: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)  # the design when mode == none
+    # mode none: world i has designs[i % len(designs)] instead (many designs scored in one batch)
+    designs: tuple[tuple[float, float, float, float], ...] = ()
     temporal_period: int = 250
     friction: tuple[float, float] | None = (0.6, 1.25)  # None: off
     added_mass: tuple[float, float] | None = (-0.5, 1.5)  # kg on the base

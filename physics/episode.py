@@ -208,6 +208,8 @@ def sample(cfg: EnvConfig, key, n: int, level, shared_xi):
         xi = _uniform(ks[0], (n, 4), (dr.xi_low, dr.xi_high))
     elif dr.mode == "temporal":
         xi = jnp.broadcast_to(shared_xi, (n, 4))
+    elif dr.designs:
+        xi = jnp.asarray(dr.designs, jnp.float32)[jnp.arange(n) % len(dr.designs)]
     else:
         xi = jnp.broadcast_to(jnp.asarray(dr.fixed_xi, jnp.float32), (n, 4))
     kinds = jnp.asarray([int(k) for k in TASK_OBSTACLES[cfg.task]])

@@ -1,0 +1,11 @@
+"""Scripted ablations that regenerate seed 000's tables (`cli ablate NAME`): one file per kind,
+one result JSON each (results/ablate_<name>.json), a results page from them (eval.report)."""
+
+from eval.ablate.common import PRESETS, Preset  # noqa: F401
+
+
+def ablations() -> dict:
+    from eval.ablate.finetune import finetune
+    from eval.ablate.pretrain_arms import dr, gamma
+
+    return {"dr": dr, "gamma": gamma, "finetune": finetune}

@@ -1,0 +1,130 @@
+"""What every ablation shares: presets (budgets), resumable training arms, the score of a
+policy over one fixed set of random designs, and the statistics.
+
+An ablation's folder holds one run folder per arm and seed (learning.train's: config.json,
+metrics.jsonl, checkpoint/), and beside each a score-<key>.json once it has been scored; a
+killed ablation rerun with the same preset trains on from the checkpoints and reuses the scores.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from learning.conditions import EvalCondition
+from learning.recipes import Recipe, condition_env, env_config, train_config
+from learning.train import read_metrics, to_jsonable, train
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """An ablation's budget. `cpu` fits this 2-core machine, `full` is the paper's size (a GPU)."""
+
+    name: str
+    nworld: int  # worlds while training
+    iterations: int  # PPO iterations per pre-training arm
+    seeds: tuple[int, ...]  # training seeds per arm
+    designs: int  # random designs every arm is scored on (one fixed draw, DESIGN_SEED)
+    episodes: int  # episodes per design and seed
+    layout: str  # the pre-training ground
+    finetune_iterations: int  # per design, fine-tune and scratch alike
+    finetune_designs: int  # designs of the fine-tune vs scratch comparison
+    checkpoint_every: int = 10
+    score_episode_s: float = 20.0  # s, the scoring episodes (SCORE_CONDITION's walking episode)
+    nshards: int | None = None  # simulator worker processes (None: one per core)
+
+    def budget(self) -> dict:
+        return {"env_steps_per_arm_and_seed": self.nworld * self.iterations * 24,
+                "finetune_env_steps_per_design": self.nworld * self.finetune_iterations * 24,
+                "designs_scored": self.designs, "episodes_per_design_and_seed": self.episodes,
+                "seeds": list(self.seeds)}
+
+
+PRESETS = {
+    # end to end in well under a minute per ablation (the tests run it)
+    "smoke": Preset("smoke", nworld=16, iterations=2, seeds=(0,), designs=3, episodes=1, layout="flat",
+                    finetune_iterations=2, finetune_designs=1, checkpoint_every=1, score_episode_s=0.5, nshards=1),
+    # ~15M env steps per pre-training arm: about an hour of both cores each
+    "cpu": Preset("cpu", nworld=4096, iterations=150, seeds=(0, 1), designs=100, episodes=2, layout="rough",
+                  finetune_iterations=60, finetune_designs=3),
+    # seed 000: 8192 robots, fine-tunes of 400 iterations
+    "full": Preset("full", nworld=8192, iterations=1500, seeds=(0, 1, 2), designs=100, episodes=10, layout="rough",
+                   finetune_iterations=400, finetune_designs=3),
+}
+
+DESIGN_SEED = 2024  # the one draw of random designs every arm of every ablation is scored on
+SCORE_CONDITION = EvalCondition(command_vx=0.8, layout="flat")  # walking at 0.8 m/s on flat ground, 20 s
+
+
+def random_designs(n: int, seed: int = DESIGN_SEED) -> np.ndarray:
+    """(n, 4) leg scales uniform in [0.6, 1.4]^4 (the pre-training range)."""
+    return np.random.default_rng(seed).uniform(0.6, 1.4, size=(n, 4))
+
+
+def train_arm(recipe: Recipe, folder: Path, init: Path | None = None) -> Path:
+    """Trains `recipe` in `folder` up to recipe.iterations (resuming a checkpoint there);
+    returns its checkpoint folder."""
+    from physics.env import BatchedEnv
+
+    recipe = recipe.validate()
+    ckpt = folder / "checkpoint"
+    done = max((r["iteration"] for r in read_metrics(folder)), default=0) if ckpt.is_dir() else 0
+    if ckpt.is_dir() and done >= recipe.iterations:
+        return ckpt
+    env_cfg = env_config(recipe)
+    with BatchedEnv(env_cfg) as env:
+        train(env, recipe.nworld, train_config(recipe), folder, resume=ckpt.is_dir(),
+              init_policy=None if ckpt.is_dir() else init,
+              config_record={"recipe": to_jsonable(recipe), "env": to_jsonable(env_cfg)},
+              meta={"recipe": to_jsonable(recipe)})
+    return ckpt
+
+
+def score(ckpt: Path, recipe: Recipe, designs: np.ndarray, episodes: int, cache: Path, seed: int = 0,
+          episode_s: float = 20.0) -> np.ndarray:
+    """(len(designs),) mean return of the policy at `ckpt` per design over `episodes` episodes
+    each, all designs side by side in one batch (world i has design i % n), under
+    SCORE_CONDITION. Cached in the folder `cache`, keyed by the weights and the episodes."""
+    from learning.checkpoint import load_policy
+    from learning.evaluate import run_episodes
+    from physics.env import BatchedEnv
+
+    designs = np.asarray(designs, float)
+    condition = dataclasses.replace(SCORE_CONDITION, episode_s=episode_s)
+    what = json.dumps([designs.round(6).tolist(), episodes, seed, condition.to_dict()]).encode()
+    key = hashlib.sha256(what + (Path(ckpt) / "policy.msgpack").read_bytes()).hexdigest()[:16]
+    file = Path(cache) / f"score-{key}.json"
+    if file.is_file():
+        return np.asarray(json.loads(file.read_text())["per_design"])
+    n = len(designs)
+    env_cfg = dataclasses.replace(condition_env(recipe, condition, np.ones(4), n * episodes), nshards=recipe.nshards)
+    env_cfg = dataclasses.replace(env_cfg, dr=dataclasses.replace(env_cfg.dr, designs=tuple(map(tuple, designs.tolist()))))
+    with BatchedEnv(env_cfg) as env:
+        returns = run_episodes(load_policy(ckpt), env, seed=seed).returns
+    per_design = returns.reshape(episodes, n).mean(axis=0)
+    Path(cache).mkdir(parents=True, exist_ok=True)
+    file.write_text(json.dumps({"checkpoint": str(ckpt), "per_design": per_design.tolist()}))
+    return per_design
+
+
+def summary(per_design: np.ndarray) -> dict:
+    return {"mean": round(float(np.mean(per_design)), 4), "std": round(float(np.std(per_design, ddof=1)), 4)
+            if len(per_design) > 1 else 0.0, "per_design": [round(float(v), 4) for v in per_design]}
+
+
+def welch_p(a, b) -> float | None:
+    """Two-sided Welch t-test p-value of a vs b (None with fewer than 2 values each)."""
+    from scipy import stats
+
+    if len(a) < 2 or len(b) < 2:
+        return None
+    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def curve(folder: Path) -> list[tuple[int, float]]:
+    """(env steps, training episode return) per iteration of a run folder."""
+    return [(r["env_steps"], round(r["train/episode_return"], 4)) for r in read_metrics(folder) if "train/episode_return" in r]
