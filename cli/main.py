@@ -124,8 +124,9 @@ def bench(
 
 def report(readme: Path = Path("README.md"), results: Path = Path("results"),
            policies: Path = Path("assets/policies")) -> None:
-    """Regenerate the README's result blocks from results/*.json and every shipped policy's
-    model card from its training.json and eval/*.json (never typed by hand; stale ones flagged).
+    """Regenerate the README's result blocks from results/*.json, every shipped policy's model
+    card from its training.json and eval/*.json, and docs/results.md from results/ablate_*.json
+    (never typed by hand; stale ones flagged).
 
     Args:
         readme: the file with <!-- result:NAME --> ... <!-- /result:NAME --> blocks.
@@ -133,12 +134,14 @@ def report(readme: Path = Path("README.md"), results: Path = Path("results"),
         policies: folder of shipped policies (each with training.json).
     """
     from eval.report import update_readme, write_model_card
+    from eval.results_page import write_results_page
 
     if not Path(readme).is_file():
         raise UserError(f"{readme} not found")
     changed = update_readme(readme, results)
     cards = sorted(str(write_model_card(p.parent)) for p in Path(policies).glob("*/training.json"))
-    print(json.dumps({"updated": changed, "model_cards": cards}))
+    page = write_results_page(results, Path(readme).parent / "docs")
+    print(json.dumps({"updated": changed, "model_cards": cards, "results_page": str(page) if page else None}))
 
 
 def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, label: str,

@@ -44,3 +44,26 @@ def test_finetune_ablation_counts_steps_to_the_target(tmp_path):
     assert len(row["xi"]) == 4 and np.isfinite(row["zero_shot_score"]) and np.isfinite(row["finetune_score"])
     assert os.path.isdir(tmp_path / "ft" / "design0-finetune" / "checkpoint")
     json.dumps(res)  # a result file
+
+
+def test_results_page_is_regenerated_byte_for_byte_from_the_result_files(tmp_path):
+    """docs/results.md comes from results/ablate_*.json alone: the same files, the same page,
+    each table beside the paper's figure with its preset, command and commit."""
+    from eval.report import write_result
+    from eval.results_page import write_results_page
+
+    arms = {arm: {"mean": m, "std": 0.5, "per_design": [m - 0.5, m + 0.5], "recipe": {"dr": arm},
+                  "curves": {"0": [[24, 1.0], [48, m]]}} for arm, m in (("spatial", 12.0), ("temporal", 3.0), ("none", 8.0))}
+    result = {"ablation": "dr", "preset": {"name": "cpu"}, "budget": {"env_steps_per_arm_and_seed": 100},
+              "arms": arms, "welch_p_vs_spatial": {"temporal": 0.001, "none": 0.02},
+              "paper": {"spatial": [15.58, 0.67], "temporal": [3.51, 0.30], "none": [9.91, None]}}
+    results = tmp_path / "results"
+    write_result(results / "ablate_dr.json", result, command="cli ablate dr --preset cpu",
+                 git={"git_commit": "abc1234def", "git_dirty": False})
+    page = write_results_page(results, tmp_path / "docs", repo=tmp_path)
+    text = page.read_text()
+    assert "| temporal | 3.000 ± 0.500 | 0.001 | 3.51 ± 0.3 |" in text and "15.58 ± 0.67" in text
+    assert "cli ablate dr --preset cpu" in text and "git abc1234 (clean tree)" in text
+    assert (tmp_path / "docs" / "ablate_dr.png").is_file()
+    assert write_results_page(results, tmp_path / "docs", repo=tmp_path).read_text() == text
+    assert write_results_page(tmp_path / "none", tmp_path / "docs2") is None
