@@ -206,6 +206,8 @@ def pretrain(
     resume: Path | None = None,
     init: Path | None = None,
     init_std: float | None = None,
+    perception: float | None = None,
+    energy: float | None = None,
     device: str = "cpu",
 ) -> None:
     """Pre-train one policy across leg scales (spatial DR over xi ~ U(0.6, 1.4)^4, gamma_reg).
@@ -231,6 +233,9 @@ def pretrain(
         init: start from this policy's weights and normalisers (e.g. walking -> jumping).
         init_std: with --init, restart the policy's action noise at this std (a new skill needs
             exploration that a converged walker's ~0.2 no longer gives); default: the policy's own.
+        perception: m, how far ahead the obstacle observation and the height scan reach (seed
+            001's leap study: 1.51 vs 3.51); default: the scan's 1.2 m, the obstacle always known.
+        energy: the energy penalty's scale (seed 001 lowers it for long leaps); default the task's.
         device: Warp device.
     """
     from learning.checkpoint import load_policy
@@ -242,7 +247,10 @@ def pretrain(
         return
     recipe = Recipe(task=task, layout=layout, nworld=nworld, iterations=iterations, dr=dr, gamma=gamma,
                     network=network, gru_size=gru_size, soft=soft, actor_design=actor_design, seed=seed,
-                    checkpoint_every=checkpoint_every, device=device, init_std=init_std)
+                    checkpoint_every=checkpoint_every, device=device, init_std=init_std, perception_m=perception,
+                    energy=energy)
+    if perception is not None and not 0.3 <= perception <= 5.0:
+        raise UserError(f"perception range must be in [0.3, 5] m, got {perception}")
     if init_std is not None and (init is None or init_std <= 0):
         raise UserError("--init-std needs --init and a positive std")
     try:

@@ -74,6 +74,8 @@ class Recipe:
     nshards: int | None = None
     init_std: float | None = None  # started from another policy: its action noise restarts at this std
     vision: bool = False  # seed 001's student: the actor sees proprioception and the depth camera only
+    perception_m: float | None = None  # seed 001's leap study: obstacle group and scan reach (m); None: scan_forward
+    energy: float | None = None  # the energy penalty's scale (seed 001's leap study lowers it); None: the task's
 
     def validate(self) -> "Recipe":
         check_task(self.task)
@@ -187,8 +189,11 @@ def env_config(r: Recipe) -> EnvConfig:
                                              penetration_easier=skill.penetration_easier)
             if skill.soft_platform is not None:
                 scene = dataclasses.replace(scene, platform_length=skill.soft_platform)
+    if r.energy is not None:
+        rewards = dataclasses.replace(rewards, energy=r.energy)
     return EnvConfig(
         depth=DepthConfig() if r.vision else None,
+        perception_m=r.perception_m,
         task=r.task,
         robot=r.robot,
         scene=scene,
@@ -201,7 +206,7 @@ def env_config(r: Recipe) -> EnvConfig:
         curriculum=curriculum,
         difficulty=1.0 if r.hardest else None,
         obstacles=obstacles if r.obstacle_size is None else obstacles.fixed(r.obstacle_size),
-        scan=ScanConfig(x_max=r.scan_forward),
+        scan=ScanConfig(x_max=r.scan_forward if r.perception_m is None else r.perception_m),
         device=r.device,
         nshards=r.nshards,
         seed=r.seed,

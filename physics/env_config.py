@@ -126,3 +126,6 @@ class EnvConfig:
     # the head depth camera (seed 001's student): None = no camera; else the `depth` observation
     # group (N, h * w), physics.depth's pipeline, rendered every depth.period_s
     depth: DepthConfig | None = None
+    # m: the obstacle group shows the obstacle only within this distance of its near edge (seed
+    # 001's leap study: 1.51 vs 3.51 m, with the height scan reaching as far); None: always
+    perception_m: float | None = None

@@ -149,8 +149,7 @@ def observe(cfg: EnvConfig, st: Statics, state: EnvState) -> dict[str, jnp.ndarr
     yaw = yaw_of(frame.qpos[:, 3:7])
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     goal_base = jnp.stack([c * goal_rel[:, 0] + s * goal_rel[:, 1], -s * goal_rel[:, 0] + c * goal_rel[:, 1]], axis=1)
-    obstacle = jax.nn.one_hot(state.obstacle, len(Obstacle))
-    to_obstacle = (state.origin[:, 0] + state.start - frame.qpos[:, 0])[:, None]
+    to_obstacle = state.origin[:, 0] + state.start - frame.qpos[:, 0]
     camera = {}
     if cfg.depth is not None:  # the frame at least the camera latency old, flattened
         image = depth_camera.observe(state.depth, state.step * (cfg.options.timestep * cfg.substeps))
@@ -163,5 +162,14 @@ def observe(cfg: EnvConfig, st: Statics, state: EnvState) -> dict[str, jnp.ndarr
         "history": state.history.reshape(state.history.shape[0], -1),
         "design": state.xi,  # the leg scales: known to the controller of a built robot
         # Teacher inputs of the parkour study: goal, obstacle type, size, distance to it.
-        "obstacle": jnp.concatenate([goal_base / 5.0, obstacle, state.size[:, None], to_obstacle / 5.0], axis=1),
+        "obstacle": obstacle_group(goal_base, state.obstacle, state.size, to_obstacle, cfg.perception_m),
     }
+
+
+def obstacle_group(goal_base, kind, size, to_obstacle, perception_m: float | None) -> jnp.ndarray:
+    """(N, 2 + len(Obstacle) + 2): the goal in the base frame / 5 m, then what the robot knows of
+    its obstacle - type one-hot, size (m), distance to its near edge / 5 m - all zero while the
+    near edge is more than perception_m ahead (seed 001's perception range; None: always known)."""
+    known = jnp.ones_like(to_obstacle) if perception_m is None else (to_obstacle <= perception_m).astype(jnp.float32)
+    what = jnp.concatenate([jax.nn.one_hot(kind, len(Obstacle)), size[:, None], to_obstacle[:, None] / 5.0], axis=1)
+    return jnp.concatenate([goal_base / 5.0, what * known[:, None]], axis=1)

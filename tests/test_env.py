@@ -235,3 +235,23 @@ def test_obstacle_curriculum_is_a_staircase_on_success():
     assert next_level(cfg, state, finished).tolist() == [4, 2, 0, 8, 5, 5]
     fixed = dataclasses.replace(cfg, difficulty=1.0)  # fine-tuning / evaluation: levels stay put
     assert next_level(fixed, state, finished).tolist() == [3, 3, 0, 8, 5, 5]
+
+
+def test_obstacle_group_shows_the_obstacle_only_within_the_perception_range():
+    """Seed 001's leap study: the teacher knows its obstacle (type, size, distance) only once the
+    near edge is within the perception range; the goal is always known."""
+    import jax.numpy as jnp
+
+    from physics.env_state import obstacle_group
+    from physics.terrain import Obstacle
+
+    goal = jnp.array([[5.0, 0.0], [5.0, 0.0]])
+    kind, size, dist = jnp.array([int(Obstacle.GAP)] * 2), jnp.array([0.6, 0.6]), jnp.array([2.0, 1.0])
+    near = np.asarray(obstacle_group(goal, kind, size, dist, 1.51))
+    far = np.asarray(obstacle_group(goal, kind, size, dist, 3.51))
+    always = np.asarray(obstacle_group(goal, kind, size, dist, None))
+    assert near.shape == (2, 2 + len(Obstacle) + 2)
+    np.testing.assert_allclose(near[:, :2], 1.0 * np.array([[1.0, 0.0]] * 2))  # goal / 5 m, always
+    assert np.all(near[0, 2:] == 0.0)  # 2.0 m ahead: beyond 1.51 m, unknown
+    np.testing.assert_allclose(near[1, 2:], [0, 1, 0, 0, 0, 0, 0.6, 0.2], atol=1e-6)  # one-hot GAP, 0.6 m, 1.0 / 5
+    np.testing.assert_allclose(far, always)
