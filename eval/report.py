@@ -262,19 +262,24 @@ def run_training(checkpoint: Path) -> dict:
     iteration = int(state["iteration"])
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
     rows = [r for r in rows if r["iteration"] <= iteration]
+    per_iter = rows[0]["env_steps"] // max(rows[0]["iteration"], 1)
+    # PPO rows time each iteration; a distillation's give its throughput
+    seconds = sum(r["train/iteration_s"] if "train/iteration_s" in r else per_iter / r["train/steps_per_s"] for r in rows)
+    distilled = config.get("teachers") or ([config["teacher"]] if "teacher" in config else None)
     return {
         "command": " ".join(["cli", *config.get("command", [])[1:]]),
         "git_commit": config.get("git_commit"),
         "git_dirty": config.get("git_dirty"),  # None for runs older than the field
         "iterations": iteration,
         "env_steps": rows[-1]["env_steps"],
-        "wall_time_h": round(sum(r["train/iteration_s"] for r in rows) / 3600, 3),
+        "wall_time_h": round(seconds / 3600, 3),
         "machine": config.get("machine", machine()),
         "final_episode_return": rows[-1].get("train/episode_return"),
         "final_episode_length": rows[-1].get("train/episode_length"),
         "final_level_mean": rows[-1].get("env/level_mean"),
         "network": header["network"],
         "init": _init_of(config.get("command", [])),
+        **({"distilled_from": distilled} if distilled else {}),
         "rewards": {k: v for k, v in config.get("env", {}).get("rewards", {}).items() if v},
         "final_learning_rate": float(state["learning_rate"]),
     }
@@ -372,7 +377,9 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         "## Training",
         "",
         f"- command: `{training['command']}` at {provenance(training)}",
-        f"- PPO iterations: {training['iterations']}, env steps: {training['env_steps']:,}",
+        (f"- DAgger iterations: {training['iterations']}, env steps: {training['env_steps']:,}, distilled from "
+         + ", ".join(f"`{t}`" for t in training["distilled_from"]) if training.get("distilled_from") else
+         f"- PPO iterations: {training['iterations']}, env steps: {training['env_steps']:,}"),
         f"- wall time: {training['wall_time_h']} h of training iterations on {training['machine']} (CPU, no GPU)",
     ]
     if training.get("init"):

@@ -3,6 +3,7 @@ PPO teacher's behaviour, the teacher drives as often as its schedule says, and a
 distillation equals the uninterrupted one."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -105,3 +106,13 @@ def test_a_depth_student_keeps_images_out_of_the_normaliser_and_loads_without_tr
                     deterministic=True)[0]
     mean = ppo.act(net, state, obs, networks.initial_hidden(net, 4), jax.random.PRNGKey(1), deterministic=True)[0]
     np.testing.assert_allclose(np.asarray(again), np.asarray(mean), atol=1e-6)
+
+
+def test_a_distillation_ships_with_its_teachers_on_the_card(teacher, tmp_path):
+    from eval.report import ship_policy
+
+    _distill(teacher, tmp_path / "d", 2, teacher_prob=0.0)
+    dest = ship_policy(tmp_path / "d", tmp_path / "shipped" / "student")
+    training = json.loads((dest / "training.json").read_text())
+    assert training["distilled_from"] == [str(teacher)] and training["iterations"] == 2 and training["wall_time_h"] > 0
+    assert "DAgger iterations: 2" in (dest / "MODEL_CARD.md").read_text()
