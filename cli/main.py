@@ -519,6 +519,39 @@ def ablate(
     print(json.dumps({k: v for k, v in res.items() if k not in ("arms", "designs")} | {"result": str(result)}))
 
 
+def export_policy(checkpoint: Path, onnx: Path = Path("policy.onnx")) -> None:
+    """Write a policy's actor (MLP or GRU, with its normaliser) as ONNX, with a JSON sidecar
+    beside it: observation layout and scales, default pose, action scale and clip, control rate.
+
+    Args:
+        checkpoint: checkpoint folder (assets/policies/<name> or a run's checkpoint/).
+        onnx: the .onnx file to write (the sidecar: the same name with .json).
+    """
+    from learning.checkpoint import load_policy
+    from learning.onnx_export import OnnxExportError, export_actor
+    from learning.recipes import Recipe, env_config
+    from physics.robots import get as get_robot
+
+    policy = load_policy(checkpoint)
+    recipe = Recipe.from_record(policy.meta.get("recipe", {}))
+    env, robot = env_config(recipe), get_robot(recipe.robot)
+    sidecar = {
+        "robot": robot.name, "checkpoint": str(checkpoint),
+        "control_dt_s": env.options.timestep * env.substeps,
+        "joint_order": "FL, FR, HL, HR x (hip, thigh, knee)",
+        "default_pose_rad": list(robot.default_pose) * 4, "action_scale": robot.action_scale, "action_clip": env.action_clip,
+        "targets": "q* = default_pose + action_scale * clip(action, -action_clip, action_clip), PD at the robot's gains",
+        "proprio": "ang_vel_base * 0.25 (3), gravity_base (3), q - default (12), qd * 0.05 (12), last action (12), "
+                   "command * (2, 2, 0.25) (3)",
+        "height_scan": "clip(base_z - 0.3 - terrain_z, -1, 1) at the ScanConfig points (base yaw frame)",
+    }
+    try:
+        model, side = export_actor(policy, onnx, sidecar)
+    except OnnxExportError as err:
+        raise UserError(str(err)) from None
+    print(json.dumps({"onnx": str(model), "sidecar": str(side)}))
+
+
 def ship(run: Path, name: str, dest: Path = Path("assets/policies")) -> None:
     """Copy a run's latest policy (no optimiser state) to DEST/NAME with a model card.
 
@@ -615,6 +648,7 @@ def search(
 
 COMMANDS = {
     "ablate": ablate,
+    "export-policy": export_policy,
     "search": search,
     "ship": ship,
     "export": export,
