@@ -573,7 +573,7 @@ def search(
     task: str = "long_jump",
     budget: int = 20,
     out: Path = Path("runs/search"),
-    optimizer: Literal["bo", "random", "grid"] = "bo",
+    optimizer: Literal["bo", "random", "grid", "ga"] = "bo",
     checkpoint: Path = Path("assets/policies/jump-pretrained"),
     finetune_iterations: int | None = None,
     finetune_nworld: int | None = None,
@@ -596,7 +596,8 @@ def search(
         task: long_jump | high_jump | multi | walk | ...
         budget: designs to evaluate (the default design is evaluated once more, as reference).
         out: search folder: record.jsonl (durable, resumable), fine-tune runs, plots, summary.json.
-        optimizer: bo | random | grid.
+        optimizer: bo | random | grid | ga (seed 003's genetic algorithm: generations of 8,
+            uniform crossover 0.8, Gaussian mutation 0.1 of the range, 2 elites).
         checkpoint: the pre-trained policy.
         finetune_iterations: PPO iterations per candidate (default design.run.SearchConfig's, 5:
             the whole search stays under 30 minutes on a 2-core CPU; seed 000: ~400).

@@ -77,6 +77,50 @@ class GPBO:
         return self.space.from_unit(best.detach().numpy()[0])
 
 
+@dataclasses.dataclass(frozen=True)
+class GeneticAlgorithm:
+    """Seed 003's GA in the sequential `suggest` form: generations of `population` designs; the
+    first is uniform random, each next one is bred from the previous generation plus the `elite`
+    best designs evaluated so far (elitism without re-evaluating them): tournament selection,
+    uniform crossover with probability `crossover`, Gaussian mutation of std `mutation` in the
+    unit cube (clipped to it). A generation is a pure function of (seed, its index, the history
+    before it), so a resumed search breeds the same children."""
+
+    space: DesignSpace
+    seed: int = 0
+    population: int = 8
+    crossover: float = 0.8
+    mutation: float = 0.1
+    elite: int = 2
+    tournament: int = 2
+
+    def generation(self, xs: np.ndarray, ys: np.ndarray, g: int) -> np.ndarray:
+        """(population, 4) designs of generation g (needs the g * population evaluated before it)."""
+        p = self.population
+        rng = np.random.default_rng([self.seed, g])
+        if g == 0:
+            return self.space.sample(rng, p)
+        xs, ys = np.asarray(xs, float)[: g * p], np.asarray(ys, float)[: g * p]
+        best = np.argsort(-ys, kind="stable")[: self.elite]
+        pool_x = np.concatenate([self.space.to_unit(xs[(g - 1) * p :]), self.space.to_unit(xs[best])])
+        pool_y = np.concatenate([ys[(g - 1) * p :], ys[best]])
+
+        def pick():
+            entrants = rng.integers(0, len(pool_x), self.tournament)
+            return pool_x[entrants[np.argmax(pool_y[entrants])]]
+
+        children = []
+        for _ in range(p):
+            a, b = pick(), pick()
+            child = np.where(rng.uniform(size=a.shape) < 0.5, a, b) if rng.uniform() < self.crossover else a.copy()
+            children.append(np.clip(child + rng.normal(0.0, self.mutation, size=a.shape), 0.0, 1.0))
+        return self.space.from_unit(np.stack(children))
+
+    def suggest(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        g, k = divmod(len(xs), self.population)
+        return self.generation(xs, ys, g)[k]
+
+
 def fit_gp(unit_x: np.ndarray, y: np.ndarray):
     """SingleTaskGP (Matern-5/2 ARD, learned noise, standardised outcomes) fitted by marginal likelihood."""
     import torch
@@ -94,7 +138,7 @@ def fit_gp(unit_x: np.ndarray, y: np.ndarray):
     return model
 
 
-OPTIMIZERS = {"bo": GPBO, "random": RandomSearch, "grid": GridSearch}
+OPTIMIZERS = {"bo": GPBO, "random": RandomSearch, "grid": GridSearch, "ga": GeneticAlgorithm}
 
 
 def make(name: str, space: DesignSpace, seed: int, **kw) -> Optimizer:

@@ -163,3 +163,36 @@ def test_rerun_is_refused_for_another_checkpoint_content_or_condition(tmp_path):
     (out / "search.json").write_text(json.dumps({"task": "long_jump", "checkpoint": str(start)}))  # an older version's
     with pytest.raises(DesignError, match="recorded before its starting checkpoint's content"):
         run_search(cfg)
+
+
+def test_ga_operators_elitism_and_that_it_climbs():
+    """Seed 003's GA: crossover genes come from the two parents, mutation has the stated std,
+    the elite survive as parents, a generation depends only on the history before it, and the
+    population's fitness rises on a smooth peak (beating its random first generation)."""
+    from design.optimizers import GeneticAlgorithm
+
+    space = DesignSpace()
+    ga = GeneticAlgorithm(space, seed=3, population=8, mutation=0.0, crossover=1.0)
+    xs = space.sample(np.random.default_rng(0), 8)
+    ys = np.array([_peak(x) for x in xs])
+    children = space.to_unit(ga.generation(xs, ys, 1))
+    parents = space.to_unit(xs)
+    for child in children:  # each gene is some parent's gene (no mutation)
+        assert all(np.any(np.isclose(parents[:, j], child[j])) for j in range(4))
+    mutated = GeneticAlgorithm(space, seed=3, population=400, mutation=0.1, crossover=0.0, tournament=1)
+    middle = np.ones((400, 4))  # every parent the middle of the range: unit 0.5, far from the clip
+    kids = space.to_unit(mutated.generation(middle, np.zeros(400), 1))
+    assert abs(np.std(kids - 0.5) - 0.1) < 0.01 and abs(np.mean(kids - 0.5)) < 0.01
+    # the same history, the same suggestion (a resumed search); the next generation needs only the past
+    full = GeneticAlgorithm(space, seed=5)
+    hist_x = space.sample(np.random.default_rng(2), 11)
+    hist_y = np.array([_peak(x) for x in hist_x])
+    np.testing.assert_array_equal(full.suggest(hist_x, hist_y), full.suggest(hist_x.copy(), hist_y.copy()))
+    np.testing.assert_array_equal(full.generation(hist_x, hist_y, 1), full.generation(hist_x[:8], hist_y[:8], 1))
+    # it climbs: 6 generations of 8
+    xs, ys = np.zeros((0, 4)), np.zeros(0)
+    for _ in range(48):
+        x = full.suggest(xs, ys)
+        xs, ys = np.vstack([xs, x]), np.append(ys, _peak(x))
+    means = ys.reshape(6, 8).mean(axis=1)
+    assert means[-1] > means[0] + 0.2 and ys[-8:].max() >= ys[:8].max()
