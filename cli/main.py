@@ -330,7 +330,7 @@ def distill(
         base = Recipe.from_record(policy.meta.get("recipe", {}))
         try:
             recipe = dataclasses.replace(base, task=task or base.task, network=network, gru_size=gru_size, nworld=nworld,
-                                         vision=vision,
+                                         vision=vision, init_std=None,
                                          iterations=iterations, seed=seed, checkpoint_every=checkpoint_every,
                                          device=device, nshards=None).validate()
         except ValueError as err:
@@ -503,16 +503,19 @@ def ablate(
     Args:
         name: dr (Table 1: spatial / temporal / no design randomisation), gamma (Fig. 1: 0.98 vs
             0.99), finetune (Fig. 2: fine-tuning vs scratch per design, and zero-shot).
-        out: the ablation's folder (one run folder per arm and seed); default runs/ablate/NAME.
+        out: the ablation's folder (one run folder per arm and seed); default runs/ablate/NAME-PRESET.
         preset: budget: smoke (seconds, for tests), cpu (this 2-core machine), full (the paper's, a GPU).
         result: the result JSON; default results/ablate_NAME.json (smoke: OUT/result.json).
         json_output: print only the JSON line.
     """
     from eval.ablate import PRESETS, ablations
 
-    out = out or Path("runs/ablate") / name
+    out = out or Path("runs/ablate") / f"{name}-{preset}"
     result = result or (out / "result.json" if preset == "smoke" else Path("results") / f"ablate_{name}.json")
-    res = ablations()[name](out, PRESETS[preset], progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    try:
+        res = ablations()[name](out, PRESETS[preset], progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    except ValueError as err:  # a folder of another preset's arms
+        raise UserError(str(err)) from None
     _record(result, res)
     if not json_output:
         print(f"{name} ({preset}): written to {result}")

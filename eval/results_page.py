@@ -30,13 +30,15 @@ def _fmt(v, digits: int = 3) -> str:
 def _arms(result: dict) -> list[str]:
     ref = next(k for k in result if k.startswith("welch_p_vs_"))
     p, reference = result[ref], ref.removeprefix("welch_p_vs_")
+    paired = result.get(f"paired_p_vs_{reference}", {})
     paper = result.get("paper", {})
-    lines = ["| arm | mean return ± std over designs | Welch p vs " + reference + " | paper |", "|---|---|---|---|"]
+    lines = [f"| arm | mean return ± std over designs | Welch p vs {reference} | paired p vs {reference} | paper |",
+             "|---|---|---|---|---|"]
     for arm, a in result["arms"].items():
         ref_paper = paper.get(arm)
         paper_cell = (f"{ref_paper[0]} ± {ref_paper[1]}" if ref_paper[1] is not None else f"{ref_paper[0]}") \
             if isinstance(ref_paper, list) else "–"
-        lines.append(f"| {arm} | {_fmt(a['mean'])} ± {_fmt(a['std'])} | {_fmt(p.get(arm))} | {paper_cell} |")
+        lines.append(f"| {arm} | {_fmt(a['mean'])} ± {_fmt(a['std'])} | {_fmt(p.get(arm))} | {_fmt(paired.get(arm))} | {paper_cell} |")
     claim = paper.get("claim")
     return lines + ([f"", f"Paper: {claim}."] if claim else [])
 
@@ -72,9 +74,10 @@ def _plot(name: str, result: dict, path: Path) -> bool:
         return False
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for label, curves in series.items():
-        n = min(len(c) for c in curves)
-        steps = np.array([s for s, _ in curves[0][:n]]) / 1e6
-        values = np.array([[r for _, r in c[:n]] for c in curves])
+        # seeds log returns at different iterations (none where no episode ended): one step grid
+        steps = np.array([s for s, _ in curves[0]], float)
+        values = np.array([np.interp(steps, [s for s, _ in c], [r for _, r in c]) for c in curves])
+        steps = steps / 1e6
         ax.plot(steps, values.mean(0), label=label)
         if len(curves) > 1:
             ax.fill_between(steps, values.min(0), values.max(0), alpha=0.2)

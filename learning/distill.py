@@ -166,6 +166,9 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         checkpoint.check_inputs(t, env.obs_dims)
     table = teacher_table([t.meta.get("recipe", {}).get("task", "walk") for t in teachers])
     kinds = TASK_OBSTACLES[env.cfg.task] if getattr(env, "cfg", None) is not None else ()
+    tasks = [t.meta.get("recipe", {}).get("task", "walk") for t in teachers]
+    if len(teachers) == 1 and tasks[0] != "walk":  # one skill teacher labels only its own obstacles
+        table = np.where(np.isin(np.arange(len(Obstacle)), TASK_OBSTACLES[tasks[0]]), 0, -1)
     missing = [Obstacle(k).name for k in kinds if table[k] < 0]
     if missing:
         raise ValueError(f"no teacher for obstacles {missing} of task {env.cfg.task!r}")

@@ -173,7 +173,7 @@ def _encode(encoder, x, n_image: int):
     lead = x.shape[:-1]
     vec, img = x[..., : x.shape[-1] - n_image], x[..., x.shape[-1] - n_image :]
     latent = encoder(img.reshape(-1, n_image))
-    return jnp.concatenate([vec, latent.reshape(*lead, -1)], axis=-1)
+    return jnp.concatenate([vec, latent.reshape(*lead, latent.shape[-1])], axis=-1)  # not -1: an empty batch
 
 
 def image_groups(names: Sequence[str]) -> tuple[str, ...]:
@@ -210,6 +210,11 @@ def concat_groups(obs: dict, names: Sequence[str]) -> jnp.ndarray:
 
 
 def init_params(cfg: NetworkConfig, obs_dims: dict[str, int], key):
+    for names in (cfg.actor_obs, cfg.critic_obs):
+        images = image_groups(names)
+        if len(images) > 1 or any(obs_dims[g] != _pixels(cfg) for g in images):
+            raise ValueError(f"image groups {images} must be one image of {cfg.image_hw} pixels, "
+                             f"got {[obs_dims[g] for g in images]}")
     da = sum(obs_dims[n] for n in cfg.actor_obs)
     dc = sum(obs_dims[n] for n in cfg.critic_obs)
     model = ActorCritic(cfg)

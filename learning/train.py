@@ -241,7 +241,12 @@ def resume_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, ckpt:
         return fresh
     target = {"env": env.snapshot(fresh.env_state), "h": fresh.h, "prev_done": fresh.prev_done}
     try:  # from_bytes checks the tree, not the shapes: those are compared leaf by leaf
-        raw = serialization.from_bytes(target, file.read_bytes())
+        stored = serialization.msgpack_restore(file.read_bytes())
+        state = stored.get("env", {}).get("state", {})
+        if isinstance(state, dict) and "depth" not in state and hasattr(fresh.env_state, "depth"):
+            # written before EnvState had the camera stream: the fresh (empty) one continues the episodes
+            state["depth"] = serialization.to_state_dict(fresh.env_state.depth)
+        raw = serialization.from_state_dict(target, stored)
         same = all(np.shape(a) == np.shape(b) for a, b in zip(jax.tree.leaves(raw), jax.tree.leaves(target)))
     except (ValueError, KeyError, TypeError):
         same = False

@@ -2,8 +2,9 @@
 path for the batched simulator's and native MuJoCo's renders (physics.camera).
 
     raw (..., 60, 106) m, 0 = nothing hit
-      -> a miss is the far clip -> noise (stereo-like, optional) -> crop 15 px left, 11 right
-      -> resize to (48, 64) -> clip to [0, 1.5] m -> / 1.5: image (..., 48, 64) in [0, 1]
+      -> a miss is the far clip (fill_misses) -> noise (stereo-like, optional; a camera's
+      invalid pixels read 0) -> clip to [0, 1.5] m -> crop 15 px left, 11 right -> resize to
+      (48, 64) -> / 1.5: image (..., 48, 64) in [0, 1] (image; the reference's order)
     frames every `period_s` (10 Hz); a world sees the newest frame at least its latency old
     (0.20-0.26 s, drawn per episode): DepthStream.
 
@@ -42,21 +43,34 @@ class DepthConfig:
         return int(math.ceil(self.latency_s[1] / self.period_s - 1e-9)) + 1
 
 
-def process(raw: jnp.ndarray, cfg: DepthConfig = DepthConfig()) -> jnp.ndarray:
-    """raw (..., H, W) planar depth in m (0 = miss) -> (..., *cfg.size) in [0, 1]."""
+def fill_misses(raw: jnp.ndarray, cfg: DepthConfig = DepthConfig()) -> jnp.ndarray:
+    """A render (..., H, W) in m with its misses (0: nothing hit) at the far clip."""
     raw = jnp.asarray(raw, jnp.float32)
-    far = jnp.where(raw <= 0.0, cfg.far_m, raw)
+    return jnp.where(raw <= 0.0, cfg.far_m, raw)
+
+
+def image(depth_m: jnp.ndarray, cfg: DepthConfig = DepthConfig()) -> jnp.ndarray:
+    """Depth (..., H, W) in m -> the policy's image (..., *cfg.size) in [0, 1]: clip, crop,
+    resize, scale (clipped first, so an edge against a far background interpolates to the clip)."""
+    clipped = jnp.clip(jnp.asarray(depth_m, jnp.float32), 0.0, cfg.far_m)
     top, bottom, left, right = cfg.crop
-    h, w = raw.shape[-2:]
-    cropped = far[..., top : h - bottom, left : w - right]
-    resized = jax.image.resize(cropped, (*raw.shape[:-2], *cfg.size), method="linear", antialias=False)
+    h, w = clipped.shape[-2:]
+    cropped = clipped[..., top : h - bottom, left : w - right]
+    resized = jax.image.resize(cropped, (*clipped.shape[:-2], *cfg.size), method="linear", antialias=False)
     return jnp.clip(resized, 0.0, cfg.far_m) / cfg.far_m
 
 
-def add_noise(key, raw: jnp.ndarray, cfg: DepthConfig = DepthConfig()) -> jnp.ndarray:
-    """raw (N, H, W) m with stereo-like noise (unchanged when cfg.noise is off); a miss stays a miss."""
+def process(raw: jnp.ndarray, cfg: DepthConfig = DepthConfig()) -> jnp.ndarray:
+    """raw render (..., H, W) in m (0 = miss) -> (..., *cfg.size) in [0, 1], without noise."""
+    return image(fill_misses(raw, cfg), cfg)
+
+
+def add_noise(key, depth_m: jnp.ndarray, cfg: DepthConfig = DepthConfig()) -> jnp.ndarray:
+    """Depth (N, H, W) m (misses filled) with stereo-like noise (unchanged when cfg.noise is
+    off); a stripe's value 0 is a camera's invalid reading, which the image shows as near."""
+    raw = jnp.asarray(depth_m, jnp.float32)
     if not cfg.noise:
-        return jnp.asarray(raw, jnp.float32)
+        return raw
     k_gauss, k_stripe, k_col, k_val = jax.random.split(key, 4)
     std = jnp.where(raw > cfg.noise_far_m, cfg.noise_std_far, cfg.noise_std_near)
     noisy = jnp.maximum(raw + std * jax.random.normal(k_gauss, raw.shape), 1e-3)
@@ -66,8 +80,7 @@ def add_noise(key, raw: jnp.ndarray, cfg: DepthConfig = DepthConfig()) -> jnp.nd
     value = jnp.asarray(cfg.stripe_values)[jax.random.randint(k_val, (n,), 0, len(cfg.stripe_values))]
     cols = jnp.arange(w)
     in_stripe = has[:, None] & (cols[None] >= col[:, None]) & (cols[None] < col[:, None] + cfg.stripe_width)
-    noisy = jnp.where(in_stripe[:, None, :], value[:, None, None], noisy)
-    return jnp.where(raw <= 0.0, 0.0, noisy)
+    return jnp.where(in_stripe[:, None, :], value[:, None, None], noisy)
 
 
 @struct.dataclass
@@ -110,8 +123,8 @@ def push(stream: DepthStream, frame: jnp.ndarray, t: jnp.ndarray, mask: jnp.ndar
 
 
 def frame(key, raw: jnp.ndarray, cfg: DepthConfig = DepthConfig()) -> jnp.ndarray:
-    """The image (N, *cfg.size) of a render raw (N, H, W): noise, then the pipeline."""
-    return process(add_noise(key, raw, cfg), cfg)
+    """The image (N, *cfg.size) of a render raw (N, H, W): misses far, noise, then the image."""
+    return image(add_noise(key, fill_misses(raw, cfg), cfg), cfg)
 
 
 def observe(stream: DepthStream, t: jnp.ndarray) -> jnp.ndarray:

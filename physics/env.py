@@ -71,6 +71,8 @@ class BatchedEnv:
         if cfg.depth is not None:
             self.obs_dims["depth"] = int(np.prod(cfg.depth.size))
             self._depth_every = max(1, int(round(cfg.depth.period_s / self.dt)))  # policy steps per frame
+            if abs(self._depth_every * self.dt - cfg.depth.period_s) > 1e-9:  # the stream's history assumes it
+                raise ValueError(f"the camera period {cfg.depth.period_s} s is not a multiple of the policy step {self.dt} s")
             self._depth_frame = jax.jit(functools.partial(depth.frame, cfg=cfg.depth))
             self._depth_push = jax.jit(depth.push)
             self._depth_start = jax.jit(functools.partial(depth.start, cfg=cfg.depth))

@@ -5,6 +5,7 @@ import json
 import os
 
 import numpy as np
+import pytest
 
 from eval.ablate import PRESETS
 from eval.ablate.finetune import finetune, steps_to
@@ -13,27 +14,32 @@ from learning.train import read_metrics
 
 
 def test_dr_ablation_runs_end_to_end_and_resumes(tmp_path):
-    preset = PRESETS["smoke"]
-    out = tmp_path / "dr"
-    first = dr(out, preset)
-    assert set(first["arms"]) == {"spatial", "temporal", "none"}
-    for arm in first["arms"].values():
-        assert len(arm["per_design"]) == preset.designs and np.isfinite(arm["mean"])
-        assert arm["mean"] == np.mean(arm["per_design"]).round(4)
-    assert set(first["welch_p_vs_spatial"]) == {"temporal", "none"}
-    assert first["budget"]["env_steps_per_arm_and_seed"] == preset.nworld * preset.iterations * 24
-    # a kill during the last arm: its run folder lost, the middle arm's score not yet written
+    import dataclasses
     import shutil
 
+    preset = PRESETS["smoke"]
+    out = tmp_path / "dr"
+    # killed after every arm's first iteration, and before the last arm started
+    dr(out, dataclasses.replace(preset, iterations=1))
     shutil.rmtree(out / "none-seed0")
-    for f in (out / "temporal-seed0").glob("score-*.json"):
-        f.unlink()
-    spatial_rows = (out / "spatial-seed0" / "metrics.jsonl").read_text()
+    first_row = (out / "spatial-seed0" / "metrics.jsonl").read_text().splitlines()[0]
+    result = dr(out, preset)
+    assert set(result["arms"]) == {"spatial", "temporal", "none"}
+    for arm, a in result["arms"].items():
+        rows = read_metrics(out / f"{arm}-seed0")
+        assert [r["iteration"] for r in rows] == [1, 2]  # resumed from iteration 1, or trained from scratch
+        assert len(a["per_design"]) == preset.designs and np.isfinite(a["mean"])
+        assert a["mean"] == pytest.approx(np.mean(a["per_design"]), abs=1e-4)
+    assert (out / "spatial-seed0" / "metrics.jsonl").read_text().splitlines()[0] == first_row
+    assert set(result["welch_p_vs_spatial"]) == set(result["paired_p_vs_spatial"]) == {"temporal", "none"}
+    assert result["budget"]["env_steps_per_arm_and_seed"] == preset.nworld * preset.iterations * 24
+    # a rerun of the finished ablation trains nothing and scores from the cache
+    scores = {f: f.stat().st_mtime_ns for f in out.glob("*/score-*.json")}
     again = dr(out, preset)
-    assert (out / "spatial-seed0" / "metrics.jsonl").read_text() == spatial_rows  # not trained again
-    assert len(read_metrics(out / "none-seed0")) == preset.iterations
-    for arm in ("spatial", "temporal"):  # same weights, same episodes: the same scores
-        assert again["arms"][arm]["per_design"] == first["arms"][arm]["per_design"]
+    assert {f: f.stat().st_mtime_ns for f in out.glob("*/score-*.json")} == scores
+    assert all(again["arms"][a]["per_design"] == result["arms"][a]["per_design"] for a in result["arms"])
+    with pytest.raises(ValueError, match="another recipe"):  # the folder of another preset's arms
+        dr(out, dataclasses.replace(preset, nworld=8))
 
 
 def test_finetune_ablation_counts_steps_to_the_target(tmp_path):
@@ -56,13 +62,14 @@ def test_results_page_is_regenerated_byte_for_byte_from_the_result_files(tmp_pat
                   "curves": {"0": [[24, 1.0], [48, m]]}} for arm, m in (("spatial", 12.0), ("temporal", 3.0), ("none", 8.0))}
     result = {"ablation": "dr", "preset": {"name": "cpu"}, "budget": {"env_steps_per_arm_and_seed": 100},
               "arms": arms, "welch_p_vs_spatial": {"temporal": 0.001, "none": 0.02},
+              "paired_p_vs_spatial": {"temporal": 0.0001, "none": 0.01},
               "paper": {"spatial": [15.58, 0.67], "temporal": [3.51, 0.30], "none": [9.91, None]}}
     results = tmp_path / "results"
     write_result(results / "ablate_dr.json", result, command="cli ablate dr --preset cpu",
                  git={"git_commit": "abc1234def", "git_dirty": False})
     page = write_results_page(results, tmp_path / "docs", repo=tmp_path)
     text = page.read_text()
-    assert "| temporal | 3.000 ± 0.500 | 0.001 | 3.51 ± 0.3 |" in text and "15.58 ± 0.67" in text
+    assert "| temporal | 3.000 ± 0.500 | 0.001 | 0.0001 | 3.51 ± 0.3 |" in text and "15.58 ± 0.67" in text
     assert "cli ablate dr --preset cpu" in text and "git abc1234 (clean tree)" in text
     assert (tmp_path / "docs" / "ablate_dr.png").is_file()
     assert write_results_page(results, tmp_path / "docs", repo=tmp_path).read_text() == text

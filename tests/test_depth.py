@@ -60,15 +60,24 @@ def test_stream_shows_the_newest_frame_at_least_the_latency_old():
     np.testing.assert_allclose(seen, [9.0, 3.0])
 
 
-def test_noise_keeps_misses_and_has_the_stated_std():
+def test_noise_has_the_stated_std_and_stripes_of_the_stated_width():
     cfg = DepthConfig(stripe_prob=0.0)
     raw = np.full((64, 60, 106), 1.0, np.float32)
-    raw[:, :10] = 0.0
-    noisy = np.asarray(depth.add_noise(jax.random.PRNGKey(0), raw, cfg))
-    assert np.all(noisy[:, :10] == 0.0)
-    assert abs(noisy[:, 10:].std() - cfg.noise_std_near) < 1e-3
-    striped = np.asarray(depth.add_noise(jax.random.PRNGKey(1), raw, DepthConfig(stripe_prob=1.0)))
-    assert np.all(np.isclose(striped[:, 30], striped[:, 30, :1], atol=0.2).sum(axis=1) >= cfg.stripe_width)
+    raw[:, :10] = 0.0  # nothing hit: far, before the noise
+    noisy = np.asarray(depth.add_noise(jax.random.PRNGKey(0), np.asarray(depth.fill_misses(raw, cfg)), cfg))
+    assert abs(noisy[:, 10:].std() - cfg.noise_std_near) < 1e-3 and abs(noisy[:, 10:].mean() - 1.0) < 1e-3
+    assert np.all(np.asarray(depth.frame(jax.random.PRNGKey(0), raw, cfg))[:, :5] > 0.95)  # a miss reads far
+    assert np.array_equal(np.asarray(depth.add_noise(jax.random.PRNGKey(0), raw, DepthConfig(noise=False))), raw)
+    striped_cfg = DepthConfig(stripe_prob=1.0, noise_std_near=0.0, noise_std_far=0.0)
+    striped = np.asarray(depth.add_noise(jax.random.PRNGKey(1), np.full((16, 60, 106), 1.0, np.float32), striped_cfg))
+    for frame in striped:  # one stripe per frame: exactly stripe_width whole columns off 1.0, adjacent
+        cols = np.flatnonzero(np.any(frame != 1.0, axis=0))
+        values = set(frame[:, cols].ravel().tolist()) if cols.size else {1.0}
+        assert values <= set(striped_cfg.stripe_values)
+        if 1.0 in striped_cfg.stripe_values and cols.size == 0:
+            continue  # the stripe drew the value 1.0
+        assert cols.size == striped_cfg.stripe_width and np.all(np.diff(cols) == 1)
+        assert np.all(frame[:, cols] == frame[0, cols[0]])
 
 
 STARTS = (0.8, 1.2)  # m from the spawn point to the box face, one world each

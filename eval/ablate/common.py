@@ -70,11 +70,19 @@ def train_arm(recipe: Recipe, folder: Path, init: Path | None = None) -> Path:
     returns its checkpoint folder."""
     from physics.env import BatchedEnv
 
+    from flax import serialization
+
     recipe = recipe.validate()
     ckpt = folder / "checkpoint"
-    done = max((r["iteration"] for r in read_metrics(folder)), default=0) if ckpt.is_dir() else 0
-    if ckpt.is_dir() and done >= recipe.iterations:
-        return ckpt
+    if ckpt.is_dir():
+        stored = json.loads((folder / "config.json").read_text()).get("recipe", {})
+        mine = dict(to_jsonable(recipe), iterations=None)
+        if dict(stored, iterations=None) != mine:
+            raise ValueError(f"{folder} holds a run of another recipe (another preset?); use another --out")
+        # the checkpoint's own iteration: metrics rows are written before the checkpoint they lead to
+        done = int(serialization.msgpack_restore((ckpt / "train_state.msgpack").read_bytes())["iteration"])
+        if done >= recipe.iterations:
+            return ckpt
     env_cfg = env_config(recipe)
     with BatchedEnv(env_cfg) as env:
         train(env, recipe.nworld, train_config(recipe), folder, resume=ckpt.is_dir(),
@@ -123,6 +131,16 @@ def welch_p(a, b) -> float | None:
     if len(a) < 2 or len(b) < 2:
         return None
     return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def paired_p(a, b) -> float | None:
+    """Two-sided paired t-test p-value of a vs b over the same designs (the stronger test here:
+    every arm is scored on the same draw)."""
+    from scipy import stats
+
+    if len(a) < 2 or len(a) != len(b):
+        return None
+    return float(stats.ttest_rel(a, b).pvalue)
 
 
 def curve(folder: Path) -> list[tuple[int, float]]:

@@ -1,7 +1,8 @@
 """Seed 000 Fig. 2: fine-tuning the pre-trained policy at a design vs training from scratch on
-that design, same iterations each; the env steps each takes to reach 90 % of the better of the
-two final returns (training episode returns), their ratio (paper: fine-tuning needs ~6.67 % of
-scratch's), and the zero-shot score of the pre-trained policy (0 iterations)."""
+that design, the same recipe (design, terrain, gamma) and iterations each; the env steps each
+takes to go 90 % of the way from the lower first return to the better final one (training
+episode returns), their ratio (paper: fine-tuning needs ~6.67 % of scratch's), and the zero-shot
+score of the pre-trained policy (0 iterations)."""
 
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ def finetune(out: Path, preset: Preset, policy: Path = Path("assets/policies/wal
     for k, xi in enumerate(designs):
         tuned = dataclasses.replace(finetune_recipe(base, xi, preset.nworld, preset.finetune_iterations,
                                                     checkpoint_every=preset.checkpoint_every), nshards=preset.nshards)
-        scratch = dataclasses.replace(tuned, hardest=False)  # a fresh policy needs the curriculum
+        scratch = tuned  # the same task; only the start differs
         if progress:
             progress(f"finetune: design {k}")
         f_dir, s_dir = out / f"design{k}-finetune", out / f"design{k}-scratch"
@@ -37,8 +38,11 @@ def finetune(out: Path, preset: Preset, policy: Path = Path("assets/policies/wal
         f_ckpt = train_arm(tuned, f_dir, init=Path(policy))
         s_ckpt = train_arm(scratch, s_dir)
         f_curve, s_curve = curve(f_dir), curve(s_dir)
-        finals = [c[-1][1] for c in (f_curve, s_curve) if c]  # no episode may have ended in a tiny budget
-        target = 0.9 * max(finals) if finals else None
+        curves = [c for c in (f_curve, s_curve) if c]  # no episode may have ended in a tiny budget
+        target = None
+        if curves:
+            low, best = min(c[0][1] for c in curves), max(c[-1][1] for c in curves)
+            target = low + 0.9 * (best - low)
         f_steps, s_steps = (steps_to(c, target) if target is not None else None for c in (f_curve, s_curve))
         rows.append({
             "xi": [round(float(v), 4) for v in xi],

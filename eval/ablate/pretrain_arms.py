@@ -11,7 +11,7 @@ from typing import Callable
 
 import numpy as np
 
-from eval.ablate.common import Preset, curve, random_designs, score, summary, train_arm, welch_p
+from eval.ablate.common import Preset, curve, paired_p, random_designs, score, summary, train_arm, welch_p
 from learning.recipes import Recipe
 
 
@@ -32,9 +32,12 @@ def run_arms(name: str, out: Path, preset: Preset, arms: dict[str, dict], refere
             per_seed.append(score(ckpt, recipe, designs, preset.episodes, folder, seed=seed, episode_s=preset.score_episode_s))
             curves[str(seed)] = curve(folder)
         results[arm] = {**summary(np.mean(per_seed, axis=0)), "recipe": fields, "curves": curves}
-    p = {arm: welch_p(results[reference]["per_design"], results[arm]["per_design"]) for arm in arms if arm != reference}
+    others = [arm for arm in arms if arm != reference]
+    p = {arm: welch_p(results[reference]["per_design"], results[arm]["per_design"]) for arm in others}
+    paired = {arm: paired_p(results[reference]["per_design"], results[arm]["per_design"]) for arm in others}
     return {"ablation": name, "preset": dataclasses.asdict(preset), "budget": preset.budget(), "arms": results,
-            f"welch_p_vs_{reference}": p, "paper": paper,
+            f"welch_p_vs_{reference}": p, f"paired_p_vs_{reference}": paired, "paper": paper,
+            "spread": "std over the designs (the paper's +- may be over seeds)",
             "score": "mean return per design of one episode per seed and episode (common.SCORE_CONDITION)"}
 
 
