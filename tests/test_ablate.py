@@ -9,37 +9,48 @@ import pytest
 
 from eval.ablate import PRESETS
 from eval.ablate.finetune import finetune, steps_to
-from eval.ablate.pretrain_arms import dr
+from eval.ablate import pretrain_arms
+from eval.ablate.pretrain_arms import gamma
 from learning.train import read_metrics
 
 
-def test_dr_ablation_runs_end_to_end_and_resumes(tmp_path):
+def test_pretraining_ablation_runs_end_to_end_and_resumes(tmp_path):
+    """gamma's two arms (dr's three run the same code, see the next test)."""
     import dataclasses
     import shutil
 
     preset = PRESETS["smoke"]
-    out = tmp_path / "dr"
+    out = tmp_path / "gamma"
     # killed after every arm's first iteration, and before the last arm started
-    dr(out, dataclasses.replace(preset, iterations=1))
-    shutil.rmtree(out / "none-seed0")
-    first_row = (out / "spatial-seed0" / "metrics.jsonl").read_text().splitlines()[0]
-    result = dr(out, preset)
-    assert set(result["arms"]) == {"spatial", "temporal", "none"}
+    gamma(out, dataclasses.replace(preset, iterations=1))
+    shutil.rmtree(out / "0.99-seed0")
+    first_row = (out / "0.98-seed0" / "metrics.jsonl").read_text().splitlines()[0]
+    result = gamma(out, preset)
+    assert set(result["arms"]) == {"0.98", "0.99"}
     for arm, a in result["arms"].items():
         rows = read_metrics(out / f"{arm}-seed0")
         assert [r["iteration"] for r in rows] == [1, 2]  # resumed from iteration 1, or trained from scratch
         assert len(a["per_design"]) == preset.designs and np.isfinite(a["mean"])
         assert a["mean"] == pytest.approx(np.mean(a["per_design"]), abs=1e-4)
-    assert (out / "spatial-seed0" / "metrics.jsonl").read_text().splitlines()[0] == first_row
-    assert set(result["welch_p_vs_spatial"]) == set(result["paired_p_vs_spatial"]) == {"temporal", "none"}
+    assert (out / "0.98-seed0" / "metrics.jsonl").read_text().splitlines()[0] == first_row
+    assert set(result["welch_p_vs_0.98"]) == set(result["paired_p_vs_0.98"]) == {"0.99"}
     assert result["budget"]["env_steps_per_arm_and_seed"] == preset.nworld * preset.iterations * 24
     # a rerun of the finished ablation trains nothing and scores from the cache
     scores = {f: f.stat().st_mtime_ns for f in out.glob("*/score-*.json")}
-    again = dr(out, preset)
+    again = gamma(out, preset)
     assert {f: f.stat().st_mtime_ns for f in out.glob("*/score-*.json")} == scores
     assert all(again["arms"][a]["per_design"] == result["arms"][a]["per_design"] for a in result["arms"])
     with pytest.raises(ValueError, match="another recipe"):  # the folder of another preset's arms
-        dr(out, dataclasses.replace(preset, nworld=8))
+        gamma(out, dataclasses.replace(preset, nworld=8))
+
+
+def test_dr_ablation_has_seed_000s_three_arms(monkeypatch, tmp_path):
+    seen = {}
+    monkeypatch.setattr(pretrain_arms, "run_arms", lambda name, out, preset, arms, ref, paper, progress=None:
+                        seen.update(name=name, arms=arms, ref=ref, paper=paper))
+    pretrain_arms.dr(tmp_path, PRESETS["smoke"])
+    assert seen["arms"] == {"spatial": {"dr": "spatial"}, "temporal": {"dr": "temporal"}, "none": {"dr": "none"}}
+    assert seen["ref"] == "spatial" and seen["paper"]["temporal"] == [3.51, 0.30]
 
 
 def test_finetune_ablation_counts_steps_to_the_target(tmp_path):

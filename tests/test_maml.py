@@ -56,6 +56,7 @@ def test_meta_gradient_through_a_policy_matches_finite_differences():
         loss = lambda p, d: pg_loss(p, model, d)  # noqa: E731
         cfg = MAMLConfig(inner_lr=0.1, inner_steps=2)
         _, grads = meta_gradient(params, loss, loss, inner, outer, cfg)
+        objective = jax.jit(lambda p: meta_objective(p, loss, loss, inner, outer, cfg))
         leaves, tree = jax.tree.flatten(params)
         flat_grads = jax.tree.leaves(grads)
         eps = 1e-6
@@ -63,6 +64,6 @@ def test_meta_gradient_through_a_policy_matches_finite_differences():
             idx = (0,) * leaves[i].ndim
             plus = [x.at[idx].add(eps) if j == i else x for j, x in enumerate(leaves)]
             minus = [x.at[idx].add(-eps) if j == i else x for j, x in enumerate(leaves)]
-            f = lambda ls: float(meta_objective(jax.tree.unflatten(tree, ls), loss, loss, inner, outer, cfg))  # noqa: E731
+            f = lambda ls: float(objective(jax.tree.unflatten(tree, ls)))  # noqa: E731
             fd = (f(plus) - f(minus)) / (2 * eps)
             np.testing.assert_allclose(float(flat_grads[i][idx]), fd, rtol=1e-5, atol=1e-9)
