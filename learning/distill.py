@@ -1,9 +1,10 @@
 """DAgger: a student policy learns a teacher's actions on the states it visits (seed 001's
 distillation of the skill teachers; Extreme Parkour's, with the student always driving).
 
-Every iteration rolls every world `unroll` steps. With several teachers (the skill teachers), a
-world's teacher is the one whose task has the obstacle kind the world is engaging (its recipe's
-task in physics.env_config.TASK_OBSTACLES; on the parkour track a world has one obstacle). A world is driven by the teacher with
+Every iteration rolls every world `unroll` steps. With skill teachers, a world's teacher is the
+one whose task has the obstacle kind the world is engaging (its recipe's task in
+physics.env_config.TASK_OBSTACLES; on the parkour track a world has one obstacle). A world is
+driven by the teacher with
 probability teacher_prob * teacher_decay^iteration, drawn when its episode starts (Robot Parkour
 Learning: 1 and 1 - 1/2000; Extreme Parkour: 0, the student always drives), otherwise by the
 student's mean action; either way the teacher's action on that state is the label. The student
@@ -35,10 +36,10 @@ from flax import serialization
 from learning import checkpoint, networks, ppo
 from learning.networks import ActorCritic, NetworkConfig
 from learning.run_folder import git_state
-from physics.env_config import TASK_OBSTACLES
-from physics.terrain import Obstacle
 from learning.train import (BatchedEnvLike, Collector, collector_bytes, plot_curve, resume_collector, start_collector,
                             to_jsonable, truncate_metrics)
+from physics.env_config import TASK_OBSTACLES
+from physics.terrain import Obstacle
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,8 +108,9 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value)
 
 def teacher_table(tasks: list[str]) -> np.ndarray:
     """(len(Obstacle),) int: the index of the teacher (by its task) for each obstacle kind, -1
-    for none. One teacher takes every kind; a kind claimed by two teachers is an error."""
-    if len(tasks) == 1:
+    for none. A lone walking teacher takes every kind (a generalist, e.g. distilled into a GRU);
+    a skill teacher only its own; a kind claimed by two teachers is an error."""
+    if tasks == ["walk"]:
         return np.zeros(len(Obstacle), int)
     table = np.full(len(Obstacle), -1)
     for k, task in enumerate(tasks):
@@ -166,9 +168,6 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         checkpoint.check_inputs(t, env.obs_dims)
     table = teacher_table([t.meta.get("recipe", {}).get("task", "walk") for t in teachers])
     kinds = TASK_OBSTACLES[env.cfg.task] if getattr(env, "cfg", None) is not None else ()
-    tasks = [t.meta.get("recipe", {}).get("task", "walk") for t in teachers]
-    if len(teachers) == 1 and tasks[0] != "walk":  # one skill teacher labels only its own obstacles
-        table = np.where(np.isin(np.arange(len(Obstacle)), TASK_OBSTACLES[tasks[0]]), 0, -1)
     missing = [Obstacle(k).name for k in kinds if table[k] < 0]
     if missing:
         raise ValueError(f"no teacher for obstacles {missing} of task {env.cfg.task!r}")

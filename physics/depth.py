@@ -111,15 +111,11 @@ def start(stream: DepthStream, mask: jnp.ndarray, frame: jnp.ndarray, key, cfg: 
     )
 
 
-def push(stream: DepthStream, frame: jnp.ndarray, t: jnp.ndarray, mask: jnp.ndarray) -> DepthStream:
-    """Worlds in mask (N,) take a new frame (N, h, w) at episode time t (N,)."""
+def push(stream: DepthStream, frame: jnp.ndarray, t: jnp.ndarray) -> DepthStream:
+    """Every world takes a new frame (N, h, w) at its episode time t (N,) (the camera runs in all)."""
     frames = jnp.concatenate([frame[:, None], stream.frames[:, :-1]], axis=1)
     time = jnp.concatenate([t[:, None], stream.time[:, :-1]], axis=1)
-    return DepthStream(
-        frames=jnp.where(mask[:, None, None, None], frames, stream.frames),
-        time=jnp.where(mask[:, None], time, stream.time),
-        latency=stream.latency,
-    )
+    return stream.replace(frames=frames, time=time)
 
 
 def frame(key, raw: jnp.ndarray, cfg: DepthConfig = DepthConfig()) -> jnp.ndarray:

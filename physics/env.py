@@ -141,7 +141,7 @@ class BatchedEnv:
             points=jnp.zeros((n, len(self.statics.points), 3)),
             episode_penetration=jnp.zeros((n, 2)),
             last_penetration=jnp.zeros((n, 2)),
-            depth=DepthStream.zeros(n, cfg.depth) if cfg.depth is not None else DepthStream.zeros(n, DepthConfig(size=(0, 0))),
+            depth=DepthStream.zeros(n, cfg.depth or DepthConfig(size=(0, 0))),  # h = w = 0 without a camera
         )
         return self._reset_worlds(state, np.arange(n), k_sample, update_curriculum=False)
 
@@ -186,8 +186,7 @@ class BatchedEnv:
         self.sim.render_depth()
         key, sub = jax.random.split(state.key)
         image = self._depth_frame(sub, jnp.asarray(self.sim.buf["depth"]))
-        every = jnp.ones(self.cfg.nworld, bool)
-        return state.replace(key=key, depth=self._depth_push(state.depth, image, state.step * self.dt, every))
+        return state.replace(key=key, depth=self._depth_push(state.depth, image, state.step * self.dt))
 
     def rollout_metrics(self) -> dict[str, float]:
         """Constraint capacity use since the last call (training logs it every iteration, `cli

@@ -47,15 +47,14 @@ def test_stream_shows_the_newest_frame_at_least_the_latency_old():
     s = depth.start(s, jnp.ones(n, bool), frame(0.0), jax.random.PRNGKey(0), cfg)
     assert np.all((np.asarray(s.latency) >= 0.2) & (np.asarray(s.latency) <= 0.26))
     s = s.replace(latency=jnp.array([0.20, 0.26]))
-    every = jnp.ones(n, bool)
     for k in range(1, 6):  # frames of value k at t = 0.1 k
-        s = depth.push(s, frame(float(k)), jnp.full(n, 0.1 * k), every)
+        s = depth.push(s, frame(float(k)), jnp.full(n, 0.1 * k))
     # at t = 0.52: world 0 (0.20 s late) sees the frame of t <= 0.32 -> 0.3; world 1 (0.26 s) t <= 0.26 -> 0.2
     seen = np.asarray(depth.observe(s, jnp.full(n, 0.52)))[:, 0, 0]
     np.testing.assert_allclose(seen, [3.0, 2.0])
     # a world that starts an episode sees its first frame until a frame is old enough
     s = depth.start(s, jnp.array([True, False]), frame(9.0), jax.random.PRNGKey(1), cfg)
-    s = depth.push(s, frame(10.0), jnp.array([0.1, 0.6]), every)
+    s = depth.push(s, frame(10.0), jnp.array([0.1, 0.6]))
     seen = np.asarray(depth.observe(s, jnp.array([0.1, 0.6])))[:, 0, 0]
     np.testing.assert_allclose(seen, [9.0, 3.0])
 

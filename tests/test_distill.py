@@ -70,7 +70,8 @@ def test_each_world_learns_from_the_teacher_of_its_obstacle():
     table = teacher_table(["leap", "climb", "run"])
     assert table[Obstacle.GAP] == 0 and table[Obstacle.BOX] == 1 and table[Obstacle.FLAT] == 2
     assert table[Obstacle.BAR] == -1  # nobody crawls: distill() refuses a track that has bars
-    assert np.all(teacher_table(["walk"]) == 0)  # one teacher takes every world
+    assert np.all(teacher_table(["walk"]) == 0)  # a lone walking teacher takes every world
+    assert list(np.flatnonzero(teacher_table(["leap"]) >= 0)) == [Obstacle.GAP]  # a lone skill teacher only its own
     with pytest.raises(ValueError, match="both claim"):
         teacher_table(["leap", "long_jump"])
     actions = np.stack([np.full((3, 12), k, np.float32) for k in range(3)])  # teacher k says k
