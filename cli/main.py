@@ -19,6 +19,8 @@ from typing import Annotated, Literal
 os.environ.setdefault("WARP_CACHE_PATH", str(Path.home() / ".cache" / "warp"))
 # XLA executables persist too: every env of a search (one per fine-tune) jits the same functions.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path.home() / ".cache" / "jax"))
+# most of an eval's jits compile in 0.1-1 s: below the default threshold (1 s) they are compiled again
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
 
 import tyro  # noqa: E402
 

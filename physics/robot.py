@@ -21,6 +21,7 @@ a segment takes that segment's eta (hip abduction and hip pitch: thigh, knee: sh
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 from xml.etree import ElementTree
 from typing import Literal
@@ -142,13 +143,42 @@ def _foot_joint(robot: Quadruped, leg: LegNames) -> Joint:
 
 # ---------------------------------------------------------------------------------------------
 # Loading
+#
+# As MuJoCo's URDF compiler reads a robot: a missing <origin> is the identity, and chains of links
+# joined by fixed joints are fused into the first moving link above them (fusestatic). A missing
+# <inertial> is mass 0 (MuJoCo's inertiafromgeom="false"; its default would weigh the collision
+# shapes). Only the mapped feet stay links: the foot is the shank's end point, which morph moves.
+
+ELONGATED = 2.5  # a mesh whose longest box extent is this many times the next becomes a capsule
+_Z_TO_AXIS = (  # (3, 3) rotations taking a capsule's own z axis to the mesh's x, y, z axis
+    np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),
+    np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
+    np.eye(3),
+)
 
 
 def load_urdf(path: str | Path, names: NameMap) -> Quadruped:
-    """Parses a URDF with yourdfpy and checks it against the name map."""
+    """Parses a URDF with yourdfpy, fuses fixed-joint chains and checks it against the name map.
+
+    The map's base is the root; links above it are ignored. Map entries naming a fused link are
+    resolved to the link it was fused into, so the returned robot's `names` may differ from `names`.
+    """
+    path = Path(path)
+    urdf = _read_urdf(path)
+    links = {link.name: _link_from_urdf(link, path) for link in urdf.robot.links}
+    joints = [_joint_from_urdf(j) for j in urdf.robot.joints]
+    _check_mapped_joints_move(joints, names)
+    feet = {names.legs[leg].foot for leg in LEGS}
+    links, fused, owner = _fuse_fixed(links, _topological(joints, names.base), keep=feet)
+    robot = Quadruped(urdf.robot.name, _resolve_names(names, owner), links, tuple(fused))
+    check_name_map(robot)
+    return robot
+
+
+def _read_urdf(path: Path):
+    """The yourdfpy URDF at `path`, meshes not loaded; RobotDescriptionError if unreadable."""
     import yourdfpy  # imported here: only loading needs it
 
-    path = Path(path)
     if not path.is_file():
         raise RobotDescriptionError(f"URDF not found: {path}")
     try:  # yourdfpy silently recovers from broken XML, so check it strictly first
@@ -161,42 +191,59 @@ def load_urdf(path: str | Path, names: NameMap) -> Quadruped:
         raise RobotDescriptionError(f"malformed URDF {path}: {err}") from None
     if urdf.robot is None or not urdf.robot.links:
         raise RobotDescriptionError(f"malformed URDF {path}: no links")
+    return urdf
 
-    links = {}
-    for link in urdf.robot.links:
-        if link.inertial is None:
-            mass, com, inertia = 0.0, np.zeros(3), np.zeros((3, 3))
+
+def _pose(origin) -> tuple[np.ndarray, np.ndarray]:
+    """(pos (3,), rot (3, 3)) of a yourdfpy (4, 4) origin; a missing <origin> is the identity."""
+    if origin is None:
+        return np.zeros(3), np.eye(3)
+    return origin[:3, 3].copy(), origin[:3, :3].copy()
+
+
+def _link_from_urdf(link, path: Path) -> Link:
+    """A Link with its inertial (mass 0 without <inertial>) and primitive collision shapes."""
+    inertial = link.inertial
+    if inertial is None:
+        mass, com, inertia = 0.0, np.zeros(3), np.zeros((3, 3))
+    elif inertial.mass is None or inertial.inertia is None:
+        raise RobotDescriptionError(f"{path}: link {link.name!r}: <inertial> needs <mass> and <inertia>")
+    else:
+        mass = float(inertial.mass)
+        if inertial.origin is None:
+            com, inertia = np.zeros(3), np.asarray(inertial.inertia, dtype=float).copy()
         else:
-            rot = link.inertial.origin[:3, :3]
-            mass = float(link.inertial.mass)
-            com = link.inertial.origin[:3, 3].copy()
-            inertia = rot @ np.asarray(link.inertial.inertia) @ rot.T
-        shapes = tuple(s for c in link.collisions if (s := _shape_from_urdf(c, link.name, path)) is not None)
-        links[link.name] = Link(link.name, mass, com, inertia, shapes)
-
-    joints = []
-    for j in urdf.robot.joints:
-        if j.type not in ("revolute", "continuous", "fixed"):
-            raise RobotDescriptionError(f"joint {j.name!r} has unsupported type {j.type!r}")
-        kind = "fixed" if j.type == "fixed" else "revolute"
-        limit = j.limit
-        lower = float(limit.lower) if limit is not None and limit.lower is not None else -np.pi
-        upper = float(limit.upper) if limit is not None and limit.upper is not None else np.pi
-        effort = float(limit.effort) if limit is not None and limit.effort is not None else 0.0
-        velocity = float(limit.velocity) if limit is not None and limit.velocity is not None else 0.0
-        axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
-        joints.append(
-            Joint(j.name, kind, j.parent, j.child, j.origin[:3, 3].copy(), j.origin[:3, :3].copy(),
-                  axis / np.linalg.norm(axis), lower, upper, effort, velocity)
-        )
-    robot = Quadruped(urdf.robot.name, names, links, tuple(_topological(joints, names.base)))
-    check_name_map(robot)
-    return robot
+            rot = inertial.origin[:3, :3]
+            com = inertial.origin[:3, 3].copy()
+            inertia = rot @ np.asarray(inertial.inertia) @ rot.T
+        if not mass >= 0:
+            raise RobotDescriptionError(f"{path}: link {link.name!r} has mass {mass}")
+    shapes = tuple(_shape_from_urdf(c, link.name, path) for c in link.collisions)
+    return Link(link.name, mass, com, inertia, shapes)
 
 
-def _shape_from_urdf(collision, link_name: str, path: Path) -> Shape | None:
+def _joint_from_urdf(j) -> Joint:
+    """A Joint; limits default to [-pi, pi], effort and velocity to 0; fixed joints' axes are unused."""
+    if j.type not in ("revolute", "continuous", "fixed"):
+        raise RobotDescriptionError(f"joint {j.name!r} has unsupported type {j.type!r}")
+    kind = "fixed" if j.type == "fixed" else "revolute"
+    limit = j.limit
+    lower = float(limit.lower) if limit is not None and limit.lower is not None else -np.pi
+    upper = float(limit.upper) if limit is not None and limit.upper is not None else np.pi
+    effort = float(limit.effort) if limit is not None and limit.effort is not None else 0.0
+    velocity = float(limit.velocity) if limit is not None and limit.velocity is not None else 0.0
+    axis = np.array([1.0, 0.0, 0.0])  # URDF's default axis
+    if kind == "revolute" and j.axis is not None:
+        axis = np.asarray(j.axis, dtype=float)
+        if not np.linalg.norm(axis) > 1e-12:
+            raise RobotDescriptionError(f"joint {j.name!r} has a zero axis")
+    pos, rot = _pose(j.origin)
+    return Joint(j.name, kind, j.parent, j.child, pos, rot, axis / np.linalg.norm(axis), lower, upper, effort, velocity)
+
+
+def _shape_from_urdf(collision, link_name: str, path: Path) -> Shape:
     g = collision.geometry
-    pos, rot = collision.origin[:3, 3].copy(), collision.origin[:3, :3].copy()
+    pos, rot = _pose(collision.origin)
     if g.box is not None:
         return Shape("box", pos, rot, tuple(float(v) for v in g.box.size))
     if g.cylinder is not None:
@@ -205,20 +252,152 @@ def _shape_from_urdf(collision, link_name: str, path: Path) -> Shape | None:
         return Shape("capsule", pos, rot, (float(g.cylinder.radius), float(g.cylinder.length)))
     if g.sphere is not None:
         return Shape("sphere", pos, rot, (float(g.sphere.radius),))
-    raise RobotDescriptionError(
-        f"{path}: link {link_name!r} has mesh collision geometry; use boxes, cylinders and spheres"
-    )
+    if g.mesh is not None:
+        return _mesh_shape(g.mesh, pos, rot, link_name, path)
+    raise RobotDescriptionError(f"{path}: link {link_name!r} has a collision without box, cylinder, sphere or mesh")
+
+
+def _mesh_shape(mesh, pos: np.ndarray, rot: np.ndarray, link_name: str, path: Path) -> Shape:
+    """The primitive fitted to a mesh's bounding box (scale applied), posed like the mesh."""
+    file = _mesh_file(mesh.filename, path)
+    if file is None:
+        raise RobotDescriptionError(
+            f"{path}: link {link_name!r}: mesh file {mesh.filename!r} not found (looked relative to {path.parent})"
+        )
+    try:
+        lo, hi = _mesh_bounds(str(file), file.stat().st_mtime_ns)
+    except ValueError as err:
+        raise RobotDescriptionError(f"{path}: link {link_name!r}: cannot read mesh {file}: {err}") from None
+    scale = np.broadcast_to(np.asarray(1.0 if mesh.scale is None else mesh.scale, dtype=float), (3,))
+    lo, hi = np.minimum(lo * scale, hi * scale), np.maximum(lo * scale, hi * scale)  # a negative scale mirrors
+    return _fit_primitive(lo, hi, pos, rot)
+
+
+def _mesh_file(filename: str, urdf: Path) -> Path | None:
+    """The file a mesh filename names, or None: package://PKG/REST is looked for as PKG/REST or
+    REST in the URDF's folder and each folder above it (nearest first); file:// and plain names
+    are taken relative to the URDF's folder (absolute names as they are)."""
+    if filename.startswith("package://"):
+        package, _, rest = filename[len("package://"):].partition("/")
+        folders = [urdf.parent, *urdf.parent.parents]
+        candidates = [c for f in folders for c in (f / package / rest, f / rest)]
+    else:
+        candidates = [urdf.parent / filename.removeprefix("file://")]
+    return next((c for c in candidates if c.is_file()), None)
+
+
+@functools.lru_cache(maxsize=256)
+def _mesh_bounds(file: str, mtime_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lo (3,), hi (3,)) corners of a mesh file's bounding box in its own frame; ValueError if
+    unreadable or empty. Cached: a robot names each leg's mesh four times; mtime_ns keys edits."""
+    import trimesh  # comes with yourdfpy; only mesh collisions need it
+
+    try:
+        mesh = trimesh.load(file, force="mesh")
+    except Exception as err:  # trimesh raises many kinds for a file it cannot parse
+        raise ValueError(str(err) or type(err).__name__) from None
+    vertices = np.asarray(getattr(mesh, "vertices", ()), dtype=float).reshape(-1, 3)
+    if not len(vertices) or not np.all(np.isfinite(vertices)):
+        raise ValueError("no finite vertices")
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    lo.flags.writeable = hi.flags.writeable = False  # shared by every caller through the cache
+    return lo, hi
+
+
+def _fit_primitive(lo: np.ndarray, hi: np.ndarray, pos: np.ndarray, rot: np.ndarray) -> Shape:
+    """A box filling the (3,) lo..hi box of a mesh posed at (pos, rot); a capsule along its longest
+    axis instead when that is ELONGATED times the next (radius: half the larger cross extent; total
+    length: the longest extent, as MuJoCo's fitaabb fits a capsule to a mesh)."""
+    extent, centre = hi - lo, pos + rot @ (0.5 * (lo + hi))
+    k = int(np.argmax(extent))
+    cross = max(extent[i] for i in range(3) if i != k)
+    if extent[k] < ELONGATED * cross:
+        return Shape("box", centre, rot.copy(), tuple(float(v) for v in extent))
+    radius = 0.5 * float(cross)
+    return Shape("capsule", centre, rot @ _Z_TO_AXIS[k], (radius, float(extent[k]) - 2 * radius))
+
+
+def _check_mapped_joints_move(joints: list[Joint], names: NameMap) -> None:
+    """A mapped joint that is fixed would vanish in the fusion: name it here instead."""
+    kinds = {j.name: j.kind for j in joints}
+    for leg in LEGS:
+        for joint_name in _leg_joint_names(names.legs[leg]):
+            if kinds.get(joint_name) == "fixed":
+                raise RobotDescriptionError(f"{leg} joint {joint_name!r} must be revolute")
 
 
 def _topological(joints: list[Joint], base: str) -> list[Joint]:
-    ordered, frontier = [], [base]
+    """The joints below `base`, parent before child (breadth first, in URDF order)."""
+    ordered, frontier, seen = [], [base], {base}
     while frontier:
         parent = frontier.pop(0)
         for j in joints:
             if j.parent == parent:
+                if j.child in seen:  # a loop or a second parent would make the BFS run forever
+                    raise RobotDescriptionError(f"link {j.child!r} of joint {j.name!r} already has a parent")
+                seen.add(j.child)
                 ordered.append(j)
                 frontier.append(j.child)
     return ordered
+
+
+def _fuse_fixed(
+    links: dict[str, Link], joints: list[Joint], keep: set[str]
+) -> tuple[dict[str, Link], list[Joint], dict[str, str]]:
+    """Fuses each link on a fixed joint (unless in `keep`) into the link above it, as MuJoCo's
+    fusestatic: masses, CoMs and inertias combine, shapes and later joints' origins compose with
+    the fixed transforms. `joints` must be parent before child.
+
+    Returns (links without the fused ones, the remaining joints, owner: link name -> the link it
+    now belongs to, for every link reached).
+    """
+    links = dict(links)
+    owner = {}  # link -> (owning link, pos (3,), rot (3, 3) of the link's frame in the owner's)
+    out = []
+    for j in joints:
+        if j.child not in links:
+            raise RobotDescriptionError(
+                f"joint {j.name!r} names child link {j.child!r}, which the URDF does not define"
+            )
+        body, p_pos, p_rot = owner.get(j.parent, (j.parent, None, None))
+        if p_pos is not None:  # compose only where a fusion happened: untouched joints stay bit-exact
+            j = dataclasses.replace(j, parent=body, pos=p_pos + p_rot @ j.pos, rot=p_rot @ j.rot)
+        if j.kind == "fixed" and j.child not in keep:
+            links[body] = _merge_link(links[body], links.pop(j.child), j.pos, j.rot)
+            owner[j.child] = (body, j.pos, j.rot)
+        else:
+            out.append(j)
+    resolved = {name: body for name, (body, _, _) in owner.items()}
+    return links, out, resolved
+
+
+def _merge_link(body: Link, part: Link, pos: np.ndarray, rot: np.ndarray) -> Link:
+    """`body` with `part` (whose frame is at pos (3,), rot (3, 3) in body's) fused into it:
+    mass added, CoM mass-weighted, both inertias moved to the new CoM (parallel-axis theorem)."""
+    part_com = pos + rot @ part.com
+    mass = body.mass + part.mass
+    com = (body.mass * body.com + part.mass * part_com) / mass if mass > 0 else body.com.copy()
+    inertia = body.inertia + _parallel_axis(body.mass, body.com - com)
+    inertia = inertia + rot @ part.inertia @ rot.T + _parallel_axis(part.mass, part_com - com)
+    shapes = tuple(dataclasses.replace(s, pos=pos + rot @ s.pos, rot=rot @ s.rot) for s in part.shapes)
+    return dataclasses.replace(body, mass=mass, com=com, inertia=inertia, shapes=body.shapes + shapes)
+
+
+def _parallel_axis(mass: float, offset: np.ndarray) -> np.ndarray:
+    """(3, 3) inertia a point mass adds about a point `offset` (3,) away from it."""
+    return mass * (float(offset @ offset) * np.eye(3) - np.outer(offset, offset))
+
+
+def _resolve_names(names: NameMap, owner: dict[str, str]) -> NameMap:
+    """The name map with each link that was fused replaced by the link it was fused into."""
+    def resolve(name: str) -> str:
+        return owner.get(name, name)
+
+    legs = {
+        leg: dataclasses.replace(ln, hip=resolve(ln.hip), thigh=resolve(ln.thigh), shank=resolve(ln.shank))
+        for leg, ln in names.legs.items()
+    }
+    return NameMap(base=resolve(names.base), legs=legs)
 
 
 def check_name_map(robot: Quadruped) -> None:

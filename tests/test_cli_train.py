@@ -1,5 +1,7 @@
 """`cli pretrain` killed and resumed; `cli eval` / `cli finetune` on its checkpoint; bad input."""
 
+import contextlib
+import io
 import json
 import signal
 import subprocess
@@ -15,6 +17,24 @@ PRETRAIN = ["pretrain", "--nworld", "16", "--layout", "flat", "--checkpoint-ever
 
 def _cli(*args, timeout=600):
     return subprocess.run([sys.executable, "-m", "cli", *args], capture_output=True, text=True, timeout=timeout)
+
+
+def _in_process(*args) -> subprocess.CompletedProcess:
+    """`cli.main.main` in this process (no interpreter start-up), read back like `_cli`."""
+    from cli.main import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = main(list(args))
+    return subprocess.CompletedProcess(args, status, out.getvalue(), err.getvalue())
+
+
+def _refused(*args) -> str:
+    """Bad input, checked in this process: exit status 2; its message is returned.
+    test_bad_input_exits_nonzero checks one case through a real process."""
+    result = _in_process(*args)
+    assert result.returncode == 2, result.stderr[-2000:]
+    return result.stderr
 
 
 @pytest.fixture(scope="module")
@@ -65,24 +85,24 @@ def test_eval_and_finetune_on_the_checkpoint(killed_and_resumed, tmp_path):
     assert config["recipe"]["dr"] == "none" and config["recipe"]["xi"] == [1.2, 1.2, 1.2, 1.2]
     assert config["env"]["difficulty"] == 1.0
     # a rerun into the folder of another design is refused, naming both
-    again = _cli("finetune", "--checkpoint", str(run / "checkpoint"), "--xi", "1.3,1.2,1.2,1.2", "--iterations", "2",
-                 "--nworld", "8", "--out", str(ft))
-    assert again.returncode == 2 and "(1.2, 1.2, 1.2, 1.2), not of xi = (1.3, 1.2, 1.2, 1.2)" in again.stderr
+    again = _refused("finetune", "--checkpoint", str(run / "checkpoint"), "--xi", "1.3,1.2,1.2,1.2", "--iterations",
+                     "2", "--nworld", "8", "--out", str(ft))
+    assert "(1.2, 1.2, 1.2, 1.2), not of xi = (1.3, 1.2, 1.2, 1.2)" in again
 
 
 def test_bad_input_exits_nonzero(tmp_path):
     result = _cli("eval", "--checkpoint", str(tmp_path / "none"), "--json")
     assert result.returncode == 2 and "checkpoint folder not found" in result.stderr
-    result = _cli("pretrain", "--task", "backflip", "--out", str(tmp_path / "x"), "--iterations", "1")
-    assert result.returncode == 2 and "unknown task 'backflip'" in result.stderr
-    result = _cli("finetune", "--checkpoint", str(tmp_path), "--xi", "1.5,1,1,1")
-    assert result.returncode == 2 and "front_thigh = 1.5" in result.stderr
-    result = _cli("distill", "--teacher", str(tmp_path / "none"), "--out", str(tmp_path / "d"))
-    assert result.returncode == 2 and "checkpoint folder not found" in result.stderr
-    result = _cli("distill", "--teacher", "assets/policies/walk-pretrained", "--resume", str(tmp_path))
-    assert result.returncode == 2 and "no distillation config.json" in result.stderr
-    result = _cli("eval", "--checkpoint", "assets/policies/walk-pretrained", "--latency", "0.003", "--json")
-    assert result.returncode == 2 and "latency must be a multiple of 0.005 s" in result.stderr
+    assert "unknown task 'backflip'" in _refused("pretrain", "--task", "backflip", "--out", str(tmp_path / "x"),
+                                                 "--iterations", "1")
+    assert "front_thigh = 1.5" in _refused("finetune", "--checkpoint", str(tmp_path), "--xi", "1.5,1,1,1")
+    assert "checkpoint folder not found" in _refused("distill", "--teacher", str(tmp_path / "none"), "--out",
+                                                     str(tmp_path / "d"))
+    assert "no distillation config.json" in _refused("distill", "--teacher", "assets/policies/walk-pretrained",
+                                                     "--resume", str(tmp_path))
+    assert "latency must be a multiple of 0.005 s" in _refused("eval", "--checkpoint",
+                                                               "assets/policies/walk-pretrained", "--latency",
+                                                               "0.003", "--json")
 
 
 def test_search_killed_and_rerun_records_each_evaluation_once(killed_and_resumed, tmp_path):
@@ -124,8 +144,8 @@ def test_search_killed_and_rerun_records_each_evaluation_once(killed_and_resumed
         assert fresh[("zero_shot", xi)]["metrics"]["seeds"] == fresh[("confirm", xi)]["metrics"]["seeds"]
     assert (out / "convergence.png").is_file()
     # more fresh episodes are measured once; a rerun reads them back
-    for _ in range(2):
-        result = _cli(*args, "--confirm-episodes", "6")
+    for run_cli in (_cli, _in_process):
+        result = run_cli(*args, "--confirm-episodes", "6")
         assert result.returncode == 0, result.stderr[-2000:]
         confirmed = json.loads(result.stdout.strip().splitlines()[-1])
         assert confirmed["confirm_episodes"] == 8  # two rounds of the 4 evaluation robots
@@ -133,14 +153,12 @@ def test_search_killed_and_rerun_records_each_evaluation_once(killed_and_resumed
         roles = [json.loads(line)["role"] for line in record.read_text().splitlines()]
         assert roles.count("confirm") == 4 and roles.count("zero_shot") == 4 and len(roles) == 11
     # another condition is another search
-    other = _cli(*[a if a != "0.9" else "1.0" for a in args])
-    assert other.returncode == 2 and "condition: " in other.stderr
+    assert "condition: " in _refused(*[a if a != "0.9" else "1.0" for a in args])
     # bad input: budget 0 and a corrupt record keep what is saved
     before = record.read_text()
-    assert _cli(*args[:4], "0", *args[5:]).returncode == 2
+    assert "budget must be at least 1" in _refused(*args[:4], "0", *args[5:])
     record.write_text(before + "{broken\n")
-    bad = _cli(*args)
-    assert bad.returncode == 2 and "line 12 is corrupt" in bad.stderr
+    assert "line 12 is corrupt" in _refused(*args)
     assert record.read_text() == before + "{broken\n"
 
 
