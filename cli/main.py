@@ -493,7 +493,7 @@ def evaluate(
 
 
 def ablate(
-    name: Annotated[Literal["dr", "gamma", "finetune"], tyro.conf.Positional],
+    name: Annotated[Literal["dr", "gamma", "finetune", "grid", "crural", "codesign"], tyro.conf.Positional],
     out: Path | None = None,
     preset: Literal["smoke", "cpu", "full"] = "cpu",
     result: Path | None = None,
@@ -504,16 +504,20 @@ def ablate(
 
     Args:
         name: dr (Table 1: spatial / temporal / no design randomisation), gamma (Fig. 1: 0.98 vs
-            0.99), finetune (Fig. 2: fine-tuning vs scratch per design, and zero-shot).
+            0.99), finetune (Fig. 2: fine-tuning vs scratch per design, and zero-shot), grid
+            (Fig. 3: the 3^4 designs fine-tuned and scored, heatmap), crural (crural index > 100
+            vs < 100, from the grid: run in the grid's folder), codesign (Tables 2-3: a search
+            per jump task, best vs default design through the jump tables).
         out: the ablation's folder (one run folder per arm and seed); default runs/ablate/NAME-PRESET.
         preset: budget: smoke (seconds, for tests), cpu (this 2-core machine), full (the paper's, a GPU).
-        result: the result JSON; default results/ablate_NAME.json (smoke: OUT/result.json).
+        result: the result JSON; default results/ablate_NAME.json (smoke: OUT/result-NAME.json).
         json_output: print only the JSON line.
     """
     from eval.ablate import PRESETS, ablations
 
-    out = out or Path("runs/ablate") / f"{name}-{preset}"
-    result = result or (out / "result.json" if preset == "smoke" else Path("results") / f"ablate_{name}.json")
+    # crural reads the grid's designs: the same folder, so either command resumes the other's work
+    out = out or Path("runs/ablate") / f"{'grid' if name == 'crural' else name}-{preset}"
+    result = result or (out / f"result-{name}.json" if preset == "smoke" else Path("results") / f"ablate_{name}.json")
     try:
         res = ablations()[name](out, PRESETS[preset], progress=lambda msg: print(msg, file=sys.stderr, flush=True))
     except ValueError as err:  # a folder of another preset's arms

@@ -24,7 +24,7 @@ def convergence(entries: list[dict], out: Path, label: str) -> Path:
     ax.set_ylabel("best fitness")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out, dpi=100)
+    fig.savefig(out, dpi=100, metadata={"Software": None})  # the same record, the same bytes
     plt.close(fig)
     return out
 
@@ -57,6 +57,6 @@ def heatmap(entries: list[dict], levels: int, out: Path) -> Path:
     ax.set_ylabel("front thigh, front shank")
     fig.colorbar(im, label="fitness")
     fig.tight_layout()
-    fig.savefig(out, dpi=100)
+    fig.savefig(out, dpi=100, metadata={"Software": None})  # the same record, the same bytes
     plt.close(fig)
     return out

@@ -11,6 +11,8 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Iterable
 
+import numpy as np
+
 from eval.rollout import eval_recipe
 from learning import checkpoint
 from learning.evaluate import run_episodes
@@ -57,20 +59,22 @@ def sweep(checkpoint_dir: str, cfg, sizes=None) -> dict:
     policy = checkpoint.load_policy(checkpoint_dir)
     recipe = eval_recipe(policy, cfg)
     sizes = sizes or table.sizes
-    rows = []
-    for size in sizes:
-        env_cfg = condition_env(recipe, dataclasses.replace(cfg.condition, obstacle_size=size), xi, cfg.episodes)
-        with BatchedEnv(env_cfg) as env:
-            ep = run_episodes(policy, env, cfg.seed)
-        rows.append({"size_m": size, "success_rate": float(ep.success.mean()), "episodes": cfg.episodes,
-                     "overflow_world_steps": ep.constraints.get("env/overflow_world_steps"),
-                     "mean_return": float(ep.returns.mean())})
+    # one env for the whole table: world i has size i % len(sizes), cfg.episodes worlds per size
+    # (an env per size cost ~10 s of start-up each, more than its episodes)
+    env_cfg = condition_env(recipe, dataclasses.replace(cfg.condition, obstacle_size=None), xi, cfg.episodes * len(sizes))
+    env_cfg = dataclasses.replace(env_cfg, obstacle_sizes=tuple(float(s) for s in sizes))
+    with BatchedEnv(env_cfg) as env:
+        ep = run_episodes(policy, env, cfg.seed)
+    row_of = np.arange(env_cfg.nworld) % len(sizes)
+    rows = [{"size_m": size, "success_rate": float(ep.success[row_of == k].mean()), "episodes": cfg.episodes,
+             "mean_return": float(ep.returns[row_of == k].mean())} for k, size in enumerate(sizes)]
     passed = [r["size_m"] for r in rows if r["success_rate"] >= 0.5]
     condition = stated_condition(recipe, dataclasses.replace(cfg.condition, obstacle_size=None))
     # none passed: a jump of 0 m; no clearance or width (0 would read as the best)
     none = 0.0 if table.hardest is max else None
     return {"task": cfg.task, "xi": [float(v) for v in xi], table.figure: table.hardest(passed) if passed else none,
             "figure": table.figure, "size_label": table.label, "table": rows,
+            "overflow_world_steps": ep.constraints.get("env/overflow_world_steps"),  # of the whole table
             "condition": condition}  # obstacle_size None: each row's size_m
 
 

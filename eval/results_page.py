@@ -16,6 +16,9 @@ TITLES = {
     "dr": "Design randomisation (seed 000 Table 1)",
     "gamma": "Discount regularisation (seed 000 Fig. 1)",
     "finetune": "Fine-tuning vs training from scratch (seed 000 Fig. 2)",
+    "grid": "The full-factorial design grid (seed 000 Fig. 3: 3^4)",
+    "crural": "Crural index above vs below 100 (seed 000 Sec. V)",
+    "codesign": "Co-designed vs default robot (seed 000 Tables 2-3)",
 }
 
 
@@ -53,6 +56,50 @@ def _finetune(result: dict) -> list[str]:
     return lines + ["", f"Mean ratio {_fmt(result['mean_ratio'])} (paper: {result['paper']['ratio']})."]
 
 
+def _xi(xi) -> str:
+    return ", ".join(f"{v:.2f}" for v in xi)
+
+
+def _grid(result: dict) -> list[str]:
+    s = result["search"]
+    return [(f"{result['levels']}^4 = {len(result['designs'])} designs of task `{s['task']}`, each fine-tuned {s['finetune_iterations']} "
+             f"iterations from `{s['checkpoint']}` and scored by {s['eval_robots']} robots."), "",
+            "| best xi | best fitness | mean ± std over the grid |", "|---|---|---|",
+            (f"| {_xi(result['best_xi'])} | {_fmt(result['best_fitness'])} | {_fmt(result['mean_fitness'])} ± "
+             f"{_fmt(result['std_fitness'])} |"), "", f"Paper: {result['paper']['claim']}."]
+
+
+def _crural(result: dict) -> list[str]:
+    paper = result["paper"]
+    lines = [f"Crural index: {result['index']}; designs of the `{result['search']['task']}` grid.", "",
+             "| crural index | designs | fitness mean ± std | paper |", "|---|---|---|---|"]
+    for side, label in (("above_100", "> 100"), ("below_100", "< 100")):
+        r = result[side]
+        lines.append(f"| {label} | {r['designs']} | {_fmt(r['mean'])} ± {_fmt(r['std'])} | {paper[side][0]} ± {paper[side][1]} |")
+    return lines + ["", f"Welch p = {_fmt(result['welch_p'])} (paper: {paper['welch_p']})."]
+
+
+def _codesign(result: dict) -> list[str]:
+    paper = result["paper"]
+    lines = ["| task | design | xi | fitness | jump distance (m) | jump height (m) |", "|---|---|---|---|---|---|"]
+    for task, row in result["tasks"].items():
+        for name in ("best", "default"):
+            d = row["designs"][name]
+            lines.append(f"| {task} | {name} | {_xi(d['xi'])} | {_fmt(d['fitness'])} | {_fmt(d.get('jump_distance_m'))} | "
+                         f"{_fmt(d.get('jump_height_m'))} |")
+        if row.get("best_is_default"):
+            lines.append(f"| {task} | no searched design scored above the default: best = default | | | | |")
+        gains = ", ".join(f"{k} {100 * v:+.0f} %" if v is not None else f"{k} –" for k, v in sorted(row["relative_gain"].items()))
+        lines.append(f"| {task} | best vs default | | | {gains} | |")
+    return lines + ["", (f"Paper (Table 3): co-designed {paper['best']['jump_distance_m']} m / "
+                         f"{paper['best']['jump_height_m']} m, Extreme Parkour {paper['extreme_parkour']['jump_distance_m']} m / "
+                         f"{paper['extreme_parkour']['jump_height_m']} m; target here: the best design >= 10 % over the "
+                         "default through the same pipeline.")]
+
+
+SECTIONS = {"grid": _grid, "crural": _crural, "codesign": _codesign, "finetune": _finetune}
+
+
 def _plot(name: str, result: dict, path: Path) -> bool:
     """Learning curves (mean over seeds, band = their range) per arm or per design; False when
     there is nothing to draw."""
@@ -61,6 +108,13 @@ def _plot(name: str, result: dict, path: Path) -> bool:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if name == "grid":
+        from design.plots import heatmap
+
+        heatmap([{**d, "role": "search"} for d in result["designs"]], result["levels"], path)
+        return True
+    if name in ("crural", "codesign"):
+        return _bars(name, result, path)
     series = {}
     if "arms" in result:
         for arm, a in result["arms"].items():
@@ -90,6 +144,38 @@ def _plot(name: str, result: dict, path: Path) -> bool:
     return True
 
 
+def _bars(name: str, result: dict, path: Path) -> bool:
+    """crural: fitness mean +- std per side; codesign: jump figures, best vs default per task."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    if name == "crural":
+        sides = [s for s in ("above_100", "below_100") if result[s]["mean"] is not None]
+        ax.bar(range(len(sides)), [result[s]["mean"] for s in sides], yerr=[result[s]["std"] or 0 for s in sides], capsize=4)
+        ax.set_xticks(range(len(sides)), [s.replace("_", " ") for s in sides])
+        ax.set_ylabel("fitness")
+    else:
+        labels, best, default = [], [], []
+        for task, row in result["tasks"].items():
+            for figure in sorted(row["relative_gain"]):
+                labels.append(f"{task}\n{figure.removeprefix('jump_').removesuffix('_m')}")
+                best.append(row["designs"]["best"][figure])
+                default.append(row["designs"]["default"][figure])
+        x = np.arange(len(labels))
+        ax.bar(x - 0.2, default, 0.4, label="default design")
+        ax.bar(x + 0.2, best, 0.4, label="best evaluated design")
+        ax.set_xticks(x, labels, fontsize=7)
+        ax.set_ylabel("m")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90, metadata={"Software": None})
+    plt.close(fig)
+    return True
+
+
 def write_results_page(results: str | Path, docs: str | Path, repo: str | Path | None = None) -> Path | None:
     """docs/results.md from results/ablate_*.json; None (nothing written) without any."""
     results, docs = Path(results), Path(docs)
@@ -108,9 +194,9 @@ def write_results_page(results: str | Path, docs: str | Path, repo: str | Path |
             out += [note, ""]
         preset = result["preset"]
         out += [f"Preset `{preset['name']}`: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in result["budget"].items()) + ".", ""]
-        out += _arms(result) if "arms" in result else _finetune(result)
+        out += _arms(result) if "arms" in result else SECTIONS[name](result)
         if _plot(name, result, docs / f"ablate_{name}.png"):
-            out += ["", f"![{name} learning curves](ablate_{name}.png)"]
+            out += ["", f"![{name}](ablate_{name}.png)"]
         out += ["", f"From `{record['command']}` at {provenance(record)} on {record['machine']}.", ""]
     page = docs / "results.md"
     page.write_text("\n".join(out))

@@ -238,7 +238,11 @@ class BatchedEnv:
         mask = jnp.asarray(mask_np)
         level = self._next_level(state, mask) if update_curriculum else state.level
         new = self._sample(key, n, level, state.shared_xi)
-        size = jnp.asarray(obstacle_size(np.asarray(new["obstacle"]), np.asarray(new["difficulty"]), cfg.obstacles), jnp.float32)
+        size = obstacle_size(np.asarray(new["obstacle"]), np.asarray(new["difficulty"]), cfg.obstacles)
+        if cfg.obstacle_sizes:  # a size table side by side: world i at sizes[i % len], flat ground stays 0
+            table = np.asarray(cfg.obstacle_sizes, float)[np.arange(n) % len(cfg.obstacle_sizes)]
+            size = np.where(np.asarray(new["obstacle"]) != int(Obstacle.FLAT), table, 0.0)
+        size = jnp.asarray(size, jnp.float32)
         xi = np.asarray(new["xi"])[ids]
         terrain = TerrainParams(
             obstacle=np.asarray(new["obstacle"])[ids],

@@ -112,6 +112,9 @@ class EnvConfig:
     obstacle_start: tuple[float, float] = (1.5, 2.5)  # m ahead of the spawn
     terminations: Terminations = Terminations()
     difficulty: float | None = None  # fixes obstacle difficulty (eval, fine-tune); None: from level
+    # m: world i's obstacle has size obstacle_sizes[i % len] whatever its kind or level (a whole
+    # size table in one batch, eval.jump.sweep); (): sizes from `obstacles` and the difficulty
+    obstacle_sizes: tuple[float, ...] = ()
     scan: ScanConfig = ScanConfig()
     history: int = 5  # proprioceptive frames kept
     rewards: rewards.RewardScales = rewards.RewardScales()

@@ -263,6 +263,8 @@ def next_level(cfg: EnvConfig, state: EnvState, mask):
 
 def obstacle_sizes(cfg: EnvConfig) -> dict[str, float]:
     """{obstacle kind: size in m} at the config's fixed difficulty (1 when it follows levels)."""
+    if cfg.obstacle_sizes:  # sizes per world: no one size per kind to state
+        raise ValueError("obstacle_sizes sets a size per world; read them from the env state")
     d = 1.0 if cfg.difficulty is None else cfg.difficulty
     kinds = [k for k in TASK_OBSTACLES[cfg.task] if k != Obstacle.FLAT]
     return {k.name.lower(): round(float(obstacle_size(int(k), d, cfg.obstacles)), 4) for k in kinds}

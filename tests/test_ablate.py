@@ -85,3 +85,88 @@ def test_results_page_is_regenerated_byte_for_byte_from_the_result_files(tmp_pat
     assert (tmp_path / "docs" / "ablate_dr.png").is_file()
     assert write_results_page(results, tmp_path / "docs", repo=tmp_path).read_text() == text
     assert write_results_page(tmp_path / "none", tmp_path / "docs2") is None
+
+
+def _fake_fitness(cfg, xi, run_dir):
+    """A fitness known in closed form (the grid's real fine-tunes are the search's, tested in
+    test_cli_train): longer shanks than thighs score higher."""
+    import pathlib
+
+    pathlib.Path(run_dir).mkdir(parents=True, exist_ok=True)
+    return {"fitness": float(xi[1] + xi[3] - xi[0] - xi[2]), "metrics": {}, "run": str(run_dir)}
+
+
+def test_grid_and_crural_split_the_full_factorial_grid(monkeypatch, tmp_path):
+    from design import record
+    from design import run as design_run
+    from eval.ablate.codesign import crural, grid
+
+    monkeypatch.setattr(design_run, "finetune_fitness", _fake_fitness)
+    preset = PRESETS["smoke"]
+    res = grid(tmp_path, preset)
+    assert len(res["designs"]) == 16 and res["best_xi"] == [0.6, 1.4, 0.6, 1.4]
+    assert res["best_fitness"] == pytest.approx(1.6) and (tmp_path / "grid" / "heatmap.png").is_file()
+    # killed after 5 designs: the rerun evaluates only the other 11
+    path = tmp_path / "grid" / "record.jsonl"
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:6]) + "\n")  # the default and 5 grid designs
+    calls = []
+    monkeypatch.setattr(design_run, "finetune_fitness", lambda c, xi, d: calls.append(xi) or _fake_fitness(c, xi, d))
+    cr = crural(tmp_path, preset)
+    assert len(calls) == 11 and len(record.load(path)) == 17
+    # by hand: Lite3's crural index is 105 x shank/thigh scale, the front and hind pairs averaged
+    xs = np.array([[a, b, c, d] for a in (0.6, 1.4) for b in (0.6, 1.4) for c in (0.6, 1.4) for d in (0.6, 1.4)])
+    index = 105 * (xs[:, 1] / xs[:, 0] + xs[:, 3] / xs[:, 2]) / 2
+    fit = xs[:, 1] + xs[:, 3] - xs[:, 0] - xs[:, 2]
+    assert cr["above_100"]["designs"] == int((index > 100).sum()) and cr["below_100"]["designs"] == int((index < 100).sum())
+    assert cr["above_100"]["mean"] == pytest.approx(fit[index > 100].mean(), abs=1e-4)
+    assert cr["below_100"]["std"] == pytest.approx(fit[index < 100].std(ddof=1), abs=1e-4)
+    assert 0 <= cr["welch_p"] < 0.05  # the closed form favours long shanks
+    json.dumps(res), json.dumps(cr)
+
+
+def test_codesign_searches_and_sweeps_best_and_default(tmp_path):
+    from eval.ablate.codesign import codesign
+
+    preset = PRESETS["smoke"]
+    res = codesign(tmp_path / "cd", preset)
+    (row,) = res["tasks"].values()
+    assert set(row["designs"]) == {"best", "default"} and row["designs"]["default"]["xi"] == [1.0, 1.0, 1.0, 1.0]
+    for d in row["designs"].values():
+        (table,) = d["tables"].values()
+        assert [r["size_m"] for r in table["table"]] == [0.3, 0.4] and "jump_distance_m" in d
+    assert set(row["relative_gain"]) == {"jump_distance_m"}
+    assert res["budget"]["designs_per_search"] == 1
+    again = codesign(tmp_path / "cd", preset)  # a rerun reads the search back
+    assert again["tasks"]["long_jump"]["designs"]["best"]["xi"] == row["designs"]["best"]["xi"]
+    json.dumps(res)
+
+
+def test_results_page_has_the_codesign_tables(tmp_path):
+    from eval.report import write_result
+    from eval.results_page import write_results_page
+
+    git = {"git_commit": "abc1234def", "git_dirty": False}
+    search = {"task": "multi", "checkpoint": "assets/policies/jump-pretrained", "finetune_iterations": 5, "eval_robots": 512}
+    xs = [[a, b, 1.0, 1.0] for a in (0.6, 1.4) for b in (0.6, 1.4)]
+    grid = {"ablation": "grid", "preset": {"name": "cpu"}, "budget": {"grid_designs": 4}, "search": search, "levels": 2,
+            "designs": [{"xi": x, "fitness": float(k)} for k, x in enumerate(xs)], "best_xi": xs[-1], "best_fitness": 3.0,
+            "mean_fitness": 1.5, "std_fitness": 1.29, "paper": {"claim": "c"}}
+    crural = {"ablation": "crural", "preset": {"name": "cpu"}, "budget": {}, "search": search, "index": "i",
+              "above_100": {"mean": 29.0, "std": 2.0, "designs": 40}, "below_100": {"mean": 27.5, "std": 1.5, "designs": 30},
+              "welch_p": 0.01, "paper": {"above_100": [29.177, 2.02], "below_100": [27.898, 1.76], "welch_p": 0.027}}
+    design = {"xi": [1.0] * 4, "fitness": 4.0, "jump_distance_m": 0.5}
+    codesign = {"ablation": "codesign", "preset": {"name": "cpu"}, "budget": {},
+                "tasks": {"long_jump": {"designs": {"best": {**design, "jump_distance_m": 0.6}, "default": design},
+                                        "relative_gain": {"jump_distance_m": 0.2}}},
+                "paper": {"best": {"jump_distance_m": 1.0, "jump_height_m": 0.55},
+                          "extreme_parkour": {"jump_distance_m": 0.87, "jump_height_m": 0.47}}}
+    for res in (grid, crural, codesign):
+        write_result(tmp_path / "results" / f"ablate_{res['ablation']}.json", res, command=f"cli ablate {res['ablation']}", git=git)
+    text = write_results_page(tmp_path / "results", tmp_path / "docs", repo=tmp_path).read_text()
+    assert "| 1.40, 1.40, 1.00, 1.00 | 3.000 | 1.500 ± 1.290 |" in text
+    assert "| > 100 | 40 | 29.000 ± 2.000 | 29.177 ± 2.02 |" in text and "Welch p = 0.010 (paper: 0.027)" in text
+    assert "| long_jump | best | 1.00, 1.00, 1.00, 1.00 | 4.000 | 0.600 | – |" in text
+    assert "| long_jump | best vs default | | | jump_distance_m +20 % | |" in text
+    for name in ("grid", "crural", "codesign"):
+        assert (tmp_path / "docs" / f"ablate_{name}.png").is_file()

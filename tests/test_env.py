@@ -255,3 +255,19 @@ def test_obstacle_group_shows_the_obstacle_only_within_the_perception_range():
     assert np.all(near[0, 2:] == 0.0)  # 2.0 m ahead: beyond 1.51 m, unknown
     np.testing.assert_allclose(near[1, 2:], [0, 1, 0, 0, 0, 0, 0.6, 0.2], atol=1e-6)  # one-hot GAP, 0.6 m, 1.0 / 5
     np.testing.assert_allclose(far, always)
+
+
+def test_a_size_table_runs_side_by_side():
+    """obstacle_sizes: world i's obstacle at sizes[i % len] whatever the level (eval.jump.sweep's
+    one env per table), kept through a reset of one world."""
+    import dataclasses
+
+    from learning.recipes import Recipe, env_config
+
+    cfg = env_config(Recipe(task="long_jump", nworld=4, nshards=1))
+    cfg = dataclasses.replace(cfg, obstacle_sizes=(0.3, 0.7), difficulty=0.0)
+    with BatchedEnv(cfg) as env:
+        state = env.reset(jax.random.PRNGKey(0))
+        np.testing.assert_allclose(np.asarray(state.size), [0.3, 0.7, 0.3, 0.7], atol=1e-6)
+        state = env._reset_worlds(state, np.array([1]), jax.random.PRNGKey(1))
+        np.testing.assert_allclose(np.asarray(state.size), [0.3, 0.7, 0.3, 0.7], atol=1e-6)

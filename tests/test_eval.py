@@ -119,7 +119,8 @@ def test_eval_table_fitness_and_fresh_episodes_measure_in_one_condition(recorder
 
     recorder.clear()
     table = sweep(JUMP, dataclasses.replace(cfg, condition=cond), sizes=(0.3, 0.7))
-    assert recorder == [condition_env(base, dataclasses.replace(cond, obstacle_size=s), XI, 5) for s in (0.3, 0.7)]
+    # one env for the table: 5 worlds per size, world i at size i % 2
+    assert recorder == [dataclasses.replace(condition_env(base, cond, XI, 10), obstacle_sizes=(0.3, 0.7))]
     assert table["condition"]["command_vx"] == 1.3 and table["condition"]["obstacle_size"] is None
 
     recorder.clear()
@@ -265,19 +266,19 @@ def test_skill_sweeps_set_each_size_and_take_the_hardest_passed(monkeypatch):
         yield cfg
 
     def fake_episodes(policy, env, seed):
-        size = next(iter(env.obstacles.__dict__.values()))[0]  # fixed: every kind at the row's size
-        success = 1.0 if size >= rule[0] else 0.0
-        return SimpleNamespace(success=np.full(4, success), returns=np.zeros(4), constraints={})
+        sizes = np.asarray(env.obstacle_sizes)[np.arange(env.nworld) % len(env.obstacle_sizes)]  # world i's size
+        return SimpleNamespace(success=(sizes >= rule[0]).astype(float), returns=np.zeros(env.nworld), constraints={})
 
     monkeypatch.setattr(jump, "BatchedEnv", fake_env)
     monkeypatch.setattr(jump, "run_episodes", fake_episodes)
     rule = [0.3]  # passes at clearances >= 0.3 m
     crawl = jump.sweep(JUMP, EvalConfig(task="crawl", episodes=4))
-    assert [c.obstacles.bar for c in seen] == [(s, s) for s in jump.BAR_CLEARANCES]
+    assert [(c.obstacle_sizes, c.nworld) for c in seen] == [(jump.BAR_CLEARANCES, 4 * len(jump.BAR_CLEARANCES))]
     assert crawl["min_clearance_m"] == 0.3 and crawl["figure"] == "min_clearance_m"
+    assert [r["success_rate"] for r in crawl["table"]] == [1.0 if s >= 0.3 else 0.0 for s in jump.BAR_CLEARANCES]
     rule[0] = 9.0
     assert jump.sweep(JUMP, EvalConfig(task="crawl", episodes=4))["min_clearance_m"] is None
     rule[0] = 0.0
     seen.clear()
     leap = jump.sweep(JUMP, EvalConfig(task="leap", episodes=4), sizes=(0.4, 0.5))
-    assert leap["jump_distance_m"] == 0.5 and [c.obstacles.gap for c in seen] == [(0.4, 0.4), (0.5, 0.5)]
+    assert leap["jump_distance_m"] == 0.5 and [c.obstacle_sizes for c in seen] == [(0.4, 0.5)]

@@ -100,16 +100,16 @@ def test_sim2sim_table_runs_both_engines_and_subtracts(monkeypatch, tmp_path):
         yield cfg
 
     def fake_episodes(policy, env, seed):
-        passed = env.obstacles.gap[0] <= (0.5 if env.engine == "warp" else 0.4)
-        return SimpleNamespace(success=np.full(4, passed), returns=np.zeros(4), constraints={})
+        gap = np.asarray(env.obstacle_sizes)[np.arange(env.nworld) % len(env.obstacle_sizes)]  # world i's gap
+        passed = gap <= (0.5 if env.engine == "warp" else 0.4) + 1e-9
+        return SimpleNamespace(success=passed, returns=np.zeros(env.nworld), constraints={})
 
     monkeypatch.setattr(jump, "BatchedEnv", fake_env)
     monkeypatch.setattr(jump, "run_episodes", fake_episodes)
     cfg = EvalConfig(task="long_jump", episodes=4)
     result = sim2sim.compare_table("assets/policies/jump-pretrained", dataclasses.replace(
         cfg, condition=dataclasses.replace(cfg.condition, engine="mujoco")))
-    n = len(jump.GAP_WIDTHS)
-    assert engines == ["warp"] * n + ["mujoco"] * n
+    assert engines == ["warp", "mujoco"]  # one env per engine holds the whole table
     assert result["jump_distance_m_train"] == 0.5 and result["jump_distance_m"] == 0.4
     drops = {r["size_m"]: r["drop_points"] for r in result["table"]}
     assert drops[0.5] == 100.0 and drops[0.4] == 0.0 and result["condition"]["engine"] == "mujoco"

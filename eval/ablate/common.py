@@ -36,6 +36,22 @@ class Preset:
     checkpoint_every: int = 10
     score_episode_s: float = 20.0  # s, the scoring episodes (SCORE_CONDITION's walking episode)
     nshards: int | None = None  # simulator worker processes (None: one per core)
+    # the searches of grid, crural and codesign (cli search's fitness; defaults: the main job's)
+    search_checkpoint: str = "assets/policies/jump-pretrained"
+    search_budget: int = 20  # designs per codesign search, the default design not counted
+    search_iterations: int = 5  # fine-tune PPO iterations per design
+    search_nworld: int = 512
+    search_robots: int = 512  # robots scoring each design
+    search_episode_s: float | None = None  # None: the task's episode
+    grid_levels: int = 3  # seed 000 Fig. 3: 3^4 = 81 designs
+    codesign_tasks: tuple[str, ...] = ("long_jump", "high_jump", "multi")
+    table_episodes: int = 16  # per size of a jump table
+    table_size_count: int | None = None  # the first sizes of each jump table (None: all)
+
+    def table_sizes(self, task: str) -> tuple[float, ...]:
+        from eval.jump import SWEEPS
+
+        return SWEEPS[task].sizes[: self.table_size_count]
 
     def budget(self) -> dict:
         return {"env_steps_per_arm_and_seed": self.nworld * self.iterations * 24,
@@ -43,17 +59,27 @@ class Preset:
                 "designs_scored": self.designs, "episodes_per_design_and_seed": self.episodes,
                 "seeds": list(self.seeds)}
 
+    def search_budget_of(self, grid: bool) -> dict:
+        """The budget of grid / crural (grid=True) or codesign's searches."""
+        designs = {"grid_designs": self.grid_levels**4} if grid else {"designs_per_search": self.search_budget}
+        return {**designs, "finetune_env_steps_per_design": self.search_nworld * self.search_iterations * 24,
+                "robots_per_design": self.search_robots,
+                **({} if grid else {"table_episodes_per_size": self.table_episodes})}
+
 
 PRESETS = {
     # end to end in well under a minute per ablation (the tests run it)
     "smoke": Preset("smoke", nworld=16, iterations=2, seeds=(0,), designs=3, episodes=1, layout="flat",
-                    finetune_iterations=2, finetune_designs=1, checkpoint_every=1, score_episode_s=0.5, nshards=1),
+                    finetune_iterations=2, finetune_designs=1, checkpoint_every=1, score_episode_s=0.5, nshards=1,
+                    search_budget=1, search_iterations=1, search_nworld=8, search_robots=4, search_episode_s=0.5,
+                    grid_levels=2, codesign_tasks=("long_jump",), table_episodes=2, table_size_count=2),
     # ~15M env steps per pre-training arm: about an hour of both cores each
     "cpu": Preset("cpu", nworld=4096, iterations=150, seeds=(0, 1), designs=100, episodes=2, layout="rough",
                   finetune_iterations=60, finetune_designs=3),
     # seed 000: 8192 robots, fine-tunes of 400 iterations
     "full": Preset("full", nworld=8192, iterations=1500, seeds=(0, 1, 2), designs=100, episodes=10, layout="rough",
-                   finetune_iterations=400, finetune_designs=3),
+                   finetune_iterations=400, finetune_designs=3, search_budget=50, search_iterations=400,
+                   search_nworld=8192, search_robots=1024, table_episodes=64),
 }
 
 DESIGN_SEED = 2024  # the one draw of random designs every arm of every ablation is scored on
