@@ -31,6 +31,16 @@ class UserError(Exception):
     """Bad input: printed as one line, exit status 2."""
 
 
+def _robot(name: str):
+    """The RobotConfig of --robot (a built-in name or a .toml robot file); bad input is a UserError."""
+    from physics.robots import get
+
+    try:
+        return get(name)
+    except KeyError as err:
+        raise UserError(err.args[0]) from None
+
+
 def export(
     xi: str,
     out: Path,
@@ -43,21 +53,19 @@ def export(
     Args:
         xi: design 'front_thigh,front_shank,hind_thigh,hind_shank', each in [0.6, 1.4].
         out: output path ending in .xml or .urdf.
-        robot: registered robot whose constants (gains, pose) to use.
-        urdf: another 12-DoF quadruped URDF (needs --names).
+        robot: a built-in robot (lite3, anymal_like) or a robot file my_robot.toml (URDF, name
+            map, pose, gains, eta, action scale, camera: physics/robots/robot_file.py).
+        urdf: another 12-DoF quadruped URDF (needs --names), with --robot's constants.
         names: JSON name map for --urdf ({"base": ..., "legs": {"FL": {...}, ...}}).
     """
     from physics.robot import NameMap, load_urdf, parse_xi
-    from physics.robots import registry
     from physics.scene import SceneConfig
     from physics.world import WorldSpec, export as write
 
     design = parse_xi(xi)
     if Path(out).suffix not in (".xml", ".urdf"):
         raise UserError(f"--out must end in .xml (MJCF) or .urdf, got {Path(out).name!r}")
-    if robot not in registry():
-        raise UserError(f"unknown robot {robot!r}; known robots: {sorted(registry())}")
-    cfg = registry()[robot]
+    cfg = _robot(robot)
     if urdf is not None:
         if names is None:
             raise UserError("--urdf needs --names, a JSON name map")
@@ -210,6 +218,7 @@ def pretrain(
     init_std: float | None = None,
     perception: float | None = None,
     energy: float | None = None,
+    robot: str = "lite3",
     device: str = "cpu",
 ) -> None:
     """Pre-train one policy across leg scales (spatial DR over xi ~ U(0.6, 1.4)^4, gamma_reg).
@@ -238,6 +247,9 @@ def pretrain(
         perception: m, how far ahead the obstacle observation and the height scan reach (seed
             001's leap study: 1.51 vs 3.51); default: the scan's 1.2 m, the obstacle always known.
         energy: the energy penalty's scale (seed 001 lowers it for long leaps); default the task's.
+        robot: a built-in robot (lite3, anymal_like) or a robot file my_robot.toml
+            (physics/robots/robot_file.py); the checkpoint records it, so eval, finetune and
+            search of this policy use the same robot (a file: at the same path).
         device: Warp device.
     """
     from learning.checkpoint import load_policy
@@ -250,7 +262,8 @@ def pretrain(
     recipe = Recipe(task=task, layout=layout, nworld=nworld, iterations=iterations, dr=dr, gamma=gamma,
                     network=network, gru_size=gru_size, soft=soft, actor_design=actor_design, seed=seed,
                     checkpoint_every=checkpoint_every, device=device, init_std=init_std, perception_m=perception,
-                    energy=energy)
+                    energy=energy, robot=robot)
+    _robot(robot)  # a bad robot file fails here, naming the key
     if perception is not None and not 0.3 <= perception <= 5.0:
         raise UserError(f"perception range must be in [0.3, 5] m, got {perception}")
     if init_std is not None and (init is None or init_std <= 0):

@@ -138,6 +138,13 @@ def _plot(name: str, result: dict, path: Path) -> bool:
     ax.set_xlabel("env steps (M)")
     ax.set_ylabel("training episode return")
     ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def _save(fig, path: Path) -> bool:
+    """Writes the figure without the software tag, so the same results give the same bytes."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     fig.savefig(path, dpi=90, metadata={"Software": None})
     plt.close(fig)
@@ -170,10 +177,7 @@ def _bars(name: str, result: dict, path: Path) -> bool:
         ax.set_xticks(x, labels, fontsize=7)
         ax.set_ylabel("m")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90, metadata={"Software": None})
-    plt.close(fig)
-    return True
+    return _save(fig, path)
 
 
 def write_results_page(results: str | Path, docs: str | Path, repo: str | Path | None = None) -> Path | None:

@@ -1,4 +1,6 @@
-"""`cli pretrain` killed and resumed; `cli eval` / `cli finetune` on its checkpoint; bad input."""
+"""`cli pretrain` killed and resumed; `cli eval` / `cli finetune` / `cli search` on its checkpoint; bad
+input. Real processes where a kill or the exit status is the point, `cli.main.main` in this process
+elsewhere (the same code without an interpreter start-up per call)."""
 
 import contextlib
 import io
@@ -65,7 +67,7 @@ def test_resume_continues_from_the_saved_iteration(killed_and_resumed):
 
 def test_eval_and_finetune_on_the_checkpoint(killed_and_resumed, tmp_path):
     run, _ = killed_and_resumed
-    result = _cli("eval", "--checkpoint", str(run / "checkpoint"), "--xi", "0.6,1.4,1.2,0.8", "--episodes", "2",
+    result = _in_process("eval", "--checkpoint", str(run / "checkpoint"), "--xi", "0.6,1.4,1.2,0.8", "--episodes", "2",
                   "--episode-s", "0.5", "--command", "0.5", "--json")
     assert result.returncode == 0, result.stderr[-2000:]
     out = json.loads(result.stdout.strip().splitlines()[-1])
@@ -78,7 +80,7 @@ def test_eval_and_finetune_on_the_checkpoint(killed_and_resumed, tmp_path):
                                 "obstacle_size": None, "obstacle_start": [1.5, 2.5], "layout": "flat",
                                 "commands": {"vx": [0.5, 0.5], "vy": [0.0, 0.0], "yaw": [0.0, 0.0]}}
     ft = tmp_path / "ft"
-    result = _cli("finetune", "--checkpoint", str(run / "checkpoint"), "--xi", "1.2,1.2,1.2,1.2", "--iterations", "1",
+    result = _in_process("finetune", "--checkpoint", str(run / "checkpoint"), "--xi", "1.2,1.2,1.2,1.2", "--iterations", "1",
                   "--nworld", "8", "--out", str(ft))
     assert result.returncode == 0, result.stderr[-2000:]
     config = json.loads((ft / "config.json").read_text())
@@ -119,7 +121,7 @@ def test_search_killed_and_rerun_records_each_evaluation_once(killed_and_resumed
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert record.read_text().count("\n") >= 1
-    result = _cli(*args)
+    result = _in_process(*args)
     assert result.returncode == 0, result.stderr[-2000:]
     final = json.loads(result.stdout.strip().splitlines()[-1])
     assert final["evaluations"] == 2 and len(final["best_xi"]) == 4
@@ -144,8 +146,8 @@ def test_search_killed_and_rerun_records_each_evaluation_once(killed_and_resumed
         assert fresh[("zero_shot", xi)]["metrics"]["seeds"] == fresh[("confirm", xi)]["metrics"]["seeds"]
     assert (out / "convergence.png").is_file()
     # more fresh episodes are measured once; a rerun reads them back
-    for run_cli in (_cli, _in_process):
-        result = run_cli(*args, "--confirm-episodes", "6")
+    for _ in range(2):
+        result = _in_process(*args, "--confirm-episodes", "6")
         assert result.returncode == 0, result.stderr[-2000:]
         confirmed = json.loads(result.stdout.strip().splitlines()[-1])
         assert confirmed["confirm_episodes"] == 8  # two rounds of the 4 evaluation robots
@@ -164,7 +166,7 @@ def test_search_killed_and_rerun_records_each_evaluation_once(killed_and_resumed
 
 def test_jump_table(killed_and_resumed):
     run, _ = killed_and_resumed
-    result = _cli("eval", "--checkpoint", str(run / "checkpoint"), "--task", "long_jump", "--table", "--episodes", "2",
+    result = _in_process("eval", "--checkpoint", str(run / "checkpoint"), "--task", "long_jump", "--table", "--episodes", "2",
                   "--episode-s", "0.3", "--command", "0.6")
     assert result.returncode == 0, result.stderr[-2000:]
     out = json.loads(result.stdout.strip().splitlines()[-1])
@@ -179,7 +181,7 @@ def test_rerun_recording_reads_back(killed_and_resumed, tmp_path):
 
     run, _ = killed_and_resumed
     path = tmp_path / "walk.rrd"
-    result = _cli("eval", "--checkpoint", str(run / "checkpoint"), "--episodes", "2", "--episode-s", "0.2",
+    result = _in_process("eval", "--checkpoint", str(run / "checkpoint"), "--episodes", "2", "--episode-s", "0.2",
                   "--rerun", str(path), "--json")
     assert result.returncode == 0, result.stderr[-2000:]
     paths = entity_paths(path)

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import re
 import subprocess
 import sys
 import warnings
@@ -477,3 +478,41 @@ def test_bad_real_world_urdf_names_the_problem(tmp_path, old, new, fragment):
     path.write_text(text.replace(old, new, 1))
     with pytest.raises(RobotDescriptionError, match=fragment):
         load_urdf(path, _anybotics_names())
+
+
+def test_robot_files_describe_the_built_in_robots_and_name_bad_keys(tmp_path):
+    """A robot TOML (physics.robots.robot_file) gives the same RobotConfig as the constants
+    module; a user's file with a JSON name map loads and exports; bad files name the key."""
+    import shutil
+
+    from physics.robots import anymal_like, get, lite3
+
+    assert get("assets/robots/lite3/robot.toml") == lite3.CONFIG
+    assert get("assets/robots/anymal_like/robot.toml") == anymal_like.CONFIG
+    shutil.copy(lite3.CONFIG.urdf, tmp_path / "dog.urdf")
+    names = {"base": lite3.NAMES.base, "legs": {leg: vars(ln) for leg, ln in lite3.NAMES.legs.items()}}
+    (tmp_path / "map.json").write_text(json.dumps(names))
+    good = ('name = "dog"\nurdf = "dog.urdf"\nnames = "map.json"\ndefault_pose = [0.0, 0.9, -1.6]\nkp = [20, 20, 20]\n'
+            'kd = [0.5, 0.5, 0.5]\neta_coeffs = [0, 0, 0, 1]\naction_scale = 0.3\n[camera]\npos = [0.2, 0, 0.03]\n')
+    (tmp_path / "dog.toml").write_text(good)
+    dog = get(str(tmp_path / "dog.toml"))
+    assert dog.name == "dog" and dog.kp == (20.0, 20.0, 20.0) and dog.armature == 0.01 and dog.camera.hfov_deg == 87.0
+    from cli.main import main
+
+    assert main(["export", "--robot", str(tmp_path / "dog.toml"), "--xi", "1,1,1.2,1.2", "--out", str(tmp_path / "d.xml")]) == 0
+    assert (tmp_path / "d.xml").is_file()
+    cases = {
+        good.replace('action_scale = 0.3\n', ''): "missing keys ['action_scale']",
+        'kpp = 1\n' + good: "unknown keys ['kpp']",
+        good + 'fov = 1\n': "unknown camera keys ['fov']",
+        good.replace("kp = [20, 20, 20]", "kp = [20, 20]"): "kp must be a list of 3 numbers",
+        good.replace('"dog.urdf"', '"cat.urdf"'): "cat.urdf not found",
+        good.replace("pos = [0.2, 0, 0.03]", "pitch_deg = 3"): "[camera] needs pos",
+        good.replace("action_scale = 0.3", "action_scale = -1"): "action_scale must be a positive number",
+        good.replace('"map.json"', '"none.json"'): "none.json not found",
+        good.replace("[camera]", "[camera"): "is not valid TOML",
+    }
+    for text, message in cases.items():
+        (tmp_path / "bad.toml").write_text(text)
+        with pytest.raises(RobotDescriptionError, match=re.escape(message)):
+            get(str(tmp_path / "bad.toml"))

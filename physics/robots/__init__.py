@@ -65,6 +65,11 @@ def registry() -> dict[str, RobotConfig]:
 
 
 def get(name: str) -> RobotConfig:
+    """A built-in robot by name, or a robot file (`*.toml`, physics.robots.robot_file) by path."""
+    if name.endswith(".toml"):
+        from physics.robots.robot_file import load_robot_file
+
+        return load_robot_file(name)
     robots = registry()
     if name not in robots:
         raise KeyError(f"unknown robot {name!r}; known robots: {sorted(robots)}")
