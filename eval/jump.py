@@ -61,7 +61,8 @@ def sweep(checkpoint_dir: str, cfg, sizes=None) -> dict:
     sizes = sizes or table.sizes
     # one env for the whole table: world i has size i % len(sizes), cfg.episodes worlds per size
     # (an env per size cost ~10 s of start-up each, more than its episodes)
-    env_cfg = condition_env(recipe, dataclasses.replace(cfg.condition, obstacle_size=None), xi, cfg.episodes * len(sizes))
+    condition = dataclasses.replace(cfg.condition, obstacle_size=None)  # each row's size_m instead
+    env_cfg = condition_env(recipe, condition, xi, cfg.episodes * len(sizes))
     env_cfg = dataclasses.replace(env_cfg, obstacle_sizes=tuple(float(s) for s in sizes))
     with BatchedEnv(env_cfg) as env:
         ep = run_episodes(policy, env, cfg.seed)
@@ -69,13 +70,12 @@ def sweep(checkpoint_dir: str, cfg, sizes=None) -> dict:
     rows = [{"size_m": size, "success_rate": float(ep.success[row_of == k].mean()), "episodes": cfg.episodes,
              "mean_return": float(ep.returns[row_of == k].mean())} for k, size in enumerate(sizes)]
     passed = [r["size_m"] for r in rows if r["success_rate"] >= 0.5]
-    condition = stated_condition(recipe, dataclasses.replace(cfg.condition, obstacle_size=None))
     # none passed: a jump of 0 m; no clearance or width (0 would read as the best)
     none = 0.0 if table.hardest is max else None
     return {"task": cfg.task, "xi": [float(v) for v in xi], table.figure: table.hardest(passed) if passed else none,
             "figure": table.figure, "size_label": table.label, "table": rows,
             "overflow_world_steps": ep.constraints.get("env/overflow_world_steps"),  # of the whole table
-            "condition": condition}  # obstacle_size None: each row's size_m
+            "condition": stated_condition(recipe, condition)}
 
 
 def format_table(result: dict) -> str:

@@ -45,15 +45,19 @@ def _number(path: Path, key: str, value, positive: bool = False) -> float:
     return float(value)
 
 
+def _parsed(file: Path, parse, error: type[Exception], what: str, fmt: str):
+    """parse(text of `file`); a missing or unparsable file is a RobotDescriptionError naming it."""
+    try:
+        return parse(file.read_text())
+    except FileNotFoundError:
+        raise RobotDescriptionError(f"{what} {file} not found") from None
+    except error as err:
+        raise RobotDescriptionError(f"{what} {file} is not valid {fmt}: {err}") from None
+
+
 def _names(path: Path, value) -> NameMap:
     if isinstance(value, str):
-        file = path.parent / value
-        try:
-            value = json.loads(file.read_text())
-        except FileNotFoundError:
-            raise RobotDescriptionError(f"{path}: name map {file} not found") from None
-        except json.JSONDecodeError as err:
-            raise RobotDescriptionError(f"{path}: name map {file} is not JSON: {err}") from None
+        value = _parsed(path.parent / value, json.loads, json.JSONDecodeError, f"{path}: name map", "JSON")
     if not isinstance(value, dict):
         raise RobotDescriptionError(f"{path}: names must be a JSON file name or a table, got {value!r}")
     return NameMap.from_dict(value)
@@ -86,12 +90,7 @@ def load_robot_file(path: str | Path):
     from physics.robots import RobotConfig
 
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise RobotDescriptionError(f"robot file not found: {path}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise RobotDescriptionError(f"{path} is not valid TOML: {err}") from None
+    data = _parsed(path, tomllib.loads, tomllib.TOMLDecodeError, "robot file", "TOML")
     missing = [k for k in REQUIRED if k not in data]
     if missing:
         raise RobotDescriptionError(f"{path}: missing keys {missing}")
