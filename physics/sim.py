@@ -198,20 +198,16 @@ class BatchedSim:
         # the last step() [broadphase pairs, contacts], counted past the pool like mujoco_warp does
         self.pool_size = np.array([contact_pool(nconmax, njmax, hi - lo) for lo, hi in self.shards])
         self.pool_peak = np.zeros((len(self.shards), 2), int)
-        ctx = mp.get_context("spawn")
-        self._conns, self._procs = [], []
         names = {k: (v.name, shapes[k]) for k, v in self._shm.items()}
-        for lo, hi in self.shards:
-            parent, child = ctx.Pipe()
-            proc = ctx.Process(
-                target=_worker,
-                args=(world, self.nominal, int(lo), int(hi), names, scan, device, nconmax, njmax, engine, camera, child),
-                daemon=True,
-            )
-            proc.start()
-            self._conns.append(parent)
-            self._procs.append(proc)
-        self._gather()  # waits until every worker has built its model
+        workers = [_take_worker() for _ in self.shards]
+        self._procs, self._conns = [w[0] for w in workers], [w[1] for w in workers]
+        for (lo, hi), conn in zip(self.shards, self._conns):
+            conn.send(("build", (world, self.nominal, int(lo), int(hi), names, scan, device, nconmax, njmax, engine, camera)))
+        try:
+            self._gather()  # waits until every worker has built its model
+        except BaseException:
+            self._close(keep_workers=False)
+            raise
 
     # -- commands -------------------------------------------------------------------------
     def _broadcast(self, per_shard: list) -> list:
@@ -307,14 +303,22 @@ class BatchedSim:
         self._broadcast([("set_warmstart", (warm[lo:hi],)) for lo, hi in self.shards])
 
     def close(self) -> None:
-        for conn, proc in zip(self._conns, self._procs):
+        """Ends the shards; their worker processes go back to this process's idle pool."""
+        self._close(keep_workers=True)
+
+    def _close(self, keep_workers: bool) -> None:
+        for conn in self._conns:
             try:
                 conn.send(("close", None))
             except (BrokenPipeError, OSError):
                 pass
-            proc.join(timeout=10)
-            if proc.is_alive():
-                proc.kill()
+        for conn, proc in zip(self._conns, self._procs):
+            released = False
+            try:
+                released = conn.poll(10) and conn.recv() == ("ok", "released")
+            except (EOFError, OSError):
+                pass
+            _give_back_worker(proc, conn, keep=keep_workers and released)
         self._conns, self._procs = [], []
         for shm in self._shm.values():
             shm.close()
@@ -342,28 +346,88 @@ def attach(names: dict, lo: int, hi: int) -> tuple[dict, dict]:
     return shm, {k: np.ndarray(shape, np.float32, buffer=shm[k].buf)[lo:hi] for k, (_, shape) in names.items()}
 
 
-def _worker(world: WorldSpec, nominal: Quadruped, lo, hi, names, scan, device, nconmax, njmax, engine, camera, conn):
-    try:
-        if engine == "warp":
-            shard = _Shard(world, nominal, lo, hi, names, scan, device, nconmax, njmax, camera)
-        else:  # "mujoco" or "mujoco-analytic" (ENGINES)
-            from physics.native import NativeShard
+# Idle workers of this process: a worker has paid for its start (a spawned interpreter that
+# imports warp and mujoco_warp, ~3 s of a ~5 s BatchedSim start) and builds any number of
+# shards, one after the other, each from scratch: a search, a fine-tune-then-evaluate or the
+# test suite makes many short-lived BatchedSims. MUJOCO_GL is read when a worker imports mujoco,
+# so a worker only serves sims made under the MUJOCO_GL it was started with.
+_IDLE: list[tuple] = []  # (process, connection, MUJOCO_GL at its start)
+MAX_IDLE = 4
 
-            shard = NativeShard(world, nominal, lo, hi, names, scan, "analytic" if engine.endswith("analytic") else "ray",
-                                camera)
-        conn.send(("ok", None))
-    except Exception:
-        conn.send(("error", traceback.format_exc()))
+
+def _take_worker():
+    gl = os.environ.get("MUJOCO_GL")
+    while _IDLE:
+        proc, conn, started_gl = _IDLE.pop()
+        if started_gl == gl and proc.is_alive():
+            return proc, conn
+        _give_back_worker(proc, conn, keep=False)
+    parent, child = mp.get_context("spawn").Pipe()
+    proc = mp.get_context("spawn").Process(target=_worker, args=(child,), daemon=True)
+    proc.start()
+    child.close()  # the worker holds its end: a dead worker is an EOFError here, not a hang
+    proc.mujoco_gl = gl
+    return proc, parent
+
+
+def _give_back_worker(proc, conn, keep: bool) -> None:
+    """Back to the idle pool (keep: it released its shard cleanly), else ended."""
+    if keep and proc.is_alive() and len(_IDLE) < MAX_IDLE:
+        _IDLE.append((proc, conn, proc.mujoco_gl))
         return
+    try:
+        conn.send(("exit", None))
+    except (BrokenPipeError, OSError):
+        pass
+    proc.join(timeout=5)
+    if proc.is_alive():
+        proc.kill()
+        proc.join(timeout=5)
+    conn.close()
+
+
+def _worker(conn):
+    """A worker process: builds a shard on ("build", args), serves its commands until
+    ("close", _), releases it and waits for the next build; ("exit", _) ends it."""
     while True:
-        cmd, arg = conn.recv()
-        if cmd == "close":
-            break
         try:
-            conn.send(("ok", getattr(shard, cmd)(*([arg] if cmd == "fields" else arg))))
+            cmd, arg = conn.recv()
+        except EOFError:  # the main process is gone
+            return
+        if cmd == "exit":
+            return
+        if cmd == "close":  # no shard (its build failed): nothing to release
+            conn.send(("ok", "released"))
+            continue
+        try:
+            shard = _build_shard(*arg)
+            conn.send(("ok", None))
         except Exception:
             conn.send(("error", traceback.format_exc()))
-    shard.release()
+            continue
+        try:
+            while True:
+                cmd, arg = conn.recv()
+                if cmd == "close":
+                    break
+                try:
+                    conn.send(("ok", getattr(shard, cmd)(*([arg] if cmd == "fields" else arg))))
+                except Exception:
+                    conn.send(("error", traceback.format_exc()))
+        except EOFError:
+            return
+        finally:
+            shard.release()
+            del shard
+        conn.send(("ok", "released"))
+
+
+def _build_shard(world: WorldSpec, nominal: Quadruped, lo, hi, names, scan, device, nconmax, njmax, engine, camera):
+    if engine == "warp":
+        return _Shard(world, nominal, lo, hi, names, scan, device, nconmax, njmax, camera)
+    from physics.native import NativeShard  # "mujoco" or "mujoco-analytic" (ENGINES)
+
+    return NativeShard(world, nominal, lo, hi, names, scan, "analytic" if engine.endswith("analytic") else "ray", camera)
 
 
 class ShardCommands:
