@@ -7,7 +7,7 @@ import pytest
 from eval.contacts import drop_qpos
 from physics.mjcf import SimOptions
 from physics.scene import SceneConfig
-from physics.sim import BatchedSim, ScanConfig
+from physics.sim import BatchedSim, ScanConfig, SimError
 from physics.terrain import TerrainParams
 from physics.world import PER_WORLD_FIELDS, PhysicsParams, WorldSpec, spawn_qpos, world_model
 
@@ -249,3 +249,38 @@ def test_gravcomp_kernel_is_skipped_only_where_no_body_has_gravcomp(lite3):
         np.testing.assert_allclose(warp_gravcomp, native.qfrc_gravcomp, rtol=1e-2)
     finally:
         passive._gravity_force = original
+
+
+def _short_run(sim, steps=10):
+    n = sim.nworld
+    sim.configure(np.arange(n), DESIGNS, TerrainParams.flat(n))
+    sim.buf["reset_qpos"][:] = sim.buf["spawn"]
+    sim.buf["reset_qvel"][:] = 0
+    sim.reset(np.arange(n))
+    rng = np.random.default_rng(3)
+    for _ in range(steps):
+        sim.buf["ctrl"][:] = sim.buf["reset_qpos"][:, 7:] + 0.3 * rng.standard_normal((n, 12))
+        sim.step(4)
+    return sim.buf["qpos"].copy(), sim.buf["qvel"].copy()
+
+
+def test_a_reused_worker_simulates_exactly_like_a_fresh_one(lite3):
+    """physics.sim keeps workers between BatchedSims: the second sim takes the first's processes,
+    builds its shards from scratch and must step bit for bit like the first; a sim whose build
+    fails in the workers raises and hands no broken worker on."""
+    cfg, _ = lite3
+    world = WorldSpec(cfg, SceneConfig(layout="flat"), SimOptions())
+    with BatchedSim(world, len(DESIGNS), ScanConfig(), nshards=2) as first:
+        pids = {p.pid for p in first._procs}
+        expected = _short_run(first)
+    with BatchedSim(world, len(DESIGNS), ScanConfig(), nshards=2) as second:
+        assert {p.pid for p in second._procs} == pids
+        reused = _short_run(second)
+    with pytest.raises(SimError, match="cuda"):
+        BatchedSim(world, len(DESIGNS), ScanConfig(), nshards=2, device="cuda:7")  # no such device here
+    with BatchedSim(world, len(DESIGNS), ScanConfig(), nshards=2) as third:
+        assert not {p.pid for p in third._procs} & pids  # the failed build's workers were ended
+        fresh = _short_run(third)
+    for e, r, f in zip(expected, reused, fresh):
+        np.testing.assert_array_equal(r, e)
+        np.testing.assert_array_equal(f, e)
