@@ -148,11 +148,26 @@ def bench_train(cfg: TrainBenchConfig) -> dict:
         _, history = train(env, cfg.nworld, train_cfg, run_dir=None, init_policy=init)
     timed = history[1:]
     rate = {k: float(np.mean([h[f"train/{k}"] for h in timed])) for k in ("steps_per_s", "collect_steps_per_s", "env_steps_per_s")}
+    # seconds per iteration: inside env.step, the rest of the rollout (act), the update
+    steps = cfg.nworld * train_cfg.ppo.unroll
+    env_s = steps / rate["env_steps_per_s"]
+    act_s = steps / rate["collect_steps_per_s"] - env_s
+    update_s = steps / rate["steps_per_s"] - steps / rate["collect_steps_per_s"]
+    flop = update_flop(train_cfg, env.obs_dims, cfg.nworld)
+    roof = gemm_roof()
     return {
         "train_steps_per_s": round(rate["steps_per_s"], 1),
         "collect_steps_per_s": round(rate["collect_steps_per_s"], 1),
         "env_only_steps_per_s": round(rate["env_steps_per_s"], 1),
         "learning_overhead_ratio": round(rate["steps_per_s"] / rate["env_steps_per_s"], 4),
+        "iteration_s": {"env": round(env_s, 3), "act": round(act_s, 3), "update": round(update_s, 3)},
+        # the update against what this machine's matrix multiply can do at best
+        "update_gflop": round(flop / 1e9, 1),
+        "update_gflop_per_s": round(flop / 1e9 / update_s, 1),
+        "gemm_roof_gflop_per_s": round(roof / 1e9, 1),
+        # the ratio if the update ran at the GEMM roof, act and env unchanged: the most that
+        # speeding up the update without changing what is learned could reach
+        "learning_overhead_ratio_at_gemm_roof": round(env_s / (env_s + act_s + flop / roof), 4),
         "nworld": cfg.nworld,
         "unroll": train_cfg.ppo.unroll,
         "policy": init or "random initialisation",
@@ -160,6 +175,50 @@ def bench_train(cfg: TrainBenchConfig) -> dict:
         "ppo": f"{train_cfg.ppo.epochs} epochs x {train_cfg.ppo.minibatches} minibatches",
         "device": cfg.device,
     }
+
+
+def update_flop(train_cfg, obs_dims: dict, nworld: int) -> float:
+    """Floating-point operations of one PPO update (epochs x minibatches gradient steps of
+    learning.ppo.ppo_loss on [unroll, nworld / minibatches] sequences), as XLA counts them in
+    the compiled gradient (its cost analysis; the optimiser's few elementwise ops left out)."""
+    import functools
+
+    import jax.numpy as jnp
+
+    from learning import networks, ppo
+
+    p, net = train_cfg.ppo, train_cfg.network
+    state = ppo.init_state(p, net, obs_dims, jax.random.PRNGKey(0))
+    t, b = p.unroll, nworld // p.minibatches
+    zeros = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731
+    flags = jax.ShapeDtypeStruct((t, b), bool)
+    batch = ppo.Rollout(
+        actor_x=zeros(t, b, networks.vector_dim(obs_dims, net.actor_obs)),
+        critic_x=zeros(t, b, networks.vector_dim(obs_dims, net.critic_obs)),
+        action=zeros(t, b, net.action_dim), log_prob=zeros(t, b), value=zeros(t, b), mean=zeros(t, b, net.action_dim),
+        reward=zeros(t, b), done=flags, truncated=flags, prev_done=flags,
+        h0=jax.tree.map(lambda h: zeros(*h.shape), networks.initial_hidden(net, b)), log_std=zeros(net.action_dim),
+    )
+    grad = jax.value_and_grad(functools.partial(ppo.ppo_loss, model=networks.ActorCritic(net), cfg=p), has_aux=True)
+    cost = jax.jit(grad).lower(state.params, batch=batch, advantages=zeros(t, b), returns=zeros(t, b)).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    return float(cost["flops"]) * p.epochs * p.minibatches
+
+
+def gemm_roof(n: int = 2048, repeats: int = 5) -> float:
+    """FLOP/s of this machine's best case for the update: one large float32 matrix multiply in
+    XLA on all cores (best of `repeats`)."""
+    import jax.numpy as jnp
+
+    a = jnp.ones((n, n), jnp.float32)
+    mm = jax.jit(lambda x: x @ x)
+    mm(a).block_until_ready()
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        mm(a).block_until_ready()
+        best = min(best, time.perf_counter() - t0)
+    return 2.0 * n**3 / best
 
 
 @dataclasses.dataclass(frozen=True)

@@ -322,3 +322,24 @@ def test_resume_on_the_physics_continues_the_same_episodes(tmp_path):
     end_split = checkpoint.load_policy(tmp_path / "split" / "checkpoint")
     for a, b in zip(jax.tree.leaves(end_straight.params), jax.tree.leaves(end_split.params)):
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=RESUME_TOL, atol=RESUME_TOL)
+
+
+def test_update_flop_count_is_the_hand_counted_dense_layers():
+    """bench train's roof analysis divides the update's FLOPs (XLA's count) by its time: the count
+    must be the dense layers' multiply-adds, forward plus backward (weight gradients of every
+    layer, input gradients of all but the first), x 2 FLOP, over epochs x samples."""
+    from eval.bench import update_flop
+
+    net = NetworkConfig(actor_obs=("proprio", "height_scan"), critic_obs=("proprio", "height_scan", "privileged"),
+                        actor_hidden=(32, 16), critic_hidden=(24,), action_dim=12)
+    cfg = TrainConfig(ppo=PPOConfig(epochs=3, minibatches=2, unroll=8), network=net)
+    dims = {"proprio": 45, "height_scan": 20, "privileged": 13}
+
+    def dense(widths):
+        layers = list(zip(widths[:-1], widths[1:]))
+        forward = sum(a * b for a, b in layers)
+        return forward + forward + sum(a * b for a, b in layers[1:])
+
+    per_sample = 2 * (dense([65, 32, 16, 12]) + dense([78, 24, 1]))
+    hand = per_sample * 8 * 64 * 3  # unroll x worlds x epochs
+    assert 1.0 <= update_flop(cfg, dims, 64) / hand < 1.1  # the rest: activations, losses, reductions
