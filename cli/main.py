@@ -164,6 +164,9 @@ def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, lab
 
     recipe = recipe.validate()
     env_cfg, train_cfg = env_config(recipe), train_config(recipe)
+    if recipe.algo == "maml":
+        _run_meta_training(recipe, out, resume, label)
+        return
     with BatchedEnv(env_cfg) as env, Progress(
         TextColumn(f"[bold]{label}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
         TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TimeRemainingColumn(),
@@ -183,6 +186,24 @@ def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, lab
             resume=resume, init_policy=init_policy, progress=progress,
             meta={"recipe": to_jsonable(recipe)},
         )
+    print(json.dumps({"run": str(out), "iterations": int(state.iteration), "checkpoint": str(out / "checkpoint")}))
+
+
+def _run_meta_training(recipe, out: Path, resume: bool, label: str) -> None:
+    from learning.meta import train_meta
+    from learning.recipes import design_env, env_config, meta_config, train_config
+    from learning.train import to_jsonable
+    from physics.env import BatchedEnv
+
+    mcfg = meta_config(recipe)
+
+    def progress(it, row):
+        print(f"{label} {it}/{recipe.iterations}  reward/step before {row['meta/inner_reward']:.3f} "
+              f"after adaptation {row['meta/outer_reward']:.3f}", file=sys.stderr, flush=True)
+
+    state, _ = train_meta(lambda designs: BatchedEnv(design_env(recipe, designs)), recipe.nworld, train_config(recipe),
+                          mcfg, out, config_record={"recipe": to_jsonable(recipe), "env": to_jsonable(env_config(recipe))},
+                          resume=resume, progress=progress, meta={"recipe": to_jsonable(recipe)})
     print(json.dumps({"run": str(out), "iterations": int(state.iteration), "checkpoint": str(out / "checkpoint")}))
 
 
@@ -219,6 +240,10 @@ def pretrain(
     perception: float | None = None,
     energy: float | None = None,
     robot: str = "lite3",
+    algo: Literal["ppo", "maml"] = "ppo",
+    meta_designs: int = 8,
+    inner_lr: float = 0.05,
+    first_order: bool = False,
     device: str = "cpu",
 ) -> None:
     """Pre-train one policy across leg scales (spatial DR over xi ~ U(0.6, 1.4)^4, gamma_reg).
@@ -250,6 +275,12 @@ def pretrain(
         robot: a built-in robot (lite3, anymal_like) or a robot file my_robot.toml
             (physics/robots/robot_file.py); the checkpoint records it, so eval, finetune and
             search of this policy use the same robot (a file: at the same path).
+        algo: ppo (one policy under design DR) | maml (seed 002's meta-policy, learning.meta:
+            per outer iteration meta-designs designs side by side, an adaptation step each,
+            the meta-gradient through it; --iterations counts outer iterations).
+        meta_designs: maml: designs per outer iteration (must divide nworld).
+        inner_lr: maml: the adaptation step size alpha.
+        first_order: maml: first-order MAML (no second-order term through the adaptation).
         device: Warp device.
     """
     from learning.checkpoint import load_policy
@@ -262,10 +293,15 @@ def pretrain(
     recipe = Recipe(task=task, layout=layout, nworld=nworld, iterations=iterations, dr=dr, gamma=gamma,
                     network=network, gru_size=gru_size, soft=soft, actor_design=actor_design, seed=seed,
                     checkpoint_every=checkpoint_every, device=device, init_std=init_std, perception_m=perception,
-                    energy=energy, robot=robot)
+                    energy=energy, robot=robot, algo=algo, meta_designs=meta_designs, inner_lr=inner_lr,
+                    first_order=first_order)
     _robot(robot)  # a bad robot file fails here, naming the key
     if perception is not None and not 0.3 <= perception <= 5.0:
         raise UserError(f"perception range must be in [0.3, 5] m, got {perception}")
+    if algo == "maml" and init is not None:
+        raise UserError("--init is not supported with --algo maml: a meta-policy starts from scratch")
+    if algo == "maml" and (meta_designs < 1 or nworld % meta_designs):
+        raise UserError(f"--meta-designs must be at least 1 and divide --nworld {nworld}, got {meta_designs}")
     if init_std is not None and (init is None or init_std <= 0):
         raise UserError("--init-std needs --init and a positive std")
     try:

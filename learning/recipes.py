@@ -76,6 +76,10 @@ class Recipe:
     vision: bool = False  # seed 001's student: the actor sees proprioception and the depth camera only
     perception_m: float | None = None  # seed 001's leap study: obstacle group and scan reach (m); None: scan_forward
     energy: float | None = None  # the energy penalty's scale (seed 001's leap study lowers it); None: the task's
+    algo: Literal["ppo", "maml"] = "ppo"  # maml: seed 002's meta-policy (learning.meta), designs side by side
+    meta_designs: int = 8  # maml: designs per outer iteration (world i runs design i % meta_designs)
+    inner_lr: float = 0.05  # maml: the adaptation step alpha
+    first_order: bool = False  # maml: drop the adaptation's second-order term (FOMAML)
 
     def validate(self) -> "Recipe":
         check_task(self.task)
@@ -285,3 +289,19 @@ def train_config(r: Recipe) -> TrainConfig:
         ppo=PPOConfig(gamma=r.gamma, unroll=r.unroll),
         network=net,
     )
+
+
+def meta_config(r: Recipe):
+    """learning.meta's config of a maml recipe (designs drawn from the pre-training box)."""
+    from learning.maml import MAMLConfig
+    from learning.meta import MetaConfig
+
+    dr = env_config(r).dr
+    return MetaConfig(designs=r.meta_designs, maml=MAMLConfig(inner_lr=r.inner_lr, first_order=r.first_order),
+                      xi_low=dr.xi_low, xi_high=dr.xi_high)
+
+
+def design_env(r: Recipe, designs) -> EnvConfig:
+    """env_config(r) with world i at designs[i % len(designs)] (no design DR)."""
+    env = env_config(r)
+    return dataclasses.replace(env, dr=dataclasses.replace(env.dr, mode="none", designs=tuple(map(tuple, designs))))

@@ -77,6 +77,9 @@ class PointMassEnv:
             last_length=jnp.where(done, step, s.last_length),
         )
 
+    def close(self) -> None:  # nothing to release (physics.env's BatchedEnv owns worker processes)
+        pass
+
     def snapshot(self, s: ToyState) -> ToyState:
         """The whole env state is the pytree: saved as it is with a checkpoint."""
         return s
@@ -86,3 +89,25 @@ class PointMassEnv:
 
     def observe(self, s: ToyState) -> dict:
         return {"proprio": jnp.stack([s.target - s.pos, s.vel], 1), "privileged": s.target[:, None]}
+
+
+@dataclasses.dataclass(frozen=True)
+class HiddenGoalEnv(PointMassEnv):
+    """The point mass with a goal per design that the actor does not see (the critic does, as
+    `privileged`): world i goes to goals[i % len(goals)], found only through the reward. A 1-D
+    version of MAML's 2-D navigation: one policy cannot serve all goals, one adaptation step on
+    a goal's data can. `of_designs` maps learning.meta's leg-scale designs to goals."""
+
+    goals: tuple[float, ...] = (0.0,)
+    obs_dims = {"proprio": 2, "privileged": 1}
+
+    @classmethod
+    def of_designs(cls, designs, nworld: int = 64, horizon: int = 50) -> "HiddenGoalEnv":
+        return cls(nworld=nworld, horizon=horizon, goals=tuple(2.5 * (float(d[0]) - 1.0) for d in designs))
+
+    def _fresh(self, key, n):
+        goals = jnp.asarray(self.goals, jnp.float32)[jnp.arange(n) % len(self.goals)]
+        return jax.random.uniform(key, (n,), minval=-1, maxval=1), goals
+
+    def observe(self, s: ToyState) -> dict:
+        return {"proprio": jnp.stack([s.pos, s.vel], 1), "privileged": s.target[:, None]}

@@ -5,6 +5,7 @@ elsewhere (the same code without an interpreter start-up per call)."""
 import contextlib
 import io
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -188,3 +189,23 @@ def test_rerun_recording_reads_back(killed_and_resumed, tmp_path):
     for expected in ("/world0/robot/TORSO", "/world0/robot/FL_FOOT", "/world0/terrain" , "/world0/velocity/command",
                      "/world0/velocity/actual", "/world0/reward/alive", "/world0/contacts", "/world1/robot/HR_SHANK"):
         assert any(p.startswith(expected) for p in paths), (expected, paths[:20])
+
+
+def test_maml_pretrain_resumes_and_its_checkpoint_is_an_ordinary_policy(tmp_path):
+    """`cli pretrain --algo maml` on the real env: designs side by side (world i has design
+    i % meta-designs), a checkpoint that `cli eval` reads (resume: tests/test_maml.py)."""
+    out = tmp_path / "maml"
+    args = ["pretrain", "--algo", "maml", "--layout", "flat", "--nworld", "8", "--meta-designs", "2", "--iterations", "1",
+            "--checkpoint-every", "1", "--actor-design", "--first-order", "--out", str(out)]
+    result = _in_process(*args)
+    assert result.returncode == 0, result.stderr[-2000:]
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [1] and rows[0]["env_steps"] == 2 * 8 * 24  # two collections
+    assert len(rows[0]["meta/designs"]) == 2 and len(set(map(tuple, rows[0]["meta/designs"]))) == 2
+    assert math.isfinite(rows[0]["meta/outer_reward"]) and math.isfinite(rows[0]["loss/kl"])
+    assert json.loads((out / "config.json").read_text())["recipe"]["algo"] == "maml"
+    result = _in_process("eval", "--checkpoint", str(out / "checkpoint"), "--episodes", "2", "--episode-s", "0.3", "--json")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert json.loads(result.stdout.strip().splitlines()[-1])["episodes"] == 2
+    assert "divide --nworld 9" in _refused(*args[:6], "9", *args[7:])
+    assert "--init is not supported" in _refused(*args, "--init", "assets/policies/walk-pretrained")

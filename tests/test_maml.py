@@ -67,3 +67,52 @@ def test_meta_gradient_through_a_policy_matches_finite_differences():
             f = lambda ls: float(objective(jax.tree.unflatten(tree, ls)))  # noqa: E731
             fd = (f(plus) - f(minus)) / (2 * eps)
             np.testing.assert_allclose(float(flat_grads[i][idx]), fd, rtol=1e-5, atol=1e-9)
+
+
+def test_blocks_put_world_i_in_design_i_mod_m():
+    from learning.meta import blocks, unblocks
+
+    x = jnp.arange(3 * 12).reshape(3, 12)  # [T, B]: world i of design i % 4
+    b = blocks(x, 4, axis=1)  # [m, T, b]
+    assert b.shape == (4, 3, 3)
+    for i in range(12):
+        np.testing.assert_array_equal(b[i % 4, :, i // 4], x[:, i])
+    np.testing.assert_array_equal(unblocks(b, axis=1), x)
+
+
+def _hidden_goal_run(tmp_path, iterations, resume=False, first_order=False):
+    from learning.meta import MetaConfig, train_meta
+    from learning.ppo import PPOConfig
+    from learning.toy import HiddenGoalEnv
+    from learning.train import TrainConfig
+
+    net = NetworkConfig(actor_obs=("proprio",), critic_obs=("proprio", "privileged"), actor_hidden=(32, 32),
+                        critic_hidden=(32, 32), action_dim=1, init_noise_std=0.5)
+    cfg = TrainConfig(iterations=iterations, checkpoint_every=2, seed=3, network=net,
+                      ppo=PPOConfig(unroll=50, gamma=0.95, learning_rate=3e-3, schedule="fixed"))
+    mcfg = MetaConfig(designs=4, keep=3, epochs=4, maml=MAMLConfig(inner_lr=0.5, first_order=first_order))
+    return train_meta(lambda designs: HiddenGoalEnv.of_designs(designs, nworld=64, horizon=50), 64, cfg, mcfg,
+                      tmp_path, resume=resume)
+
+
+def test_meta_training_makes_one_adaptation_step_pay(tmp_path):
+    """HiddenGoalEnv: each design's goal is seen only through the reward. Meta-training must
+    raise the reward after the adaptation step, and the step must pay (after > before): a
+    meta-gradient or an adaptation that is wrong leaves the gain at or below zero."""
+    _, history = _hidden_goal_run(tmp_path / "run", 24)
+    first = np.mean([h["meta/outer_reward"] for h in history[:3]])
+    last = np.mean([h["meta/outer_reward"] for h in history[-3:]])
+    gain = np.mean([h["meta/adaptation_gain"] for h in history[-6:]])
+    assert last > first + 0.05, (first, last)
+    assert gain > 0.01, gain
+
+
+def test_meta_training_resumes_exactly(tmp_path):
+    """Killed after iteration 2 (mid design set: keep 3) and resumed to 4 equals 4 straight,
+    across the design-set change at iteration 3."""
+    straight, _ = _hidden_goal_run(tmp_path / "straight", 4)
+    _hidden_goal_run(tmp_path / "cut", 2)
+    resumed, history = _hidden_goal_run(tmp_path / "cut", 4, resume=True)
+    assert [h["iteration"] for h in history] == [3, 4]
+    for a, b in zip(jax.tree.leaves(straight.params), jax.tree.leaves(resumed.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
