@@ -542,7 +542,7 @@ def evaluate(
 
 
 def ablate(
-    name: Annotated[Literal["dr", "gamma", "finetune", "grid", "crural", "codesign"], tyro.conf.Positional],
+    name: Annotated[Literal["dr", "gamma", "finetune", "grid", "crural", "codesign", "maml"], tyro.conf.Positional],
     out: Path | None = None,
     preset: Literal["smoke", "cpu", "full"] = "cpu",
     result: Path | None = None,
@@ -556,7 +556,9 @@ def ablate(
             0.99), finetune (Fig. 2: fine-tuning vs scratch per design, and zero-shot), grid
             (Fig. 3: the 3^4 designs fine-tuned and scored, heatmap), crural (crural index > 100
             vs < 100, from the grid: run in the grid's folder), codesign (Tables 2-3: a search
-            per jump task, best vs default design through the jump tables).
+            per jump task, best vs default design through the jump tables), maml (seed 002 Fig. 6:
+            the meta-policy vs naive multi-task vs specialists, the same env steps each, rewards
+            after 0, 1, 5, 20 adaptation steps at held-out designs).
         out: the ablation's folder (one run folder per arm and seed); default runs/ablate/NAME-PRESET.
         preset: budget: smoke (seconds, for tests), cpu (this 2-core machine), full (the paper's, a GPU).
         result: the result JSON; default results/ablate_NAME.json (smoke: OUT/result-NAME.json).
@@ -574,7 +576,8 @@ def ablate(
     _record(result, res)
     if not json_output:
         print(f"{name} ({preset}): written to {result}")
-    print(json.dumps({k: v for k, v in res.items() if k not in ("arms", "designs")} | {"result": str(result)}))
+    print(json.dumps({k: v for k, v in res.items() if k not in ("arms", "designs", "held_out", "curves")}
+                     | {"result": str(result)}))
 
 
 def export_policy(checkpoint: Path, onnx: Path = Path("policy.onnx")) -> None:

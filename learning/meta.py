@@ -269,3 +269,34 @@ def train_meta(
 def _adapt_from_rollout(pcfg, mcfg: MetaConfig, net, params, inner: Rollout, inner_last):
     adv, _ = _advantages(pcfg, inner, inner_last, mcfg.designs)
     return adapted_params(net, mcfg.maml, params, _rollout_blocks(inner, mcfg.designs), adv)
+
+
+def adaptation_rewards(policy, env, pcfg, maml_cfg: MAMLConfig, steps: int, seed: int = 0) -> list[float]:
+    """(steps + 1,) mean reward per env step after k = 0..steps adaptation steps, with every world
+    of `env` at the held-out design: step k collects `pcfg.unroll` steps of every world with
+    theta_k (the same fresh-then-continuing episodes throughout, normalisers following as in
+    meta-training), records their mean reward and takes meta-training's inner step on them
+    (vanilla policy gradient, GAE advantages normalised, alpha = maml_cfg.inner_lr). Any policy
+    (meta, naive, specialist) adapts the same way, so the curves compare like with like."""
+    net = policy.network
+    state = ppo.init_state(pcfg, net, env.obs_dims, jax.random.PRNGKey(seed))
+    state = state.replace(params=policy.params, actor_stats=policy.actor_stats, critic_stats=policy.critic_stats)
+    act = jax.jit(functools.partial(ppo.observe_and_act, net))
+    model = ActorCritic(net)
+    pg = lambda p, batch: maml.pg_loss(p, model, batch)  # noqa: E731
+
+    @jax.jit
+    def step(params, r: Rollout, last_value):
+        adv, _ = _advantages(pcfg, r, last_value, 1)
+        one = _rollout_blocks(r, 1)
+        return maml.adapt(params, pg, _inner_batch(jax.tree.map(lambda x: x[0], one), adv[0]), maml_cfg)
+
+    nworld = env.cfg.nworld if hasattr(env, "cfg") else env.nworld
+    collector = start_collector(env, nworld, net, jax.random.PRNGKey(seed + 1))
+    rewards = []
+    for k in range(steps + 1):
+        state, r, last, collector, _ = collect(env, net, pcfg.unroll, act, state, collector)
+        rewards.append(float(r.reward.mean()))
+        if k < steps:
+            state = state.replace(params=step(state.params, r, last))
+    return rewards

@@ -170,3 +170,45 @@ def test_results_page_has_the_codesign_tables(tmp_path):
     assert "| long_jump | best vs default | | | jump_distance_m +20 % | |" in text
     for name in ("grid", "crural", "codesign"):
         assert (tmp_path / "docs" / f"ablate_{name}.png").is_file()
+
+
+def test_maml_comparison_gives_each_policy_the_same_env_steps_and_adapts_all_alike(tmp_path):
+    """Seed 002 Fig. 6 at the smoke preset: meta (maml), naive (spatial DR) and one specialist
+    trained, each adapted at the held-out design; a rerun reads the adaptations back."""
+    from eval.ablate.maml import maml, recipes
+
+    preset = PRESETS["smoke"]
+    plan = recipes(preset)
+    assert set(plan) == {"meta", "naive", "specialist0"} and plan["meta"].algo == "maml"
+    assert all(r.actor_design for r in plan.values()) and plan["specialist0"].dr == "none"
+    res = maml(tmp_path / "maml", preset)
+    steps = res["budget"]["env_steps_per_policy"]
+    assert len(set(steps.values())) == 1, steps  # the same budget for every policy
+    (row,) = res["held_out"]
+    for arm in ("meta", "naive", "specialist"):
+        assert len(row[arm]["rewards"]) == preset.maml_adapt_steps + 1 and set(res["mean"][arm]) == {"after_0", "after_1"}
+    np.testing.assert_allclose(plan["specialist0"].xi, row["xi"], atol=1e-4)
+    files = sorted((tmp_path / "maml").glob("adapt-*.json"))
+    assert len(files) == 3
+    stamp = [f.stat().st_mtime_ns for f in files]
+    assert maml(tmp_path / "maml", preset)["held_out"] == res["held_out"]
+    assert [f.stat().st_mtime_ns for f in files] == stamp  # read back, not measured again
+    json.dumps(res)
+
+
+def test_results_page_has_the_maml_table(tmp_path):
+    from eval.report import write_result
+    from eval.results_page import write_results_page
+
+    row = {"xi": [1.0] * 4, **{arm: {"rewards": [0.1, 0.2 + d, 0.3 + d], "after_0": 0.1, "after_1": 0.2 + d}
+                                for arm, d in (("meta", 0.05), ("naive", 0.0), ("specialist", 0.1))}}
+    res = {"ablation": "maml", "preset": {"name": "cpu"}, "budget": {"held_out_designs": 1}, "held_out": [row],
+           "mean": {arm: {"after_0": row[arm]["after_0"], "after_1": row[arm]["after_1"]} for arm in ("meta", "naive", "specialist")},
+           "compared_at_step": 1, "meta_beats_naive": True, "meta_vs_specialist": -0.1667, "setting": "anymal_like",
+           "paper": {"claim": "c"}}
+    write_result(tmp_path / "results" / "ablate_maml.json", res, command="cli ablate maml",
+                 git={"git_commit": "abc1234def", "git_dirty": False})
+    text = write_results_page(tmp_path / "results", tmp_path / "docs", repo=tmp_path).read_text()
+    assert "| meta | 0.100 | 0.250 |" in text and "| specialist | 0.100 | 0.300 |" in text
+    assert "beats the naive policy and is -16.670 % from the specialists" in text
+    assert (tmp_path / "docs" / "ablate_maml.png").is_file()

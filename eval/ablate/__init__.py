@@ -7,6 +7,7 @@ from eval.ablate.common import PRESETS, Preset  # noqa: F401
 def ablations() -> dict:
     from eval.ablate.codesign import codesign, crural, grid
     from eval.ablate.finetune import finetune
+    from eval.ablate.maml import maml
     from eval.ablate.pretrain_arms import dr, gamma
 
-    return {"dr": dr, "gamma": gamma, "finetune": finetune, "grid": grid, "crural": crural, "codesign": codesign}
+    return {"dr": dr, "gamma": gamma, "finetune": finetune, "grid": grid, "crural": crural, "codesign": codesign, "maml": maml}

@@ -47,6 +47,14 @@ class Preset:
     codesign_tasks: tuple[str, ...] = ("long_jump", "high_jump", "multi")
     table_episodes: int = 16  # per size of a jump table
     table_size_count: int | None = None  # the first sizes of each jump table (None: all)
+    # seed 002's comparison (eval/ablate/maml.py): meta vs naive vs specialists
+    maml_robot: str = "anymal_like"  # seed 002's robot
+    maml_nworld: int = 1024
+    maml_env_steps: int = 6_000_000  # per policy
+    maml_meta_designs: int = 8
+    maml_held_out: int = 3  # held-out designs, a specialist each
+    maml_adapt_steps: int = 20
+    maml_eval_nworld: int = 256
 
     def table_sizes(self, task: str) -> tuple[float, ...]:
         from eval.jump import SWEEPS
@@ -72,14 +80,17 @@ PRESETS = {
     "smoke": Preset("smoke", nworld=16, iterations=2, seeds=(0,), designs=3, episodes=1, layout="flat",
                     finetune_iterations=2, finetune_designs=1, checkpoint_every=1, score_episode_s=0.5, nshards=1,
                     search_budget=1, search_iterations=1, search_nworld=8, search_robots=4, search_episode_s=0.5,
-                    grid_levels=2, codesign_tasks=("long_jump",), table_episodes=2, table_size_count=2),
+                    grid_levels=2, codesign_tasks=("long_jump",), table_episodes=2, table_size_count=2,
+                    maml_nworld=8, maml_env_steps=2 * 8 * 24, maml_meta_designs=2, maml_held_out=1, maml_adapt_steps=1,
+                    maml_eval_nworld=4),
     # ~15M env steps per pre-training arm: about an hour of both cores each
     "cpu": Preset("cpu", nworld=4096, iterations=150, seeds=(0, 1), designs=100, episodes=2, layout="rough",
                   finetune_iterations=60, finetune_designs=3),
     # seed 000: 8192 robots, fine-tunes of 400 iterations
     "full": Preset("full", nworld=8192, iterations=1500, seeds=(0, 1, 2), designs=100, episodes=10, layout="rough",
                    finetune_iterations=400, finetune_designs=3, search_budget=50, search_iterations=400,
-                   search_nworld=8192, search_robots=1024, table_episodes=64),
+                   search_nworld=8192, search_robots=1024, table_episodes=64, maml_nworld=4096,
+                   maml_env_steps=100_000_000, maml_held_out=5, maml_eval_nworld=1024),
 }
 
 DESIGN_SEED = 2024  # the one draw of random designs every arm of every ablation is scored on
@@ -110,6 +121,17 @@ def train_arm(recipe: Recipe, folder: Path, init: Path | None = None) -> Path:
         if done >= recipe.iterations:
             return ckpt
     env_cfg = env_config(recipe)
+    if recipe.algo == "maml":
+        from learning.meta import train_meta
+        from learning.recipes import design_env, meta_config
+
+        if init is not None:
+            raise ValueError("a maml arm starts from scratch")
+        train_meta(lambda designs: BatchedEnv(design_env(recipe, designs)), recipe.nworld, train_config(recipe),
+                   meta_config(recipe), folder, resume=ckpt.is_dir(),
+                   config_record={"recipe": to_jsonable(recipe), "env": to_jsonable(env_cfg)},
+                   meta={"recipe": to_jsonable(recipe)})
+        return ckpt
     with BatchedEnv(env_cfg) as env:
         train(env, recipe.nworld, train_config(recipe), folder, resume=ckpt.is_dir(),
               init_policy=None if ckpt.is_dir() else init,

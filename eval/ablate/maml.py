@@ -1,0 +1,108 @@
+"""Seed 002 Fig. 6: the MAML meta-policy vs a naive multi-task policy (one PPO policy under
+spatial design DR) vs specialists (PPO on one design each, one per held-out design), the same
+env-step budget per policy; each adapts at the held-out designs by the same inner step
+(learning.meta.adaptation_rewards), and the result is the mean reward per env step before and
+after 1, 5 and 20 adaptation steps.
+
+All three read the design (the actor's `design` group): seed 002's policy is design-conditioned.
+The robot, ground and reward are the preset's walking task, not seed 002's own reward and FTG
+action space (not built).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from eval.ablate.common import Preset, curve, random_designs, train_arm
+from learning.recipes import Recipe
+
+HELD_OUT_SEED = 11  # the held-out designs (a draw of their own, not the meta-training's)
+REPORTED_STEPS = (0, 1, 5, 20)  # seed 002 Fig. 6's adaptation steps
+
+
+def recipes(preset: Preset) -> dict[str, Recipe]:
+    """Every policy of the comparison, with the same env steps each (a meta iteration collects
+    twice)."""
+    per_iteration = preset.maml_nworld * 24
+    ppo_iterations = max(1, preset.maml_env_steps // per_iteration)
+    base = Recipe(task="walk", robot=preset.maml_robot, layout=preset.layout, nworld=preset.maml_nworld, seed=0,
+                  checkpoint_every=preset.checkpoint_every, nshards=preset.nshards, actor_design=True)
+    out = {"meta": dataclasses.replace(base, algo="maml", iterations=max(1, ppo_iterations // 2),
+                                       meta_designs=preset.maml_meta_designs),
+           "naive": dataclasses.replace(base, dr="spatial", iterations=ppo_iterations)}
+    for k, xi in enumerate(held_out(preset)):
+        out[f"specialist{k}"] = dataclasses.replace(base, dr="none", xi=tuple(float(v) for v in xi), iterations=ppo_iterations)
+    return out
+
+
+def held_out(preset: Preset) -> np.ndarray:
+    return random_designs(preset.maml_held_out, HELD_OUT_SEED)
+
+
+def adaptation(ckpt: Path, recipe: Recipe, xi, preset: Preset, cache: Path) -> list[float]:
+    """learning.meta.adaptation_rewards of the policy at `ckpt` at design xi (the training env
+    of `recipe` at xi, preset.maml_eval_nworld worlds), cached in `cache` by weights and setting."""
+    from learning.checkpoint import load_policy
+    from learning.meta import adaptation_rewards
+    from learning.recipes import env_config, meta_config, train_config
+    from physics.env import BatchedEnv
+
+    at = dataclasses.replace(recipe, algo="ppo", dr="none", xi=tuple(float(v) for v in xi), nworld=preset.maml_eval_nworld)
+    mcfg = meta_config(dataclasses.replace(recipe, algo="maml"))
+    what = json.dumps([list(at.xi), preset.maml_eval_nworld, preset.maml_adapt_steps, dataclasses.asdict(mcfg.maml)]).encode()
+    key = hashlib.sha256(what + (Path(ckpt) / "policy.msgpack").read_bytes()).hexdigest()[:16]
+    file = Path(cache) / f"adapt-{key}.json"
+    if file.is_file():
+        return json.loads(file.read_text())["rewards"]
+    with BatchedEnv(env_config(at)) as env:
+        rewards = adaptation_rewards(load_policy(ckpt), env, train_config(at).ppo, mcfg.maml, preset.maml_adapt_steps)
+    tmp = file.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"checkpoint": str(ckpt), "xi": list(at.xi), "rewards": rewards}))
+    tmp.replace(file)
+    return rewards
+
+
+def maml(out: Path, preset: Preset, progress=None) -> dict:
+    """Train (resumably) every policy, adapt each at the held-out designs, compare."""
+    plan, designs = recipes(preset), held_out(preset)
+    ckpts = {}
+    for name, recipe in plan.items():
+        if progress:
+            progress(f"maml: training {name}")
+        ckpts[name] = train_arm(recipe, out / name)
+    steps = [k for k in REPORTED_STEPS if k <= preset.maml_adapt_steps]
+    per_design = []
+    for k, xi in enumerate(designs):
+        if progress:
+            progress(f"maml: adapting at held-out design {k}")
+        row = {"xi": [round(float(v), 4) for v in xi]}
+        for arm, name in (("meta", "meta"), ("naive", "naive"), ("specialist", f"specialist{k}")):
+            rewards = adaptation(ckpts[name], plan[name], xi, preset, out)
+            row[arm] = {"rewards": [round(r, 5) for r in rewards], **{f"after_{s}": round(rewards[s], 5) for s in steps}}
+        per_design.append(row)
+    mean = {arm: {f"after_{s}": round(float(np.mean([r[arm][f"after_{s}"] for r in per_design])), 5) for s in steps}
+            for arm in ("meta", "naive", "specialist")}
+    at = max(s for s in steps if s <= 5)  # the targets' step (5; fewer in a small preset)
+    m, n, s = (mean[a][f"after_{at}"] for a in ("meta", "naive", "specialist"))
+    return {
+        "ablation": "maml", "preset": dataclasses.asdict(preset), "budget": maml_budget(preset, plan),
+        "held_out": per_design, "mean": mean, "compared_at_step": at,
+        "meta_beats_naive": m > n, "meta_vs_specialist": round((m - s) / abs(s), 4) if s else None,
+        "curves": {name: curve(out / name) for name in plan},
+        "reward": "mean training reward per env step of the rollout after k adaptation steps (learning.meta)",
+        "setting": f"{preset.maml_robot}, walking on {preset.layout}, design-conditioned actors",
+        "paper": {"claim": "after a few adaptation steps the meta-policy beats the naive multi-task policy and nears "
+                           "the specialists (seed 002 Fig. 6)", "target": "meta >= naive and within 10 % of specialists at 5"},
+    }
+
+
+def maml_budget(preset: Preset, plan: dict[str, Recipe]) -> dict:
+    steps = {name: r.nworld * 24 * r.iterations * (2 if r.algo == "maml" else 1) for name, r in plan.items()}
+    return {"env_steps_per_policy": steps, "meta_designs_per_iteration": preset.maml_meta_designs,
+            "held_out_designs": preset.maml_held_out, "adaptation_steps": preset.maml_adapt_steps,
+            "adaptation_worlds": preset.maml_eval_nworld}
