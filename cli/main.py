@@ -191,7 +191,8 @@ def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, lab
 
 def _run_meta_training(recipe, out: Path, resume: bool, label: str) -> None:
     from learning.meta import train_meta
-    from learning.recipes import design_env, env_config, meta_config, train_config
+    from learning.meta import design_env, meta_config
+    from learning.recipes import env_config, train_config
     from learning.train import to_jsonable
     from physics.env import BatchedEnv
 

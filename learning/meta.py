@@ -36,6 +36,8 @@ from learning import checkpoint, maml, networks, ppo
 from learning.maml import MAMLConfig
 from learning.networks import ActorCritic
 from learning.ppo import Rollout, TrainState
+from learning.recipes import Recipe, env_config
+from physics.env_config import EnvConfig
 from learning.run_folder import git_state
 from learning.train import (TrainConfig, collect, collector_bytes, plot_curve, resume_collector, start_collector,
                             to_jsonable, truncate_metrics)
@@ -49,6 +51,19 @@ class MetaConfig:
     maml: MAMLConfig = MAMLConfig()
     xi_low: float = 0.6
     xi_high: float = 1.4
+
+
+def meta_config(r: Recipe) -> MetaConfig:
+    """learning.meta's config of a maml recipe (designs drawn from the pre-training box)."""
+    dr = env_config(r).dr
+    return MetaConfig(designs=r.meta_designs, maml=MAMLConfig(inner_lr=r.inner_lr, first_order=r.first_order),
+                      xi_low=dr.xi_low, xi_high=dr.xi_high)
+
+
+def design_env(r: Recipe, designs) -> EnvConfig:
+    """env_config(r) with world i at designs[i % len(designs)] (no design DR)."""
+    env = env_config(r)
+    return dataclasses.replace(env, dr=dataclasses.replace(env.dr, mode="none", designs=tuple(map(tuple, designs))))
 
 
 def blocks(x: jnp.ndarray, m: int, axis: int = 0) -> jnp.ndarray:

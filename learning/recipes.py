@@ -290,18 +290,3 @@ def train_config(r: Recipe) -> TrainConfig:
         network=net,
     )
 
-
-def meta_config(r: Recipe):
-    """learning.meta's config of a maml recipe (designs drawn from the pre-training box)."""
-    from learning.maml import MAMLConfig
-    from learning.meta import MetaConfig
-
-    dr = env_config(r).dr
-    return MetaConfig(designs=r.meta_designs, maml=MAMLConfig(inner_lr=r.inner_lr, first_order=r.first_order),
-                      xi_low=dr.xi_low, xi_high=dr.xi_high)
-
-
-def design_env(r: Recipe, designs) -> EnvConfig:
-    """env_config(r) with world i at designs[i % len(designs)] (no design DR)."""
-    env = env_config(r)
-    return dataclasses.replace(env, dr=dataclasses.replace(env.dr, mode="none", designs=tuple(map(tuple, designs))))

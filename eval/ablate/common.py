@@ -123,7 +123,7 @@ def train_arm(recipe: Recipe, folder: Path, init: Path | None = None) -> Path:
     env_cfg = env_config(recipe)
     if recipe.algo == "maml":
         from learning.meta import train_meta
-        from learning.recipes import design_env, meta_config
+        from learning.meta import design_env, meta_config
 
         if init is not None:
             raise ValueError("a maml arm starts from scratch")

@@ -49,7 +49,8 @@ def adaptation(ckpt: Path, recipe: Recipe, xi, preset: Preset, cache: Path) -> l
     of `recipe` at xi, preset.maml_eval_nworld worlds), cached in `cache` by weights and setting."""
     from learning.checkpoint import load_policy
     from learning.meta import adaptation_rewards
-    from learning.recipes import env_config, meta_config, train_config
+    from learning.meta import meta_config
+    from learning.recipes import env_config, train_config
     from physics.env import BatchedEnv
 
     at = dataclasses.replace(recipe, algo="ppo", dr="none", xi=tuple(float(v) for v in xi), nworld=preset.maml_eval_nworld)
