@@ -49,9 +49,19 @@ class DesignSpace:
         return np.array(list(itertools.product(*axes)))
 
 
-def crural_index(xi, thigh_length: float = 0.200, shank_length: float = 0.210) -> np.ndarray:
-    """100 x shank / thigh for the front and hind leg pairs, (..., 2). Lite3: 105 at xi = 1."""
+def crural_index(xi, thigh_length=0.200, shank_length=0.210) -> np.ndarray:
+    """100 x shank / thigh for the front and hind leg pairs, (..., 2), with the robot's nominal
+    segment lengths (m; one for both pairs or (front, hind)). Lite3's defaults: 105 at xi = 1."""
     xi = np.asarray(xi, float)
-    front = 100.0 * shank_length * xi[..., 1] / (thigh_length * xi[..., 0])
-    hind = 100.0 * shank_length * xi[..., 3] / (thigh_length * xi[..., 2])
+    thigh, shank = np.broadcast_to(thigh_length, 2), np.broadcast_to(shank_length, 2)
+    front = 100.0 * shank[0] * xi[..., 1] / (thigh[0] * xi[..., 0])
+    hind = 100.0 * shank[1] * xi[..., 3] / (thigh[1] * xi[..., 2])
     return np.stack([front, hind], axis=-1)
+
+
+def segment_lengths(robot: str) -> tuple[tuple[float, float], tuple[float, float]]:
+    """((front, hind) thigh, (front, hind) shank) nominal lengths (m) of a robot (physics.robots)."""
+    from physics.robots import get
+
+    q = get(robot).load()
+    return tuple(tuple(q.segment_length(leg, seg) for leg in ("FL", "HL")) for seg in ("thigh", "shank"))

@@ -196,3 +196,12 @@ def test_ga_operators_elitism_and_that_it_climbs():
         xs, ys = np.vstack([xs, x]), np.append(ys, _peak(x))
     means = ys.reshape(6, 8).mean(axis=1)
     assert means[-1] > means[0] + 0.2 and ys[-8:].max() >= ys[:8].max()
+
+
+def test_crural_index_uses_the_robots_own_segment_lengths():
+    from design.space import segment_lengths
+
+    assert segment_lengths("lite3") == ((0.2, 0.2), (0.21, 0.21))
+    thigh, shank = segment_lengths("anymal_like")  # thigh = shank = 0.35 m (seed 002)
+    np.testing.assert_allclose(crural_index([1, 1, 1, 1], thigh, shank), [100.0, 100.0])
+    np.testing.assert_allclose(crural_index([1.0, 1.2, 0.8, 1.0], (0.2, 0.25), (0.21, 0.2)), [126.0, 100.0])

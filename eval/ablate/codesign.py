@@ -26,7 +26,7 @@ import numpy as np
 from design import record
 from design.fitness import finetuned_checkpoint
 from design.run import SearchConfig, run_search
-from design.space import crural_index
+from design.space import crural_index, segment_lengths
 from eval.ablate.common import Preset, welch_p
 from learning.conditions import CODESIGN_CONDITION
 from learning.run_folder import git_state
@@ -75,10 +75,12 @@ def grid(out: Path, preset: Preset, progress=None) -> dict:
             "paper": {"claim": "fine-tuning scores highest across all 81 structures (vs PCODP, EAT)"}}
 
 
-def crural_split(entries: list[dict]) -> dict:
-    """Designs' fitness split by crural index (mean of the front and hind pairs) > 100 vs < 100
-    (== 100 in neither); mean, std, count of each and the Welch p-value."""
-    index = crural_index(np.array([e["xi"] for e in entries])).mean(axis=-1)
+def crural_split(entries: list[dict], robot: str = "lite3") -> dict:
+    """Designs' fitness split by crural index (mean of the front and hind pairs, the robot's own
+    segment lengths) > 100 vs < 100 (== 100 in neither); mean, std, count of each and the Welch
+    p-value."""
+    thigh, shank = segment_lengths(robot)
+    index = crural_index(np.array([e["xi"] for e in entries]), thigh, shank).mean(axis=-1)
     fitness = np.array([e["fitness"] for e in entries])
     sides = {"above_100": fitness[index > 100 + 1e-9], "below_100": fitness[index < 100 - 1e-9]}
     out = {k: {"mean": round(float(v.mean()), 4) if len(v) else None,
@@ -90,10 +92,15 @@ def crural_split(entries: list[dict]) -> dict:
 
 def crural(out: Path, preset: Preset, progress=None) -> dict:
     """Seed 000 Sec. V: crural index > 100 vs < 100, from the grid (run here if not yet)."""
+    from learning.checkpoint import load_policy
+
     cfg, entries = _grid_entries(out, preset, progress)
+    robot = load_policy(preset.search_checkpoint).meta.get("recipe", {}).get("robot", "lite3")
+    thigh, shank = segment_lengths(robot)
+    at_one = crural_index([1.0] * 4, thigh, shank).mean()
     return {"ablation": "crural", "preset": dataclasses.asdict(preset), "budget": preset.search_budget_of(grid=True),
-            "search": _search_block(cfg), **crural_split(entries),
-            "index": "100 x shank / thigh, the front and hind pairs averaged (Lite3 at xi = 1: 105)",
+            "search": _search_block(cfg), **crural_split(entries, robot),
+            "index": f"100 x shank / thigh, the front and hind pairs averaged ({robot} at xi = 1: {at_one:.1f})",
             "paper": {"above_100": [29.177, 2.02], "below_100": [27.898, 1.76], "welch_p": 0.027}}
 
 
