@@ -147,7 +147,8 @@ def _foot_joint(robot: Quadruped, leg: LegNames) -> Joint:
 # As MuJoCo's URDF compiler reads a robot: a missing <origin> is the identity, and chains of links
 # joined by fixed joints are fused into the first moving link above them (fusestatic). A missing
 # <inertial> is mass 0 (MuJoCo's inertiafromgeom="false"; its default would weigh the collision
-# shapes). Only the mapped feet stay links: the foot is the shank's end point, which morph moves.
+# shapes), and a moving link left without mass after the fusion is an error. Only the mapped feet
+# stay links: the foot is the shank's end point, which morph moves.
 
 ELONGATED = 2.5  # a mesh whose longest box extent is this many times the next becomes a capsule
 _Z_TO_AXIS = (  # (3, 3) rotations taking a capsule's own z axis to the mesh's x, y, z axis
@@ -172,6 +173,11 @@ def load_urdf(path: str | Path, names: NameMap) -> Quadruped:
     links, fused, owner = _fuse_fixed(links, _topological(joints, names.base), keep=feet)
     robot = Quadruped(urdf.robot.name, _resolve_names(names, owner), links, tuple(fused))
     check_name_map(robot)
+    for name in [robot.names.base] + [j.child for j in fused if j.kind != "fixed"]:
+        if links[name].mass <= 0:  # what fixed links fused into it counts
+            raise RobotDescriptionError(
+                f"{path}: link {name!r} moves but has no mass (no <inertial>): MuJoCo refuses a massless moving "
+                "body, or with inertiafromgeom weighs its collision shapes at water density; give it an <inertial>")
     return robot
 
 

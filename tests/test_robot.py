@@ -516,3 +516,21 @@ def test_robot_files_describe_the_built_in_robots_and_name_bad_keys(tmp_path):
         (tmp_path / "bad.toml").write_text(text)
         with pytest.raises(RobotDescriptionError, match=re.escape(message)):
             get(str(tmp_path / "bad.toml"))
+
+
+def test_a_moving_link_without_mass_is_refused(tmp_path):
+    """LF_SHANK and the fixed link fused into it both lose their <inertial>: MuJoCo would refuse
+    the body (or weigh its collision shapes with inertiafromgeom), so loading names it. One of
+    the two alone keeps the fused shank's mass and loads."""
+    import re
+
+    text = _anybotics_urdf()
+    shank = re.search(r'<link name="LF_SHANK">.*?</link>', text, re.S).group(0)
+    fixed = re.search(r'<link name="LF_shank_fixed">.*?</link>', text, re.S).group(0)
+    strip = lambda link: re.sub(r"<inertial>.*?</inertial>", "", link, flags=re.S)  # noqa: E731
+    path = tmp_path / "one.urdf"
+    path.write_text(text.replace(shank, strip(shank)))
+    assert load_urdf(path, _anybotics_names()).links["LF_SHANK"].mass == pytest.approx(0.2)
+    path.write_text(text.replace(shank, strip(shank)).replace(fixed, strip(fixed)))
+    with pytest.raises(RobotDescriptionError, match=r"link 'LF_SHANK' moves but has no mass"):
+        load_urdf(path, _anybotics_names())
