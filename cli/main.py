@@ -299,6 +299,8 @@ def pretrain(
     _robot(robot)  # a bad robot file fails here, naming the key
     if perception is not None and not 0.3 <= perception <= 5.0:
         raise UserError(f"perception range must be in [0.3, 5] m, got {perception}")
+    if algo == "maml" and dr != "spatial":
+        raise UserError("--dr is not an option of --algo maml: its designs are drawn per design set (learning.meta)")
     if algo == "maml" and init is not None:
         raise UserError("--init is not supported with --algo maml: a meta-policy starts from scratch")
     if algo == "maml" and (meta_designs < 1 or nworld % meta_designs):

@@ -188,6 +188,9 @@ def update_flop(train_cfg, obs_dims: dict, nworld: int) -> float:
     from learning import networks, ppo
 
     p, net = train_cfg.ppo, train_cfg.network
+    if net.gru_size or networks.image_groups(net.actor_obs + net.critic_obs):
+        # XLA's cost analysis counts a scan's body once, and the image columns need their own shapes
+        raise ValueError("update_flop counts MLP networks on vector observations only")
     state = ppo.init_state(p, net, obs_dims, jax.random.PRNGKey(0))
     t, b = p.unroll, nworld // p.minibatches
     zeros = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)  # noqa: E731

@@ -11,10 +11,18 @@ with, clipped value loss, entropy) is the outer loss; the critic is not adapted 
 vanilla policy gradient does not reach it) and also fits the inner data's returns. The outer
 learning rate follows the same adaptive-KL rule as PPO.
 
-A design set is kept for `keep` outer iterations (its episodes run on across them), then M new
-designs are drawn uniformly from the env's DR box and the env is rebuilt (learning episodes of
-seconds need more steps than one outer iteration's 2 x unroll). The checkpoint is an ordinary
-policy (learning.checkpoint), so eval, finetune and search read it like any other.
+A design set is kept for `keep` outer iterations (its episodes run on across them; meta_config
+makes a set last at least one episode), then M new designs are drawn uniformly from the env's DR
+box and the env is rebuilt with the curriculum levels the worlds had reached. The checkpoint is
+an ordinary policy (learning.checkpoint), so eval, finetune and search read it like any other
+(zero-shot: they do not adapt it).
+
+Where this differs from seed 002's Algorithm 1 / Finn et al.'s MAML-RL, and why: a design set
+serves `keep` outer updates, not one (seconds-long episodes need more steps than one update's
+2 x unroll, and a rebuilt env restarts them); the outer data D' continues the inner data's
+episodes instead of fresh ones; the outer step is PPO-clip with epochs and an adaptive-KL rate
+(Finn et al.: TRPO); the inner advantages are GAE on a learned critic, normalised per design
+(Finn et al.: a linear baseline); the designs are the four leg scales xi.
 
 Shapes: T = unroll, B = worlds, M = designs, b = B / M worlds per design.
 """
@@ -39,8 +47,8 @@ from learning.ppo import Rollout, TrainState
 from learning.recipes import Recipe, env_config
 from physics.env_config import EnvConfig
 from learning.run_folder import git_state
-from learning.train import (TrainConfig, collect, collector_bytes, plot_curve, resume_collector, start_collector,
-                            to_jsonable, truncate_metrics)
+from learning.train import (TrainConfig, collect, collector_bytes, machine, plot_curve, resume_collector,
+                            start_collector, to_jsonable, truncate_metrics)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,10 +62,13 @@ class MetaConfig:
 
 
 def meta_config(r: Recipe) -> MetaConfig:
-    """learning.meta's config of a maml recipe (designs drawn from the pre-training box)."""
-    dr = env_config(r).dr
-    return MetaConfig(designs=r.meta_designs, maml=MAMLConfig(inner_lr=r.inner_lr, first_order=r.first_order),
-                      xi_low=dr.xi_low, xi_high=dr.xi_high)
+    """learning.meta's config of a maml recipe: designs drawn from the pre-training box, a set
+    kept for at least one episode (a walking episode is 1000 steps, 21 outer iterations)."""
+    env = env_config(r)
+    episode_steps = int(round(env.episode_s / (env.options.timestep * env.substeps)))
+    keep = max(MetaConfig.keep, -(-episode_steps // (2 * r.unroll)))
+    return MetaConfig(designs=r.meta_designs, keep=keep, maml=MAMLConfig(inner_lr=r.inner_lr, first_order=r.first_order),
+                      xi_low=env.dr.xi_low, xi_high=env.dr.xi_high)
 
 
 def design_env(r: Recipe, designs) -> EnvConfig:
@@ -170,20 +181,20 @@ def meta_update(pcfg, mcfg: MetaConfig, net, state: TrainState, inner: Rollout, 
     optimizer = ppo.make_optimizer(pcfg)
     grad_fn = jax.value_and_grad(meta_loss, has_aux=True)
 
-    def epoch(carry, _):
+    def epoch(carry, k):
         params, opt_state, lr = carry
         (_, metrics), grads = grad_fn(params, net, pcfg, mcfg.maml, inner_b, inner_adv, inner_ret, outer_b, outer_adv,
                                       outer_ret)
-        if pcfg.schedule == "adaptive":
+        if pcfg.schedule == "adaptive":  # from the KL the earlier epochs made (epoch 0's is 0 by construction)
             kl = metrics["loss/kl"]
-            lr = jnp.where(kl > 2 * pcfg.desired_kl, lr / 1.5, jnp.where(kl < pcfg.desired_kl / 2, lr * 1.5, lr))
-            lr = jnp.clip(lr, 1e-5, 1e-2)
+            new = jnp.where(kl > 2 * pcfg.desired_kl, lr / 1.5, jnp.where(kl < pcfg.desired_kl / 2, lr * 1.5, lr))
+            lr = jnp.where(k > 0, jnp.clip(new, 1e-5, 1e-2), lr)
         opt_state[1].hyperparams["learning_rate"] = lr
         updates, opt_state = optimizer.update(grads, opt_state, params)
         return (optax_apply(params, updates), opt_state, lr), metrics
 
-    (params, opt_state, lr), metrics = jax.lax.scan(epoch, (state.params, state.opt_state, state.learning_rate), None,
-                                                    length=mcfg.epochs)
+    (params, opt_state, lr), metrics = jax.lax.scan(epoch, (state.params, state.opt_state, state.learning_rate),
+                                                    jnp.arange(mcfg.epochs))
     metrics = jax.tree.map(jnp.mean, metrics)
     metrics["train/learning_rate"] = lr
     metrics["train/action_std"] = jnp.mean(jnp.exp(params["params"]["log_std"]))
@@ -234,12 +245,14 @@ def train_meta(
         elif run is not None:
             run.mkdir(parents=True, exist_ok=True)
             record = {"train": to_jsonable(cfg), "meta_learning": to_jsonable(mcfg), **git_state(), "command": sys.argv,
-                      **(config_record or {})}
+                      "machine": machine(), **(config_record or {})}
             (run / "config.json").write_text(json.dumps(record, indent=2))
             truncate_metrics(run, 0)
         steps_per_iter = 2 * nworld * pcfg.unroll
         for it in range(int(state.iteration), cfg.iterations):
             if it // mcfg.keep != block:  # a new design set: its env, its episodes
+                if collector is not None and hasattr(collector.env_state, "level"):
+                    levels = np.asarray(collector.env_state.level)  # the curriculum goes on with the new designs
                 if block >= 0 or it // mcfg.keep > 0:  # (the env made above has set 0)
                     env.close()
                     env = make_env(design_set(mcfg, cfg.seed, it // mcfg.keep))
@@ -247,7 +260,7 @@ def train_meta(
                 if resume and it == int(state.iteration) and it % mcfg.keep:
                     collector = resume_collector(env, nworld, net, run / "checkpoint", start_key, it, levels)
                 else:
-                    collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, block))
+                    collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, block), levels)
             state, inner, inner_last, collector, info_in = collect(env, net, pcfg.unroll, act, state, collector)
             adapted = adapt(state.params, inner, inner_last)
             state, outer, outer_last, collector, info_out = collect(
@@ -272,6 +285,9 @@ def train_meta(
                     levels = np.asarray(env_state.level) if hasattr(env_state, "level") else None
                     checkpoint.save(run / "checkpoint", state, net, env.obs_dims, meta or {}, levels,
                                     {"collector.msgpack": collector_bytes(env, collector)})
+                    if (it + 1) % cfg.keep_every == 0 or it + 1 == cfg.iterations:
+                        checkpoint.save(run / "checkpoints" / f"iter_{it + 1:06d}", state, net, env.obs_dims, meta or {},
+                                        levels, link=False)
                     plot_curve(run)
             if progress is not None:
                 progress(it + 1, row)

@@ -229,6 +229,7 @@ def finetune_recipe(base: Recipe, xi, nworld: int, iterations: int, obstacle_siz
         xi=tuple(float(v) for v in validate_xi(xi)), gamma=gamma, hardest=True, obstacle_size=obstacle_size,
         seed=seed, device=device, nshards=None, checkpoint_every=checkpoint_every or base.checkpoint_every,
         init_std=None,  # a fine-tune keeps the noise the policy converged to
+        algo="ppo",  # a meta-policy is fine-tuned (adapted) by PPO like any other
     ).validate()
 
 

@@ -56,7 +56,7 @@ class TrainConfig:
     network: NetworkConfig = NetworkConfig()
 
 
-def _machine() -> str:
+def machine() -> str:
     import os
     import platform
 
@@ -167,7 +167,7 @@ def train(
     if run is not None:
         run.mkdir(parents=True, exist_ok=True)
         if not resume:
-            record = {"train": to_jsonable(cfg), **git_state(), "command": sys.argv, "machine": _machine(),
+            record = {"train": to_jsonable(cfg), **git_state(), "command": sys.argv, "machine": machine(),
                       **(config_record or {})}
             (run / "config.json").write_text(json.dumps(record, indent=2))
             truncate_metrics(run, 0)  # rows of an earlier start that never reached a checkpoint

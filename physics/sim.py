@@ -199,11 +199,14 @@ class BatchedSim:
         self.pool_size = np.array([contact_pool(nconmax, njmax, hi - lo) for lo, hi in self.shards])
         self.pool_peak = np.zeros((len(self.shards), 2), int)
         names = {k: (v.name, shapes[k]) for k, v in self._shm.items()}
-        workers = [_take_worker() for _ in self.shards]
-        self._procs, self._conns = [w[0] for w in workers], [w[1] for w in workers]
-        for (lo, hi), conn in zip(self.shards, self._conns):
-            conn.send(("build", (world, self.nominal, int(lo), int(hi), names, scan, device, nconmax, njmax, engine, camera)))
+        self._procs, self._conns = [], []
         try:
+            for lo, hi in self.shards:
+                proc, conn = _take_worker()
+                self._procs.append(proc)
+                self._conns.append(conn)
+                conn.send(("build", (world, self.nominal, int(lo), int(hi), names, scan, device, nconmax, njmax, engine,
+                                     camera)))
             self._gather()  # waits until every worker has built its model
         except BaseException:
             self._close(keep_workers=False)
@@ -316,7 +319,7 @@ class BatchedSim:
             released = False
             try:
                 released = conn.poll(10) and conn.recv() == ("ok", "released")
-            except (EOFError, OSError):
+            except Exception:  # a dead worker, or a reply cut short by an interrupt: it is ended below
                 pass
             _give_back_worker(proc, conn, keep=keep_workers and released)
         self._conns, self._procs = [], []
@@ -352,7 +355,7 @@ def attach(names: dict, lo: int, hi: int) -> tuple[dict, dict]:
 # test suite makes many short-lived BatchedSims. MUJOCO_GL is read when a worker imports mujoco,
 # so a worker only serves sims made under the MUJOCO_GL it was started with.
 _IDLE: list[tuple] = []  # (process, connection, MUJOCO_GL at its start)
-MAX_IDLE = 4
+MAX_IDLE = 2 * max(1, len(os.sched_getaffinity(0)))  # two sims' worth of CPU shards
 
 
 def _take_worker():

@@ -182,8 +182,8 @@ def test_maml_comparison_gives_each_policy_the_same_env_steps_and_adapts_all_ali
     assert set(plan) == {"meta", "naive", "specialist0"} and plan["meta"].algo == "maml"
     assert all(r.actor_design for r in plan.values()) and plan["specialist0"].dr == "none"
     res = maml(tmp_path / "maml", preset)
-    steps = res["budget"]["env_steps_per_policy"]
-    assert len(set(steps.values())) == 1, steps  # the same budget for every policy
+    trained = {name: read_metrics(tmp_path / "maml" / name)[-1]["env_steps"] for name in plan}
+    assert len(set(trained.values())) == 1 and trained == res["budget"]["env_steps_per_policy"], trained
     (row,) = res["held_out"]
     for arm in ("meta", "naive", "specialist"):
         assert len(row[arm]["rewards"]) == preset.maml_adapt_steps + 1 and set(res["mean"][arm]) == {"after_0", "after_1"}

@@ -97,8 +97,9 @@ def _hidden_goal_run(tmp_path, iterations, resume=False, first_order=False):
 
 def test_meta_training_makes_one_adaptation_step_pay(tmp_path):
     """HiddenGoalEnv: each design's goal is seen only through the reward. Meta-training must
-    raise the reward after the adaptation step, and the step must pay (after > before): a
-    meta-gradient or an adaptation that is wrong leaves the gain at or below zero."""
+    raise the reward after the adaptation step, and the step must pay (after > before). This
+    checks the loop end to end (no adaptation, inner_lr 0: the reward after falls, the gain
+    stays ~0); the meta-gradient itself is checked against finite differences above."""
     _, history = _hidden_goal_run(tmp_path / "run", 24)
     first = np.mean([h["meta/outer_reward"] for h in history[:3]])
     last = np.mean([h["meta/outer_reward"] for h in history[-3:]])
@@ -108,11 +109,12 @@ def test_meta_training_makes_one_adaptation_step_pay(tmp_path):
 
 
 def test_meta_training_resumes_exactly(tmp_path):
-    """Killed after iteration 2 (mid design set: keep 3) and resumed to 4 equals 4 straight,
-    across the design-set change at iteration 3."""
+    """Killed after iteration 2 (mid design set: keep 3) or 3 (at the set change) and resumed
+    to 4 equals 4 straight."""
     straight, _ = _hidden_goal_run(tmp_path / "straight", 4)
-    _hidden_goal_run(tmp_path / "cut", 2)
-    resumed, history = _hidden_goal_run(tmp_path / "cut", 4, resume=True)
-    assert [h["iteration"] for h in history] == [3, 4]
-    for a, b in zip(jax.tree.leaves(straight.params), jax.tree.leaves(resumed.params)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for cut in (2, 3):
+        _hidden_goal_run(tmp_path / f"cut{cut}", cut)
+        resumed, history = _hidden_goal_run(tmp_path / f"cut{cut}", 4, resume=True)
+        assert [h["iteration"] for h in history] == list(range(cut + 1, 5))
+        for a, b in zip(jax.tree.leaves(straight.params), jax.tree.leaves(resumed.params)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

@@ -28,12 +28,11 @@ REPORTED_STEPS = (0, 1, 5, 20)  # seed 002 Fig. 6's adaptation steps
 def recipes(preset: Preset) -> dict[str, Recipe]:
     """Every policy of the comparison, with the same env steps each (a meta iteration collects
     twice)."""
-    per_iteration = preset.maml_nworld * 24
-    ppo_iterations = max(1, preset.maml_env_steps // per_iteration)
     base = Recipe(task="walk", robot=preset.maml_robot, layout=preset.layout, nworld=preset.maml_nworld, seed=0,
                   checkpoint_every=preset.checkpoint_every, nshards=preset.nshards, actor_design=True)
-    out = {"meta": dataclasses.replace(base, algo="maml", iterations=max(1, ppo_iterations // 2),
-                                       meta_designs=preset.maml_meta_designs),
+    meta_iterations = max(1, preset.maml_env_steps // (2 * base.nworld * base.unroll))
+    ppo_iterations = 2 * meta_iterations  # the same env steps exactly
+    out = {"meta": dataclasses.replace(base, algo="maml", iterations=meta_iterations, meta_designs=preset.maml_meta_designs),
            "naive": dataclasses.replace(base, dr="spatial", iterations=ppo_iterations)}
     for k, xi in enumerate(held_out(preset)):
         out[f"specialist{k}"] = dataclasses.replace(base, dr="none", xi=tuple(float(v) for v in xi), iterations=ppo_iterations)
@@ -96,14 +95,15 @@ def maml(out: Path, preset: Preset, progress=None) -> dict:
         "meta_beats_naive": m > n, "meta_vs_specialist": round((m - s) / abs(s), 4) if s else None,
         "curves": {name: curve(out / name) for name in plan},
         "reward": "mean training reward per env step of the rollout after k adaptation steps (learning.meta)",
-        "setting": f"{preset.maml_robot}, walking on {preset.layout}, design-conditioned actors",
+        "setting": (f"{preset.maml_robot} walking ({preset.layout} layout), design-conditioned actors; adaptation "
+                    "in each policy's training env at the held-out design, its curriculum from the start"),
         "paper": {"claim": "after a few adaptation steps the meta-policy beats the naive multi-task policy and nears "
                            "the specialists (seed 002 Fig. 6)", "target": "meta >= naive and within 10 % of specialists at 5"},
     }
 
 
 def maml_budget(preset: Preset, plan: dict[str, Recipe]) -> dict:
-    steps = {name: r.nworld * 24 * r.iterations * (2 if r.algo == "maml" else 1) for name, r in plan.items()}
+    steps = {name: r.nworld * r.unroll * r.iterations * (2 if r.algo == "maml" else 1) for name, r in plan.items()}
     return {"env_steps_per_policy": steps, "meta_designs_per_iteration": preset.maml_meta_designs,
             "held_out_designs": preset.maml_held_out, "adaptation_steps": preset.maml_adapt_steps,
             "adaptation_worlds": preset.maml_eval_nworld}
