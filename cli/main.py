@@ -638,7 +638,7 @@ def search(
     budget: int = 20,
     out: Path = Path("runs/search"),
     optimizer: Literal["bo", "random", "grid", "ga"] = "bo",
-    checkpoint: Path = Path("assets/policies/jump-pretrained"),
+    checkpoint: Path | None = None,
     finetune_iterations: int | None = None,
     finetune_nworld: int | None = None,
     eval_robots: int | None = None,
@@ -652,6 +652,8 @@ def search(
     grid: int | None = None,
     seed: int = 0,
     device: str = "cpu",
+    parallel: int = 1,
+    ray: str | None = None,
     result: Path | None = None,
 ) -> None:
     """GP-BO (or random/grid) over leg scales; fitness = mean return (or success rate) after fine-tuning at xi.
@@ -685,6 +687,13 @@ def search(
         grid: evaluate the full grid^4 designs instead and draw the heatmap (seed 000 Fig. 3).
         seed: RNG seed of the optimiser and the fine-tunes.
         device: Warp device.
+        parallel: designs evaluated at once, each a Ray task (a fine-tune and its scoring; on
+            a GPU device one GPU each): rounds of batch BO (qLogNEI, the default design among
+            its data) or the optimiser's next designs, recorded as they finish; a rerun finishes
+            an interrupted round. 1 (default): one after another in this process, without Ray.
+        ray: address of a running Ray cluster (HEAD:6379, from `ray start --head`) for
+            --parallel; default: a local cluster of this machine's cores. The search folder
+            must be on a file system every node shares, at the same path.
         result: also write the final JSON here with the command (results/NAME.json feeds `cli report`).
     """
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -695,8 +704,9 @@ def search(
                                     friction_dr=friction_dr, mass_dr=mass_dr)
     given = {"finetune_iterations": finetune_iterations, "finetune_nworld": finetune_nworld,
              "eval_robots": eval_robots, "confirm_episodes": confirm_episodes}
-    cfg = SearchConfig(task=task, budget=budget, out=out, optimizer=optimizer, checkpoint=str(checkpoint),
+    cfg = SearchConfig(task=task, budget=budget, out=out, optimizer=optimizer, checkpoint=checkpoint and str(checkpoint),
                        condition=condition, objective=objective, grid=grid, seed=seed, device=device,
+                       parallel=parallel, ray=ray,
                        **{k: v for k, v in given.items() if v is not None}).validate()  # None: SearchConfig's default
     with Progress(TextColumn("[bold]search"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn()) as bar:

@@ -1,10 +1,12 @@
 """Design optimisers. Each is a pure `suggest(history) -> xi`: the next design from the designs
 and fitnesses evaluated so far, seeded by (seed, number evaluated), so a resumed search asks
-for exactly what the killed one would have asked for next.
+for exactly what the killed one would have asked for next; and a pure
+`suggest_batch(history, q) -> (<= q) xi`, the next round of a parallel search (design.search).
 
 GP-BO: BoTorch's SingleTaskGP on gpytorch (Matern-5/2 kernel with one lengthscale per input,
 learned Gaussian noise, inputs normalised to the unit cube, outcomes standardised), marginal
-likelihood fitted each step, log expected improvement maximised by multi-start L-BFGS.
+likelihood fitted each step, log expected improvement maximised by multi-start L-BFGS; a batch
+maximises q-point log noisy expected improvement (qLogNEI) jointly over its q designs.
 """
 
 from __future__ import annotations
@@ -16,9 +18,21 @@ import numpy as np
 
 from design.space import DesignSpace
 
+MIN_UNIT_DISTANCE = 1e-3  # two designs closer than this in the unit cube are one design (0.0008 in xi)
+Known = tuple[np.ndarray, np.ndarray]  # (k, 4) designs and (k,) fitnesses evaluated outside the search
+
 
 class Optimizer(Protocol):
-    def suggest(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray: ...
+    def suggest(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """(4,) the next design after the searched (n, 4) xs with fitnesses (n,) ys."""
+        ...
+
+    def suggest_batch(self, xs: np.ndarray, ys: np.ndarray, q: int, known: Known | None = None) -> np.ndarray:
+        """(m, 4), 1 <= m <= q: the next round's designs after (xs, ys). m < q only where the
+        optimiser's own structure ends a batch early (a GA generation); asking again for m
+        gives the same m designs. `known`: evaluations outside the search (the default design),
+        data for a model of the fitness; the other optimisers ignore it."""
+        ...
 
 
 @dataclasses.dataclass(frozen=True)
@@ -27,8 +41,13 @@ class RandomSearch:
     seed: int = 0
 
     def suggest(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-        rng = np.random.default_rng([self.seed, len(xs)])
-        return self.space.sample(rng, 1)[0]
+        return self._at(len(xs))
+
+    def suggest_batch(self, xs: np.ndarray, ys: np.ndarray, q: int, known: Known | None = None) -> np.ndarray:
+        return np.stack([self._at(len(xs) + k) for k in range(q)])  # the next q sequential suggestions
+
+    def _at(self, n: int) -> np.ndarray:
+        return self.space.sample(np.random.default_rng([self.seed, n]), 1)[0]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,9 +59,12 @@ class GridSearch:
     seed: int = 0
 
     def suggest(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        return self.suggest_batch(xs, ys, 1)[0]
+
+    def suggest_batch(self, xs: np.ndarray, ys: np.ndarray, q: int, known: Known | None = None) -> np.ndarray:
         grid = self.space.grid(self.levels)
         order = np.random.default_rng(self.seed).permutation(len(grid))
-        return grid[order[len(xs) % len(grid)]]
+        return grid[order[(len(xs) + np.arange(q)) % len(grid)]]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,10 +83,7 @@ class GPBO:
         from botorch.optim import optimize_acqf
 
         if len(xs) < self.initial:
-            from scipy.stats import qmc
-
-            points = qmc.Sobol(4, scramble=True, seed=self.seed).random(8)[: self.initial]  # 8: a power of 2
-            return self.space.from_unit(points[len(xs)])
+            return self.space.from_unit(self._sobol(len(xs) + 1)[len(xs)])
         torch.manual_seed(self.seed * 1000 + len(xs))
         model = fit_gp(self.space.to_unit(xs), np.asarray(ys, float))
         if self.acquisition == "logei":
@@ -75,6 +94,36 @@ class GPBO:
         best, _ = optimize_acqf(acq, bounds=bounds, q=1, num_restarts=self.restarts, raw_samples=self.raw_samples,
                                 options={"seed": self.seed * 1000 + len(xs)})
         return self.space.from_unit(best.detach().numpy()[0])
+
+    def suggest_batch(self, xs: np.ndarray, ys: np.ndarray, q: int, known: Known | None = None) -> np.ndarray:
+        """A round of q: Sobol designs while fewer than `initial` are searched, then the q-batch
+        maximising qLogNEI under a GP of every evaluation (`known`, the default, included);
+        a design repeating an evaluated one or a batch-mate is redrawn at random (seeded)."""
+        import torch
+        from botorch.acquisition import qLogNoisyExpectedImprovement
+        from botorch.optim import optimize_acqf
+
+        n = len(xs)
+        if n < self.initial:  # the whole round from the Sobol sequence, as the sequential search starts
+            return self.space.from_unit(self._sobol(n + q)[n : n + q])
+        if known is not None:
+            xs, ys = np.concatenate([xs, known[0]]), np.concatenate([ys, known[1]])
+        seed = self.seed * 1000 + n
+        torch.manual_seed(seed)  # the GP fit's restarts and qLogNEI's quasi-MC base samples
+        unit = self.space.to_unit(xs)
+        model = fit_gp(unit, np.asarray(ys, float))
+        acq = qLogNoisyExpectedImprovement(model, X_baseline=torch.as_tensor(unit, dtype=torch.float64))
+        bounds = torch.tensor([[0.0] * 4, [1.0] * 4], dtype=torch.float64)
+        batch, _ = optimize_acqf(acq, bounds=bounds, q=q, num_restarts=self.restarts, raw_samples=self.raw_samples,
+                                 options={"seed": seed})
+        return self.space.from_unit(_distinct(batch.detach().numpy(), unit, np.random.default_rng([self.seed, n])))
+
+    def _sobol(self, m: int) -> np.ndarray:
+        """(>= m, 4) the first points of the seeded scrambled Sobol sequence in the unit cube."""
+        from scipy.stats import qmc
+
+        # at least 8, a power of 2 (Sobol's balance): the sequential search's first 8 points
+        return qmc.Sobol(4, scramble=True, seed=self.seed).random_base2(max(3, int(np.ceil(np.log2(m)))))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,6 +168,26 @@ class GeneticAlgorithm:
     def suggest(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
         g, k = divmod(len(xs), self.population)
         return self.generation(xs, ys, g)[k]
+
+    def suggest_batch(self, xs: np.ndarray, ys: np.ndarray, q: int, known: Known | None = None) -> np.ndarray:
+        """The next q children of the current generation, fewer at its end (the next one needs
+        all of it evaluated)."""
+        g, k = divmod(len(xs), self.population)
+        return self.generation(xs, ys, g)[k : k + q]
+
+
+def _distinct(batch: np.ndarray, seen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The (q, 4) unit-cube batch, where a design closer than MIN_UNIT_DISTANCE to a seen one or
+    to an earlier batch-mate is redrawn uniformly (the acquisition's maximum can sit on one
+    corner twice)."""
+    kept = list(seen)
+    out = []
+    for u in batch:
+        while kept and np.min(np.linalg.norm(np.asarray(kept) - u, axis=1)) < MIN_UNIT_DISTANCE:
+            u = rng.uniform(size=u.shape)
+        kept.append(u)
+        out.append(u)
+    return np.stack(out)
 
 
 def fit_gp(unit_x: np.ndarray, y: np.ndarray):

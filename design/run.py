@@ -4,11 +4,16 @@ At the end the best and the default design are re-measured on fresh episodes und
 condition, each with its fine-tuned policy (role "confirm" in the record) and with the
 pre-trained policy itself (role "zero_shot"), on the same episodes: what fine-tuning adds. A
 rerun reads these back instead of measuring again.
+
+With `parallel` > 1 the evaluations are Ray tasks (design.parallel) in rounds (design.search),
+on a local Ray cluster or the one at `ray`; with 1, Ray is not imported.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
 import json
 import time
 from pathlib import Path
@@ -20,7 +25,7 @@ from design import plots, record
 from design.fitness import (FitnessConfig, checkpoint_sha256, finetune_fitness, finetuned_checkpoint, fresh_episodes,
                             fresh_seeds, objective_value, scoring_condition)
 from design.optimizers import make
-from design.search import search
+from design.search import next_index, search
 from design.space import DesignSpace
 from learning.checkpoint import load_policy
 from learning.conditions import CODESIGN_CONDITION, EvalCondition
@@ -40,7 +45,7 @@ class SearchConfig:
     budget: int = 20
     out: Path = Path("runs/search")
     optimizer: str = "bo"
-    checkpoint: str = "assets/policies/jump-pretrained"
+    checkpoint: str | None = None  # the policy fine-tuned per design; None: start_policy(task)
     # PPO iterations per candidate; seed 000 fine-tunes PAPER_FINETUNE_ITERATIONS (400), 5 keep
     # the main job (21 fine-tunes) under 30 minutes on a 2-core CPU
     finetune_iterations: int = 5
@@ -54,6 +59,10 @@ class SearchConfig:
     grid: int | None = None  # evaluate the grid^4 designs and draw the heatmap
     seed: int = 0
     device: str = "cpu"
+    # designs evaluated at once, each a Ray task (design.parallel), in rounds of batch BO (qLogNEI)
+    # or the optimiser's next `parallel` designs; 1: one after another in this process, no Ray
+    parallel: int = 1
+    ray: str | None = None  # a Ray cluster's address ("HEAD:6379"); None: start one on this machine
 
     def total(self) -> int:
         return self.grid**4 if self.grid is not None else self.budget
@@ -72,9 +81,24 @@ class SearchConfig:
             raise DesignError(f"confirm episodes must be >= 0, got {self.confirm_episodes}")
         if self.total() < 1:
             raise DesignError(f"budget must be at least 1, got {self.budget}")
-        load_policy(self.checkpoint)
+        if self.parallel < 1:
+            raise DesignError(f"parallel must be at least 1 (designs evaluated at once), got {self.parallel}")
+        if self.ray is not None and self.parallel == 1:
+            raise DesignError(f"a Ray cluster ({self.ray}) needs parallel 2 or more: parallel 1 evaluates one "
+                              "design at a time, here, without Ray")
+        resolved = dataclasses.replace(self, checkpoint=self.checkpoint or start_policy(self.task))
+        load_policy(resolved.checkpoint)
         record.load(Path(self.out) / "record.jsonl")  # a corrupt record stops here, untouched
-        return self
+        return resolved
+
+
+# What a search fine-tunes per design unless told: the high jump starts from the climb teacher
+# (the one policy that climbs boxes; the jump policy climbs none), every other task from the jump policy.
+START_POLICIES = {"high_jump": "assets/policies/climb-teacher"}
+
+
+def start_policy(task: str) -> str:
+    return START_POLICIES.get(task, "assets/policies/jump-pretrained")
 
 
 def search_identity(cfg: SearchConfig) -> dict:
@@ -118,7 +142,7 @@ def _check_same_search(cfg: SearchConfig, path: Path) -> None:
 
 
 def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
-    cfg.validate()
+    cfg = cfg.validate()
     out = Path(cfg.out)
     path = out / "record.jsonl"
     out.mkdir(parents=True, exist_ok=True)
@@ -128,11 +152,22 @@ def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
     opt = make(optimizer, space, cfg.seed, **({"levels": cfg.grid} if cfg.grid is not None else {}))
     fit_cfg = cfg.fitness_config()
     condition = scoring_condition(fit_cfg)
+    finetunes = out / "finetunes"
+    cluster, mapper = contextlib.nullcontext(), None
+    if cfg.parallel > 1:
+        from design.parallel import ray_cluster, ray_map  # Ray is imported by a parallel search only
+
+        # absolute paths: a Ray worker's working directory need not be this one
+        fit_cfg = dataclasses.replace(fit_cfg, checkpoint=str(Path(cfg.checkpoint).resolve()))
+        finetunes = finetunes.resolve()
+        cluster = ray_cluster(cfg.ray)
+        mapper = functools.partial(ray_map, num_gpus=0 if cfg.device == "cpu" else 1)  # a GPU per fine-tune
 
     def fitness(xi, index):
-        return finetune_fitness(fit_cfg, xi, out / "finetunes" / f"eval_{index:03d}")
+        return finetune_fitness(fit_cfg, xi, finetunes / f"eval_{index:03d}")
 
-    summary = search(fitness, space, opt, cfg.total(), path, progress=progress)
+    with cluster:
+        summary = search(fitness, space, opt, cfg.total(), path, progress=progress, parallel=cfg.parallel, mapper=mapper)
     entries = record.load(path)
     plots.convergence(entries, out / "convergence.png", optimizer)
     if cfg.grid is not None:
@@ -179,7 +214,7 @@ def _fresh(fit_cfg: FitnessConfig, episodes: int, entry: dict, path: Path, condi
     measured = fresh_episodes(fit_cfg, np.asarray(entry["xi"], float), {r: policies[r] for r in missing}, episodes)
     wall = round((time.perf_counter() - t0) / len(missing), 3)
     for role in missing:
-        index = len(record.load(path))
+        index = next_index(record.load(path))
         record.append(path, {"index": index, "role": role, "xi": entry["xi"], "of_index": entry["index"],
                              "fitness": objective_value(fit_cfg.objective, measured[role]), "metrics": measured[role],
                              "condition": condition, "policy": str(policies[role]), "wall_s": wall})

@@ -205,3 +205,12 @@ def test_crural_index_uses_the_robots_own_segment_lengths():
     thigh, shank = segment_lengths("anymal_like")  # thigh = shank = 0.35 m (seed 002)
     np.testing.assert_allclose(crural_index([1, 1, 1, 1], thigh, shank), [100.0, 100.0])
     np.testing.assert_allclose(crural_index([1.0, 1.2, 0.8, 1.0], (0.2, 0.25), (0.21, 0.2)), [126.0, 100.0])
+
+
+def test_high_jump_searches_start_from_the_climb_teacher(tmp_path):
+    from design.run import SearchConfig
+
+    assert SearchConfig(task="high_jump", out=tmp_path).validate().checkpoint == "assets/policies/climb-teacher"
+    assert SearchConfig(task="long_jump", out=tmp_path).validate().checkpoint == "assets/policies/jump-pretrained"
+    given = "assets/policies/walk-pretrained"
+    assert SearchConfig(task="high_jump", out=tmp_path, checkpoint=given).validate().checkpoint == given

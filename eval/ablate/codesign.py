@@ -25,7 +25,7 @@ import numpy as np
 
 from design import record
 from design.fitness import finetuned_checkpoint
-from design.run import SearchConfig, run_search
+from design.run import SearchConfig, run_search, start_policy
 from design.space import crural_index, segment_lengths
 from eval.ablate.common import Preset, welch_p
 from learning.conditions import CODESIGN_CONDITION
@@ -42,7 +42,8 @@ def search_config(preset: Preset, task: str, out: Path, **fields) -> SearchConfi
     """The search an ablation runs for `task` at the preset's budget."""
     condition = dataclasses.replace(CODESIGN_CONDITION, obstacle_size=SEARCH_SIZES[task],
                                     episode_s=preset.search_episode_s)
-    return SearchConfig(task=task, budget=preset.search_budget, out=out, checkpoint=preset.search_checkpoint,
+    checkpoint = preset.search_checkpoint or start_policy(task)
+    return SearchConfig(task=task, budget=preset.search_budget, out=out, checkpoint=checkpoint,
                         finetune_iterations=preset.search_iterations, finetune_nworld=preset.search_nworld,
                         eval_robots=preset.search_robots, condition=condition, confirm_episodes=0, **fields)
 
@@ -95,7 +96,7 @@ def crural(out: Path, preset: Preset, progress=None) -> dict:
     from learning.checkpoint import load_policy
 
     cfg, entries = _grid_entries(out, preset, progress)
-    robot = load_policy(preset.search_checkpoint).meta.get("recipe", {}).get("robot", "lite3")
+    robot = load_policy(cfg.checkpoint).meta.get("recipe", {}).get("robot", "lite3")
     thigh, shank = segment_lengths(robot)
     at_one = crural_index([1.0] * 4, thigh, shank).mean()
     return {"ablation": "crural", "preset": dataclasses.asdict(preset), "budget": preset.search_budget_of(grid=True),

@@ -37,7 +37,7 @@ class Preset:
     score_episode_s: float = 20.0  # s, the scoring episodes (SCORE_CONDITION's walking episode)
     nshards: int | None = None  # simulator worker processes (None: one per core)
     # the searches of grid, crural and codesign (cli search's fitness; defaults: the main job's)
-    search_checkpoint: str = "assets/policies/jump-pretrained"
+    search_checkpoint: str | None = None  # None: design.run.start_policy of each task
     search_budget: int = 20  # designs per codesign search, the default design not counted
     search_iterations: int = 5  # fine-tune PPO iterations per design
     search_nworld: int = 512
