@@ -39,6 +39,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 
 from learning import checkpoint, maml, networks, ppo
 from learning.maml import MAMLConfig
@@ -128,10 +129,7 @@ def adapted_params(net, mcfg: MAMLConfig, params, inner: Rollout, adv):
 
 def observe_and_act_adapted(net, m: int, state: TrainState, obs: dict, h, key, adapted):
     """learning.ppo.observe_and_act with world i acting by adapted[i % m] ([m]-stacked params)."""
-    state = state.replace(
-        actor_stats=state.actor_stats.update(networks.concat_groups(obs, networks.vector_groups(net.actor_obs))),
-        critic_stats=state.critic_stats.update(networks.concat_groups(obs, networks.vector_groups(net.critic_obs))),
-    )
+    state = ppo.follow_inputs(net, state, obs)
     model = ActorCritic(net)
     actor_x = networks.inputs(obs, net.actor_obs, state.actor_stats)
     critic_x = networks.inputs(obs, net.critic_obs, state.critic_stats)
@@ -163,8 +161,7 @@ def meta_loss(params, net, pcfg, mcfg: MAMLConfig, inner: Rollout, inner_adv, in
 
     def inner_value(r, ret):
         _, value, _ = ppo.recompute(params, model, r)
-        clipped = r.value + jnp.clip(value - r.value, -pcfg.clip, pcfg.clip)
-        return jnp.mean(jnp.maximum((value - ret) ** 2, (clipped - ret) ** 2))
+        return ppo.critic_loss(pcfg, value, r.value, ret)
 
     value_inner = jnp.mean(jax.vmap(inner_value)(inner, inner_ret))
     metrics = jax.tree.map(jnp.mean, metrics)
@@ -185,13 +182,11 @@ def meta_update(pcfg, mcfg: MetaConfig, net, state: TrainState, inner: Rollout, 
         params, opt_state, lr = carry
         (_, metrics), grads = grad_fn(params, net, pcfg, mcfg.maml, inner_b, inner_adv, inner_ret, outer_b, outer_adv,
                                       outer_ret)
-        if pcfg.schedule == "adaptive":  # from the KL the earlier epochs made (epoch 0's is 0 by construction)
-            kl = metrics["loss/kl"]
-            new = jnp.where(kl > 2 * pcfg.desired_kl, lr / 1.5, jnp.where(kl < pcfg.desired_kl / 2, lr * 1.5, lr))
-            lr = jnp.where(k > 0, jnp.clip(new, 1e-5, 1e-2), lr)
+        # from the KL the earlier epochs made (epoch 0's is 0 by construction)
+        lr = jnp.where(k > 0, ppo.adapt_learning_rate(pcfg, lr, metrics["loss/kl"]), lr)
         opt_state[1].hyperparams["learning_rate"] = lr
         updates, opt_state = optimizer.update(grads, opt_state, params)
-        return (optax_apply(params, updates), opt_state, lr), metrics
+        return (optax.apply_updates(params, updates), opt_state, lr), metrics
 
     (params, opt_state, lr), metrics = jax.lax.scan(epoch, (state.params, state.opt_state, state.learning_rate),
                                                     jnp.arange(mcfg.epochs))
@@ -201,12 +196,6 @@ def meta_update(pcfg, mcfg: MetaConfig, net, state: TrainState, inner: Rollout, 
     metrics["meta/inner_reward"] = inner.reward.mean()  # per step, theta
     metrics["meta/outer_reward"] = outer.reward.mean()  # per step, theta'_m
     return state.replace(params=params, opt_state=opt_state, learning_rate=lr, iteration=state.iteration + 1), metrics
-
-
-def optax_apply(params, updates):
-    import optax
-
-    return optax.apply_updates(params, updates)
 
 
 def train_meta(

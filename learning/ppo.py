@@ -148,6 +148,22 @@ def recompute(params, model: ActorCritic, batch: Rollout):
     return networks.gaussian_log_prob(mean, params["params"]["log_std"], batch.action), value, mean
 
 
+def critic_loss(cfg: PPOConfig, value, collected_value, returns):
+    """The value loss, clipped around the values collected with (rsl_rl) when cfg.value_clip."""
+    if not cfg.value_clip:
+        return jnp.mean((value - returns) ** 2)
+    v_clipped = collected_value + jnp.clip(value - collected_value, -cfg.clip, cfg.clip)
+    return jnp.mean(jnp.maximum((value - returns) ** 2, (v_clipped - returns) ** 2))
+
+
+def adapt_learning_rate(cfg: PPOConfig, lr, kl):
+    """rsl_rl's adaptive-KL rule: /1.5 above 2 x desired_kl, x1.5 below half of it, in [1e-5, 1e-2]."""
+    if cfg.schedule != "adaptive":
+        return lr
+    lr = jnp.where(kl > 2 * cfg.desired_kl, lr / 1.5, jnp.where(kl < cfg.desired_kl / 2, lr * 1.5, lr))
+    return jnp.clip(lr, 1e-5, 1e-2)
+
+
 def ppo_loss(params, model: ActorCritic, cfg: PPOConfig, batch: Rollout, advantages, returns):
     """Returns (loss, metrics) over a minibatch of whole sequences [T, b]."""
     log_prob, value, mean = recompute(params, model, batch)
@@ -156,11 +172,7 @@ def ppo_loss(params, model: ActorCritic, cfg: PPOConfig, batch: Rollout, advanta
     surrogate = -advantages * ratio
     clipped = -advantages * jnp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip)
     policy_loss = jnp.mean(jnp.maximum(surrogate, clipped))
-    if cfg.value_clip:
-        v_clipped = batch.value + jnp.clip(value - batch.value, -cfg.clip, cfg.clip)
-        value_loss = jnp.mean(jnp.maximum((value - returns) ** 2, (v_clipped - returns) ** 2))
-    else:
-        value_loss = jnp.mean((value - returns) ** 2)
+    value_loss = critic_loss(cfg, value, batch.value, returns)
     entropy = networks.gaussian_entropy(log_std)
     loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy
     kl = jnp.mean(networks.gaussian_kl(batch.mean, batch.log_std, mean, log_std))
@@ -197,11 +209,16 @@ def observe_and_act(net: NetworkConfig, state: TrainState, obs: dict, h, key):
     empirical normalisation), then the policy acts on them normalised. Normalising with stats
     seeded by one reset frame (joint velocities all zero) clipped ~99% of those inputs at 5
     sigma for the first iterations. Returns (state with new stats, act's outputs)."""
-    state = state.replace(
+    state = follow_inputs(net, state, obs)
+    return state, act(net, state, obs, h, key)
+
+
+def follow_inputs(net: NetworkConfig, state: TrainState, obs: dict) -> TrainState:
+    """The actor's and critic's normalisers take in this step's raw inputs."""
+    return state.replace(
         actor_stats=state.actor_stats.update(networks.concat_groups(obs, networks.vector_groups(net.actor_obs))),
         critic_stats=state.critic_stats.update(networks.concat_groups(obs, networks.vector_groups(net.critic_obs))),
     )
-    return state, act(net, state, obs, h, key)
 
 
 def clip_fraction(x: jnp.ndarray, limit: float = NORMALIZE_CLIP) -> jnp.ndarray:
@@ -237,10 +254,7 @@ def update(cfg: PPOConfig, net: NetworkConfig, state: TrainState, rollout: Rollo
             log_std=rollout.log_std,
         )
         (_, metrics), grads = grad_fn(params, batch=sub, advantages=take(advantages), returns=take(returns))
-        if cfg.schedule == "adaptive":
-            kl = metrics["loss/kl"]
-            lr = jnp.where(kl > 2 * cfg.desired_kl, lr / 1.5, jnp.where(kl < cfg.desired_kl / 2, lr * 1.5, lr))
-            lr = jnp.clip(lr, 1e-5, 1e-2)
+        lr = adapt_learning_rate(cfg, lr, metrics["loss/kl"])
         opt_state[1].hyperparams["learning_rate"] = lr
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
