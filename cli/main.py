@@ -42,13 +42,16 @@ def _robot(name: str):
 
 
 def export(
-    xi: str,
     out: Path,
+    xi: str | None = None,
     robot: str = "lite3",
     urdf: Path | None = None,
     names: Path | None = None,
+    modular: Path | None = None,
+    genes: str | None = None,
 ) -> None:
-    """Write the robot morphed to design xi as MJCF (.xml) or URDF (.urdf).
+    """Write the robot morphed to design xi as MJCF (.xml) or URDF (.urdf), or with modular legs
+    (seed 003, physics/modular.py) as MJCF.
 
     Args:
         xi: design 'front_thigh,front_shank,hind_thigh,hind_shank', each in [0.6, 1.4].
@@ -57,12 +60,17 @@ def export(
             map, pose, gains, eta, action scale, camera: physics/robots/robot_file.py).
         urdf: another 12-DoF quadruped URDF (needs --names), with --robot's constants.
         names: JSON name map for --urdf ({"base": ..., "legs": {"FL": {...}, ...}}).
+        modular: a modular-leg design JSON ({"genes": [l1, theta1, k1, ...] or [[front], [hind]],
+            optional ModularConfig fields such as "n_thigh"}), instead of --xi.
+        genes: the modular genes 'l1,theta1,k1,...' for every leg (m, rad, N m/rad), instead of --xi.
     """
     from physics.robot import NameMap, load_urdf, parse_xi
     from physics.scene import SceneConfig
     from physics.world import WorldSpec, export as write
 
-    design = parse_xi(xi)
+    if sum(v is not None for v in (xi, modular, genes)) != 1:
+        raise UserError("give one of --xi (leg scales), --modular design.json or --genes (modular legs)")
+    design = parse_xi(xi) if xi is not None else None
     if Path(out).suffix not in (".xml", ".urdf"):
         raise UserError(f"--out must end in .xml (MJCF) or .urdf, got {Path(out).name!r}")
     cfg = _robot(robot)
@@ -77,6 +85,18 @@ def export(
         nominal = load_urdf(urdf, name_map)
     else:
         nominal = cfg.load()
+    if design is None:
+        from physics.modular import export_modular, load_design
+
+        if genes is not None:
+            try:
+                modular = {"genes": [float(v) for v in genes.split(",")]}
+            except ValueError:
+                raise UserError(f"--genes must be comma-separated numbers, got {genes!r}") from None
+        layout, leg_cfg = load_design(modular)
+        path = export_modular(nominal, cfg, layout, leg_cfg, out)
+        print(json.dumps({"out": str(path), "genes": layout.tolist(), "robot": nominal.name}))
+        return
     path = write(WorldSpec(cfg, SceneConfig(layout="flat")), nominal, design, out)
     print(json.dumps({"out": str(path), "xi": design.tolist(), "robot": nominal.name}))
 
@@ -245,6 +265,8 @@ def pretrain(
     meta_designs: int = 8,
     inner_lr: float = 0.05,
     first_order: bool = False,
+    reward: str = "task",
+    action_space: str = "joint",
     device: str = "cpu",
 ) -> None:
     """Pre-train one policy across leg scales (spatial DR over xi ~ U(0.6, 1.4)^4, gamma_reg).
@@ -282,6 +304,11 @@ def pretrain(
         meta_designs: maml: designs per outer iteration (must divide nworld).
         inner_lr: maml: the adaptation step size alpha.
         first_order: maml: first-order MAML (no second-order term through the adaptation).
+        reward: task (the task's own reward terms) | seed002 (seed 002 Table III: velocity and
+            yaw-rate tracking, base stability; physics.rewards.SEED002_REWARDS).
+        action_space: joint (joint-position offsets) | ftg (seed 002 Table I: per leg a
+            frequency offset and a foot-position residual of a foot trajectory generator, joint
+            targets by inverse kinematics; physics.ftg).
         device: Warp device.
     """
     from learning.checkpoint import load_policy
@@ -295,7 +322,7 @@ def pretrain(
                     network=network, gru_size=gru_size, soft=soft, actor_design=actor_design, seed=seed,
                     checkpoint_every=checkpoint_every, device=device, init_std=init_std, perception_m=perception,
                     energy=energy, robot=robot, algo=algo, meta_designs=meta_designs, inner_lr=inner_lr,
-                    first_order=first_order)
+                    first_order=first_order, reward=reward, action_space=action_space)
     _robot(robot)  # a bad robot file fails here, naming the key
     if perception is not None and not 0.3 <= perception <= 5.0:
         raise UserError(f"perception range must be in [0.3, 5] m, got {perception}")
@@ -439,10 +466,13 @@ def finetune(
     if size is not None and not 0.0 < size <= 1.5:
         raise UserError(f"--size must be in (0, 1.5] m, got {size}")
     policy = load_policy(checkpoint)
-    recipe = finetune_recipe(Recipe.from_record(policy.meta.get("recipe", {})), design,
-                             nworld, PAPER_FINETUNE_ITERATIONS if iterations is None else iterations,
-                             obstacle_size=size, task=task, gamma=FINETUNE_GAMMA if gamma is None else gamma,
-                             seed=seed, device=device)
+    try:
+        recipe = finetune_recipe(Recipe.from_record(policy.meta.get("recipe", {})), design,
+                                 nworld, PAPER_FINETUNE_ITERATIONS if iterations is None else iterations,
+                                 obstacle_size=size, task=task, gamma=FINETUNE_GAMMA if gamma is None else gamma,
+                                 seed=seed, device=device)
+    except ValueError as err:  # the policy's recipe does not fit --task (learning.recipes.Recipe.validate)
+        raise UserError(f"cannot fine-tune {checkpoint} for this task: {err}") from None
     out = out or Path("runs") / ("finetune-" + "_".join(f"{v:.3f}" for v in design))
     identity = finetune_identity(recipe, checkpoint)
     resume = (out / "checkpoint").exists()
@@ -586,6 +616,7 @@ def ablate(
 def export_policy(checkpoint: Path, onnx: Path = Path("policy.onnx")) -> None:
     """Write a policy's actor (MLP or GRU, with its normaliser) as ONNX, with a JSON sidecar
     beside it: observation layout and scales, default pose, action scale and clip, control rate.
+    Joint-action policies only (an FTG policy's generator and IK are not in the graph).
 
     Args:
         checkpoint: checkpoint folder (assets/policies/<name> or a run's checkpoint/).
@@ -598,6 +629,10 @@ def export_policy(checkpoint: Path, onnx: Path = Path("policy.onnx")) -> None:
 
     policy = load_policy(checkpoint)
     recipe = Recipe.from_record(policy.meta.get("recipe", {}))
+    if recipe.action_space != "joint":
+        raise UserError(f"{checkpoint} is a policy of action space {recipe.action_space!r}: its actions drive seed 002's "
+                        "foot trajectory generator, whose phases and inverse kinematics (physics.ftg) turn them into "
+                        "joint targets, and those are not part of the ONNX graph; only joint-action policies export")
     env, robot = env_config(recipe), get_robot(recipe.robot)
     sidecar = {
         "robot": robot.name, "checkpoint": str(checkpoint),

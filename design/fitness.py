@@ -19,7 +19,8 @@ import numpy as np
 from learning import checkpoint
 from learning.conditions import EvalCondition
 from learning.evaluate import run_episodes
-from learning.recipes import Recipe, condition_env, env_config, finetune_recipe, stated_condition, train_config
+from learning.recipes import (Recipe, condition_env, env_config, finetune_recipe, stated_condition, train_config,
+                              with_defaults)
 from learning.train import to_jsonable, train
 from physics.env import BatchedEnv
 from physics.episode import obstacle_sizes
@@ -62,9 +63,14 @@ def recipe_for(cfg: FitnessConfig, xi, iterations: int | None = None) -> Recipe:
     """The fine-tune recipe of design xi: the pre-trained policy's recipe, fine-tuned at the
     condition's obstacle size (learning.recipes.finetune_recipe)."""
     base = Recipe.from_record(checkpoint.load_policy(cfg.checkpoint).meta.get("recipe", {}))
-    return finetune_recipe(base, xi, cfg.finetune_nworld, cfg.finetune_iterations if iterations is None else iterations,
-                           obstacle_size=cfg.condition.obstacle_size, task=cfg.task, seed=cfg.seed, device=cfg.device,
-                           checkpoint_every=CHECKPOINT_EVERY)
+    try:
+        return finetune_recipe(base, xi, cfg.finetune_nworld, cfg.finetune_iterations if iterations is None else iterations,
+                               obstacle_size=cfg.condition.obstacle_size, task=cfg.task, seed=cfg.seed, device=cfg.device,
+                               checkpoint_every=CHECKPOINT_EVERY)
+    except DesignError:
+        raise
+    except ValueError as err:  # the policy's recipe does not fit the task (Recipe.validate)
+        raise DesignError(f"cannot fine-tune {cfg.checkpoint} for task {cfg.task!r}: {err}") from None
 
 
 def scoring_condition(cfg: FitnessConfig) -> dict:
@@ -88,10 +94,10 @@ def check_finetune_folder(run_dir: Path, identity: dict) -> None:
         stored = json.loads(config.read_text()).get("finetune_of")
     except (OSError, json.JSONDecodeError):
         stored = None
-    if not isinstance(stored, dict) or "recipe" not in stored:
+    if not isinstance(stored, dict) or not isinstance(stored.get("recipe"), dict):
         raise DesignError(f"{run_dir} holds a checkpoint but {config} does not say what it fine-tunes; "
                           "remove the folder or use another --out")
-    was, now = stored["recipe"], identity["recipe"]
+    was, now = with_defaults(stored["recipe"]), identity["recipe"]  # a field added since: its default
     if was.get("xi") != now["xi"]:
         raise DesignError(f"{run_dir} holds a fine-tune of xi = {tuple(was.get('xi') or ())}, not of xi = "
                           f"{tuple(now['xi'])}; remove the folder or use another --out")

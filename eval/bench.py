@@ -14,6 +14,7 @@ from mujoco import rollout
 
 from physics.env import BatchedEnv
 from physics.env_config import DomainRandomization, EnvConfig
+from physics.mjcf import model_index
 from physics.scene import SceneConfig
 from physics.sim import ScanConfig, default_nshards
 from physics.world import WorldSpec, spawn_qpos, world_spec
@@ -109,7 +110,7 @@ def bench_native(world: WorldSpec, nominal, cfg: SimBenchConfig) -> tuple[float,
     mujoco.mj_getState(model, data, state, kind)
     n, t = cfg.native_trajectories, cfg.native_steps
     rng = np.random.default_rng(cfg.seed)
-    targets = data.qpos[7:] + 0.125 * rng.normal(size=(n, t // 4, 12))
+    targets = data.qpos[model_index(model, nominal).joint_qpos] + 0.125 * rng.normal(size=(n, t // 4, 12))
     ctrl = np.repeat(targets, 4, axis=1)
     initial = np.repeat(state[None], n, axis=0)
     datas = [mujoco.MjData(model) for _ in range(nthread)]

@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 
 from physics.heightmap import WorldGeoms, surface_height
-from physics.mjcf import SimOptions
+from physics.mjcf import SimOptions, model_index
 from physics.robots import RobotConfig
 from physics.scene import SceneConfig
 from physics.sim import BatchedSim, ScanConfig
@@ -79,7 +79,7 @@ def drop_qpos(world: WorldSpec, nominal, xi, terrain: dict, pose: str, joints=No
     qpos = spawn_qpos(model, world, None)
     qpos[3:7] = POSES[pose]
     if joints is not None:
-        qpos[7:] = joints
+        qpos[model_index(model, nominal).joint_qpos] = joints
     xs = np.linspace(-0.6, 0.6, 25)
     px, py = (a.ravel()[None] for a in np.meshgrid(xs, xs))
     top = float(surface_height(WorldGeoms.of(model), model.geom_pos[None], model.geom_size[None], px, py).max())

@@ -26,9 +26,9 @@ class Tracer:
         self.rec = rr.RecordingStream("legcodesign-eval")
         self.rec.save(str(path))
         self.t = 0
-        from physics.world import world_model
+        from physics.world import nominal_design, world_model
 
-        self.model = world_model(env.world, env.sim.nominal, np.ones(4))
+        self.model = world_model(env.world, env.sim.nominal, nominal_design(env.world, env.sim.nominal))
         self.names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(self.model.nbody)]
         self._static()
 

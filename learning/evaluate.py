@@ -68,6 +68,7 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
     success = np.zeros(n, bool)
     begin = np.asarray(state.origin[:, 0] + state.start)  # the first episode's obstacle
     obstacle_x = np.stack([begin, begin + np.asarray(state.size)], axis=1)
+    joint_dof = np.asarray(env.statics.joint_dof)  # the 12 motors' dofs (modular legs add passive ones)
     for _ in range(env.max_steps):
         action, _, _, _, h, _, _ = act(view, env.observe(state), h, key)
         before_x = np.asarray(state.frame.qpos[:, 0])
@@ -80,7 +81,7 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
             on_step(state, active)
         returns[active] += np.asarray(state.reward)[active]
         steps[active] += 1
-        power = np.abs(np.asarray(state.frame.torque) * np.asarray(state.frame.qvel[:, 6:])).sum(1)
+        power = np.abs(np.asarray(state.frame.torque) * np.asarray(state.frame.qvel)[:, joint_dof]).sum(1)
         energy[active] += power[active] * env.dt
         alpha = np.linalg.norm(np.asarray(state.frame.qvel[:, 3:5]) - before_w, axis=1) / env.dt
         ang_acc[active & ~done] += alpha[active & ~done]

@@ -2,9 +2,11 @@
 
 Inputs: one float32 tensor per actor observation group, named by the group, [batch, dim]
 (`policy.obs_dims`), and for a GRU policy `h` [batch, H], the hidden state (zeros at the first
-step of an episode). Outputs: `action` [batch, 12] (the policy's mean; the robot takes
-default_pose + action_scale * clip(action, +-action_clip) as joint targets, see the sidecar) and
-for a GRU `h_out`. The running normaliser is part of the graph. The JSON sidecar states the
+step of an episode). Outputs: `action` [batch, A] (the policy's mean) and for a GRU `h_out`.
+For a joint-action policy (A = 12) the robot takes default_pose + action_scale * clip(action,
++-action_clip) as joint targets, as `cli export-policy`'s sidecar states; an FTG policy's actions
+(A = 16) need seed 002's generator and IK (physics.ftg), which are not in the graph, so `cli
+export-policy` refuses it. The running normaliser is part of the graph. The JSON sidecar states the
 observation layout, scales, the robot's default pose, action scale and the control rate.
 
 Built from plain ops (MatMul, Add, Elu, Sigmoid, Tanh, Mul, Sub, Div, Sqrt, Clip, Concat), each

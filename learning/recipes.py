@@ -16,11 +16,11 @@ from typing import Literal
 from learning.conditions import ConditionError, EvalCondition
 from learning.networks import NetworkConfig
 from learning.ppo import PPOConfig
-from learning.train import TrainConfig
+from learning.train import TrainConfig, to_jsonable
 from physics.depth import DepthConfig
-from physics.env_config import (PARKOUR_TERMINATIONS, TASK_OBSTACLES, CommandRanges, CurriculumConfig,
+from physics.env_config import (ACTION_DIMS, PARKOUR_TERMINATIONS, TASK_OBSTACLES, CommandRanges, CurriculumConfig,
                                 DomainRandomization, EnvConfig, Terminations)
-from physics.rewards import RewardScales
+from physics.rewards import REWARD_SETS, RewardScales
 from physics.robot import validate_xi
 from physics.scene import SceneConfig
 from physics.sim import ScanConfig
@@ -80,9 +80,25 @@ class Recipe:
     meta_designs: int = 8  # maml: designs per outer iteration (world i runs design i % meta_designs)
     inner_lr: float = 0.05  # maml: the adaptation step alpha
     first_order: bool = False  # maml: drop the adaptation's second-order term (FOMAML)
+    # "task": the task's own reward scales; a key of physics.rewards.REWARD_SETS instead (seed002:
+    # seed 002 Table III); a recipe recorded before this field reads as "task"
+    reward: str = "task"
+    # "joint" (joint-position offsets) | "ftg" (seed 002 Table I: foot trajectory generator + IK,
+    # physics.ftg; the actor and critic also read its `ftg` group); recorded before: "joint"
+    action_space: str = "joint"
 
     def validate(self) -> "Recipe":
         check_task(self.task)
+        if self.reward != "task" and self.reward not in REWARD_SETS:
+            raise ValueError(f"unknown reward {self.reward!r}; known: {['task', *sorted(REWARD_SETS)]}")
+        if self.action_space not in ACTION_DIMS:
+            raise ValueError(f"unknown action space {self.action_space!r}; known: {sorted(ACTION_DIMS)}")
+        if self.reward != "task" and (self.task != "walk" or self.soft):
+            # a named set replaces the task's own terms whole: an obstacle task's waypoint tracking
+            # and the soft stage's penetration terms would be gone
+            raise ValueError(f"reward {self.reward!r} is a walking reward (seed 002 Table III): only for task 'walk' "
+                             f"without soft dynamics, not for task {self.task!r}{' with soft dynamics' if self.soft else ''}; "
+                             "use reward 'task'")
         if self.soft and self.task not in SKILLS:
             raise ValueError(f"soft dynamics is a stage of the parkour skills {sorted(SKILLS)}, not of {self.task!r}")
         if self.task != "walk" and self.layout != "parkour":
@@ -96,6 +112,13 @@ class Recipe:
         another version) are dropped, and fields it lacks take their defaults."""
         known = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items() if k in known})
+
+
+def with_defaults(stored: dict) -> dict:
+    """A recorded recipe (`to_jsonable(recipe)`, as in a config.json) with the fields it lacks set to
+    Recipe()'s defaults: a record written before a field existed reads as that field's default (as
+    in Recipe.from_record), so comparing it with a recipe of today sees no change there."""
+    return {**to_jsonable(Recipe()), **stored}
 
 
 # Obstacle tasks (seed 000 / Extreme Parkour): track the waypoint beyond the obstacle at the
@@ -193,6 +216,8 @@ def env_config(r: Recipe) -> EnvConfig:
                                              penetration_easier=skill.penetration_easier)
             if skill.soft_platform is not None:
                 scene = dataclasses.replace(scene, platform_length=skill.soft_platform)
+    if r.reward != "task":
+        rewards = REWARD_SETS[r.reward]
     if r.energy is not None:
         rewards = dataclasses.replace(rewards, energy=r.energy)
     return EnvConfig(
@@ -214,6 +239,7 @@ def env_config(r: Recipe) -> EnvConfig:
         device=r.device,
         nshards=r.nshards,
         seed=r.seed,
+        action_space=r.action_space,
     )
 
 
@@ -282,6 +308,9 @@ def train_config(r: Recipe) -> TrainConfig:
     if r.vision:  # Robot Parkour Learning's student: CNN latent + proprioception -> GRU -> [512, 256, 128]
         net = dataclasses.replace(net, actor_obs=("proprio",) + (("design",) if r.actor_design else ()) + ("depth",),
                                   actor_hidden=(512, 256, 128))
+    if r.action_space != "joint":  # the generator's phases are part of the state (seed 002 Table II)
+        net = dataclasses.replace(net, action_dim=ACTION_DIMS[r.action_space], actor_obs=net.actor_obs + ("ftg",),
+                                  critic_obs=net.critic_obs + ("ftg",))
     return TrainConfig(
         iterations=r.iterations,
         checkpoint_every=r.checkpoint_every,

@@ -243,9 +243,11 @@ def resume_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, ckpt:
     try:  # from_bytes checks the tree, not the shapes: those are compared leaf by leaf
         stored = serialization.msgpack_restore(file.read_bytes())
         state = stored.get("env", {}).get("state", {})
-        if isinstance(state, dict) and "depth" not in state and hasattr(fresh.env_state, "depth"):
-            # written before EnvState had the camera stream: the fresh (empty) one continues the episodes
-            state["depth"] = serialization.to_state_dict(fresh.env_state.depth)
+        # written before EnvState had the camera stream or the FTG phases: the fresh ones (empty
+        # without a camera, unused with joint actions) continue the episodes
+        for name in ("depth", "ftg"):
+            if isinstance(state, dict) and name not in state and hasattr(fresh.env_state, name):
+                state[name] = serialization.to_state_dict(getattr(fresh.env_state, name))
         raw = serialization.from_state_dict(target, stored)
         same = all(np.shape(a) == np.shape(b) for a, b in zip(jax.tree.leaves(raw), jax.tree.leaves(target)))
     except (ValueError, KeyError, TypeError):

@@ -3,7 +3,11 @@
     env = BatchedEnv(EnvConfig(...))
     state = env.reset(key)                 # EnvState pytree
     obs = env.observe(state)               # dict of named observation groups, each (N, dim)
-    state = env.step(state, action)        # action (N, 12) in [-clip, clip]; state.reward, .done
+    state = env.step(state, action)        # action (N, A) in [-clip, clip]; state.reward, .done
+
+A = cfg.action_dim: 12 joint-position offsets (action_space "joint"), or seed 002's foot
+trajectory generator's 16 (action_space "ftg", physics.ftg: per leg a frequency offset and a foot
+position residual, joint targets by inverse kinematics of each world's own design).
 
 Everything after the physics (rewards, terminations, observations, curriculum, resampling of
 designs at reset: physics.episode, physics.env_state) is a jitted pure function of EnvState and
@@ -21,10 +25,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from physics import depth, episode
+from physics import depth, episode, ftg
 from physics.depth import DepthConfig, DepthStream
-from physics.env_config import TASK_OBSTACLES, EnvConfig
-from physics.env_state import PRIVILEGED_DIM, PROPRIO_DIM, EnvState, Frame, Statics, observe
+from physics.env_config import ACTION_DIMS, TASK_OBSTACLES, EnvConfig
+from physics.env_state import PRIVILEGED_DIM, EnvState, Frame, Statics, observe, proprio_dim
 from physics.penetration import BodyPoints, body_points
 from physics.robots import get as get_robot
 from physics.sim import BatchedSim
@@ -40,8 +44,13 @@ class BatchedEnv:
             raise KeyError(f"unknown task {cfg.task!r}; known tasks: {sorted(TASK_OBSTACLES)}")
         if cfg.task != "walk" and cfg.scene.layout != "parkour":
             raise ValueError(f"task {cfg.task!r} needs scene layout 'parkour', got {cfg.scene.layout!r}")
+        if cfg.action_space not in ACTION_DIMS:
+            raise KeyError(f"unknown action space {cfg.action_space!r}; known: {sorted(ACTION_DIMS)}")
         self.cfg = cfg
         robot = get_robot(cfg.robot)
+        # the FTG's leg model is checked before the simulator's workers start (a robot it cannot
+        # drive is bad input, physics.robot.RobotDescriptionError)
+        legs = ftg.LegGeometry.of(robot.load(), robot.default_pose) if cfg.action_space == "ftg" else None
         self.world = WorldSpec(robot, cfg.scene, cfg.options)
         self.sim = BatchedSim(self.world, cfg.nworld, cfg.scan, cfg.nshards, cfg.device, engine=cfg.engine,
                               camera=cfg.depth is not None)
@@ -59,15 +68,21 @@ class BatchedEnv:
         self.joint_low, self.joint_high = idx.joint_lower.astype(np.float32), idx.joint_upper.astype(np.float32)
         self.dt = cfg.options.timestep * cfg.substeps
         self.max_steps = int(round(cfg.episode_s / self.dt))
+        self.action_dim = cfg.action_dim
         self.obs_dims = {
-            "proprio": PROPRIO_DIM,
+            "proprio": proprio_dim(cfg),
             "explicit_privileged": 3,
             "privileged": PRIVILEGED_DIM,
             "height_scan": len(cfg.scan.points()),
-            "history": PROPRIO_DIM * cfg.history,
+            "history": proprio_dim(cfg) * cfg.history,
             "design": 4,
             "obstacle": 2 + len(Obstacle) + 2,
         }
+        if cfg.action_space == "ftg":
+            self.obs_dims["ftg"] = ftg.OBS_DIM
+            limits = (jnp.asarray(self.joint_low), jnp.asarray(self.joint_high))
+            self._ftg_step = jax.jit(functools.partial(ftg.step, cfg.ftg, legs, *limits, self.dt))
+            self._ftg_targets = jax.jit(functools.partial(ftg.joint_targets, cfg.ftg, legs, *limits))
         if cfg.depth is not None:
             self.obs_dims["depth"] = int(np.prod(cfg.depth.size))
             self._depth_every = max(1, int(round(cfg.depth.period_s / self.dt)))  # policy steps per frame
@@ -116,12 +131,12 @@ class BatchedEnv:
             command=jnp.zeros((n, 3)),
             origin=jnp.zeros((n, 2)),
             goal=jnp.zeros((n, 2)),
-            action=jnp.zeros((n, 12)),
-            prev_action=jnp.zeros((n, 12)),
+            action=jnp.zeros((n, cfg.action_dim)),
+            prev_action=jnp.zeros((n, cfg.action_dim)),
             prev_joint_vel=jnp.zeros((n, 12)),
             prev_foot_pos=jnp.zeros((n, 4, 3)),
             air_time=jnp.zeros((n, 4)),
-            history=jnp.zeros((n, cfg.history, PROPRIO_DIM)),
+            history=jnp.zeros((n, cfg.history, proprio_dim(cfg))),
             step=jnp.zeros(n, jnp.int32),
             total_steps=jnp.zeros((), jnp.int32),
             shared_xi=shared_xi,
@@ -142,6 +157,7 @@ class BatchedEnv:
             episode_penetration=jnp.zeros((n, 2)),
             last_penetration=jnp.zeros((n, 2)),
             depth=DepthStream.zeros(n, cfg.depth or DepthConfig(size=(0, 0))),  # h = w = 0 without a camera
+            ftg=ftg.FTGState.start(cfg.ftg, n),
         )
         return self._reset_worlds(state, np.arange(n), k_sample, update_curriculum=False)
 
@@ -149,20 +165,26 @@ class BatchedEnv:
         return self._observe(state)
 
     def targets(self, action) -> np.ndarray:
-        """Joint position targets q* = default + scale * clip(action), within the joint range."""
+        """Joint position targets q* = default + scale * clip(action), within the joint range
+        (action_space "joint"; the FTG's targets depend on the state: physics.ftg)."""
         a = np.clip(np.asarray(action, np.float32), -self.cfg.action_clip, self.cfg.action_clip)
         return np.clip(self.default_pose + self.action_scale * a, self.joint_low, self.joint_high)
 
     def step(self, state: EnvState, action) -> EnvState:
         action = jnp.clip(jnp.asarray(action, jnp.float32), -self.cfg.action_clip, self.cfg.action_clip)
+        if self.cfg.action_space == "ftg":  # the phases advance, then the feet's targets through the IK
+            phases, targets = self._ftg_step(state.ftg, state.xi, action)
+            state, targets = state.replace(ftg=phases), np.asarray(targets)
+        else:
+            targets = self.targets(action)
         if self._late_steps or self._late_substeps:
             self._in_flight[:, :-1] = self._in_flight[:, 1:]
-            self._in_flight[:, -1] = self.targets(action)
+            self._in_flight[:, -1] = targets
             a = self._late_steps
             self.sim.buf["ctrl"][:] = self._in_flight[:, -1 - a]  # issued `a` steps ago
             self.sim.buf["ctrl_prev"][:] = self._in_flight[:, -2 - a]
         else:  # training: no queue in the hot path
-            self.sim.buf["ctrl"][:] = self.targets(action)
+            self.sim.buf["ctrl"][:] = targets
         self.sim.step(self.cfg.substeps, hold=self._late_substeps)
         self._usage.add(self.sim)
         state = self._transition(state, self._frame(), action)
@@ -212,7 +234,11 @@ class BatchedEnv:
         self.sim.buf["reset_qvel"][:] = np.asarray(state.frame.qvel)
         self.sim.reset(ids)
         self.sim.set_warmstart(np.asarray(snapshot["warmstart"]))
-        self._in_flight[:] = self.targets(np.asarray(state.action))[:, None]  # (latency runs only)
+        if self.cfg.action_space == "ftg":  # (latency runs only) the last step's targets
+            held = np.asarray(self._ftg_targets(state.ftg.phase, state.xi, state.action))
+        else:
+            held = self.targets(np.asarray(state.action))
+        self._in_flight[:] = held[:, None]
         return state
 
     def close(self) -> None:

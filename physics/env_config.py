@@ -7,6 +7,8 @@ from typing import Literal
 
 from physics.depth import DepthConfig
 from physics import rewards
+from physics.ftg import ACTION_DIM as FTG_ACTION_DIM
+from physics.ftg import FTGConfig
 from physics.mjcf import SimOptions
 from physics.scene import SceneConfig
 from physics.sim import ScanConfig
@@ -26,6 +28,10 @@ TASK_OBSTACLES = {
     # seed 001's distillation track: every skill's obstacle (and flat ground for `run`)
     "parkour": (Obstacle.FLAT, Obstacle.GAP, Obstacle.BOX, Obstacle.BAR, Obstacle.SLIT),
 }
+
+# what a policy action is (physics.env.BatchedEnv.step): joint-position offsets from the default
+# pose, or seed 002's foot trajectory generator (physics.ftg); the action's size
+ACTION_DIMS = {"joint": 12, "ftg": FTG_ACTION_DIM}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,3 +138,9 @@ class EnvConfig:
     # m: the obstacle group shows the obstacle only within this distance of its near edge (seed
     # 001's leap study: 1.51 vs 3.51 m, with the height scan reaching as far); None: always
     perception_m: float | None = None
+    action_space: str = "joint"  # a key of ACTION_DIMS
+    ftg: FTGConfig = FTGConfig()  # action_space "ftg": the generator's constants
+
+    @property
+    def action_dim(self) -> int:
+        return ACTION_DIMS[self.action_space]

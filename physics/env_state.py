@@ -1,7 +1,8 @@
 """The env's explicit state (EnvState pytree), the simulator's output Frame, and the
 observations read off them: pure functions, jitted by physics.env.BatchedEnv.
 
-Conventions: N worlds, J = 12 joints in canonical order (FL, FR, HL, HR x hip, thigh, knee).
+Conventions: N worlds, J = 12 joints in canonical order (FL, FR, HL, HR x hip, thigh, knee),
+A = cfg.action_dim policy actions (12 joint offsets, or 16 with seed 002's FTG).
 """
 
 from __future__ import annotations
@@ -12,11 +13,11 @@ from flax import struct
 
 from physics.env_config import EnvConfig
 from physics import depth as depth_camera
+from physics import ftg
 from physics.depth import DepthStream
 from physics.penetration import BodyPoints
 from physics.terrain import Obstacle
 
-PROPRIO_DIM = 3 + 3 + 12 + 12 + 12 + 3
 PRIVILEGED_DIM = 1 + 3 + 4 + 1 + 4
 
 
@@ -53,12 +54,12 @@ class EnvState:
     command: jnp.ndarray  # (N, 3)
     origin: jnp.ndarray  # (N, 2) spawn xy
     goal: jnp.ndarray  # (N, 2) waypoint xy (far ahead for walk)
-    action: jnp.ndarray  # (N, J) last action
-    prev_action: jnp.ndarray  # (N, J)
+    action: jnp.ndarray  # (N, A) last action
+    prev_action: jnp.ndarray  # (N, A)
     prev_joint_vel: jnp.ndarray  # (N, J)
     prev_foot_pos: jnp.ndarray  # (N, 4, 3)
     air_time: jnp.ndarray  # (N, 4)
-    history: jnp.ndarray  # (N, H, PROPRIO_DIM), newest last
+    history: jnp.ndarray  # (N, H, proprio_dim(cfg)), newest last
     step: jnp.ndarray  # (N,) int, policy steps into the episode
     total_steps: jnp.ndarray  # () int
     shared_xi: jnp.ndarray  # (4,) temporal DR's design
@@ -79,6 +80,7 @@ class EnvState:
     episode_penetration: jnp.ndarray  # (N, 2) sums of the penetration (depth, volume) terms over the episode
     last_penetration: jnp.ndarray  # (N, 2) the last finished episode's sums per metre of obstacle passed
     depth: DepthStream  # the head camera's recent frames (h = w = 0 without a camera)
+    ftg: ftg.FTGState  # the foot trajectory generator's phases (action_space "ftg"; unused otherwise)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -127,8 +129,12 @@ def base_kinematics(frame: Frame):
     return lin_vel, ang_vel, gravity
 
 
+def proprio_dim(cfg: EnvConfig) -> int:
+    return 3 + 3 + 12 + 12 + cfg.action_dim + 3
+
+
 def proprioception(cfg: EnvConfig, st: Statics, frame: Frame, action, command) -> jnp.ndarray:
-    """(N, PROPRIO_DIM): ang vel, gravity, joint pos - default, joint vel, last action, command."""
+    """(N, proprio_dim(cfg)): ang vel, gravity, joint pos - default, joint vel, last action (A), command."""
     _, ang_vel, gravity = base_kinematics(frame)
     q = frame.qpos[:, st.joint_qpos] - st.default_pose
     qd = frame.qvel[:, st.joint_dof]
@@ -150,11 +156,13 @@ def observe(cfg: EnvConfig, st: Statics, state: EnvState) -> dict[str, jnp.ndarr
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     goal_base = jnp.stack([c * goal_rel[:, 0] + s * goal_rel[:, 1], -s * goal_rel[:, 0] + c * goal_rel[:, 1]], axis=1)
     to_obstacle = state.origin[:, 0] + state.start - frame.qpos[:, 0]
-    camera = {}
+    optional = {}  # groups of options that are on
+    if cfg.action_space == "ftg":  # seed 002 Table II: the generator's phases and frequencies
+        optional["ftg"] = ftg.observation(cfg.ftg, state.ftg)
     if cfg.depth is not None:  # the frame at least the camera latency old, flattened
         image = depth_camera.observe(state.depth, state.step * (cfg.options.timestep * cfg.substeps))
-        camera["depth"] = image.reshape(image.shape[0], -1)
-    return camera | {
+        optional["depth"] = image.reshape(image.shape[0], -1)
+    return optional | {
         "proprio": state.history[:, -1],
         "explicit_privileged": lin_vel * 2.0,
         "privileged": privileged,

@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from physics import penetration, rewards
+from physics import ftg, penetration, rewards
 from physics.env_config import TASK_OBSTACLES, EnvConfig
 from physics.env_state import EnvState, Frame, Statics, base_kinematics, proprioception, roll_pitch, wrap_angle, yaw_of
 from physics.scene import PLATFORM_LENGTH
@@ -280,7 +280,8 @@ def assemble(cfg: EnvConfig, st: Statics, state: EnvState, new: dict, size, mask
     origin = frame.qpos[:, :2]
     ahead = 100.0 if cfg.task == "walk" else new["start"] + size + GOAL_AHEAD
     goal = origin + jnp.stack([jnp.broadcast_to(ahead, (n,)), jnp.zeros(n)], 1)
-    zero_action = jnp.zeros((n, 12))
+    zero_action = jnp.zeros((n, cfg.action_dim))
+    phases = ftg.FTGState.start(cfg.ftg, n)  # a fresh episode's generator
     proprio = proprioception(cfg, st, frame, zero_action, new["command"])
     history = jnp.broadcast_to(proprio[:, None], state.history.shape)
     return state.replace(
@@ -309,4 +310,5 @@ def assemble(cfg: EnvConfig, st: Statics, state: EnvState, new: dict, size, mask
         episode_return=pick(jnp.zeros(n), state.episode_return),
         points=pick(body_points_now(st, pick(new["xi"], state.xi), frame), state.points),
         episode_penetration=pick(jnp.zeros((n, 2)), state.episode_penetration),
+        ftg=ftg.FTGState(pick(phases.phase, state.ftg.phase), pick(phases.freq, state.ftg.freq)),
     )

@@ -22,9 +22,9 @@ import numpy as np
 
 from physics.heightmap import NO_SURFACE, WorldGeoms, surface_height
 from physics.mjcf import WORLD_GROUP, SimOptions, model_index
-from physics.sim import FOOT_PROBE_XY, ScanConfig, ShardCommands, attach
+from physics.sim import FOOT_PROBE_XY, ScanConfig, ShardCommands, attach, contact_slots
 from physics.terrain import TerrainParams
-from physics.world import per_world_fields, spawn_qpos, world_model
+from physics.world import nominal_design, per_world_fields, spawn_qpos, world_model
 
 DEPLOY_OPTIONS = SimOptions(solver="newton", cone="elliptic", integrator="implicitfast", iterations=100,
                             ls_iterations=50)
@@ -71,12 +71,11 @@ class NativeShard(ShardCommands):
         self.n = hi - lo
         self.shm, self.buf = attach(names, lo, hi)
         self.scan, self.perception = scan.points(), perception
-        template = world_model(world, nominal, np.ones(4), TerrainParams.flat(1).row(0))
+        template = world_model(world, nominal, nominal_design(world, nominal), TerrainParams.flat(1).row(0))
         self.index = model_index(template, nominal)
         self.geoms = WorldGeoms.of(template)
         self.geom_body = template.geom_bodyid.copy()
-        self.slot_of_body = np.full(template.nbody, -1)
-        self.slot_of_body[self.index.contact_bodies] = np.arange(len(self.index.contact_bodies))
+        self.slot_of_body = contact_slots(template, self.index)
         self.models = [template] * self.n
         self.cameras = [None] * self.n  # physics.camera.NativeDepth of a world's model, made when first rendered
         self.datas = [mujoco.MjData(template) for _ in range(self.n)]

@@ -16,7 +16,8 @@ from flax import struct
 
 @struct.dataclass
 class Transition:
-    """What the reward terms see of one policy step. Shapes: N worlds, J = 12 joints, F = 4 feet."""
+    """What the reward terms see of one policy step. Shapes: N worlds, J = 12 joints, F = 4 feet,
+    A = the env's action size (12 joint offsets, or 16 with seed 002's FTG: EnvConfig.action_dim)."""
 
     command: jnp.ndarray  # (N, 3) vx, vy (m/s, base frame), yaw rate (rad/s)
     lin_vel: jnp.ndarray  # (N, 3) base frame
@@ -25,8 +26,8 @@ class Transition:
     joint_vel: jnp.ndarray  # (N, J)
     joint_acc: jnp.ndarray  # (N, J) finite difference over the policy step
     torque: jnp.ndarray  # (N, J)
-    action: jnp.ndarray  # (N, J)
-    prev_action: jnp.ndarray  # (N, J)
+    action: jnp.ndarray  # (N, A)
+    prev_action: jnp.ndarray  # (N, A)
     foot_contact: jnp.ndarray  # (N, F) bool
     first_contact: jnp.ndarray  # (N, F) bool, touched down this step
     air_time: jnp.ndarray  # (N, F) s in the air before this touchdown
@@ -42,13 +43,46 @@ class Transition:
     penetration_volume: jnp.ndarray  # (N,) sum_p 1[p inside] (|v_p| + 1e-3)
 
 
+def lin_vel_error(t: Transition) -> jnp.ndarray:
+    """(N,) |v_xy,cmd - v_xy|^2 (m^2/s^2, base frame)."""
+    return jnp.sum((t.command[:, :2] - t.lin_vel[:, :2]) ** 2, axis=1)
+
+
+def yaw_rate_error(t: Transition) -> jnp.ndarray:
+    """(N,) (w_z,cmd - w_z)^2 (rad^2/s^2)."""
+    return (t.command[:, 2] - t.ang_vel[:, 2]) ** 2
+
+
 def tracking_lin_vel(t: Transition) -> jnp.ndarray:
-    err = jnp.sum((t.command[:, :2] - t.lin_vel[:, :2]) ** 2, axis=1)
-    return jnp.exp(-err / 0.25)
+    return jnp.exp(-lin_vel_error(t) / 0.25)
 
 
 def tracking_ang_vel(t: Transition) -> jnp.ndarray:
-    return jnp.exp(-((t.command[:, 2] - t.ang_vel[:, 2]) ** 2) / 0.25)
+    return jnp.exp(-yaw_rate_error(t) / 0.25)
+
+
+# Seed 002's reward (Table III): R = 0.5 r_v + 0.2 r_w + 0.1 r_vstab + 0.1 r_wstab, all four
+# exp kernels in (0, 1]. The table prints r_w = exp(-2.0 (w_z,target - w_z)) without a square:
+# read as squared (the form of its r_v and of legged_gym's tracking), since an unsquared error
+# is unbounded and pays for turning the wrong way.
+def seed002_lin_vel(t: Transition) -> jnp.ndarray:
+    """r_v = exp(-1.5 |v_xy,target - v_xy|^2)."""
+    return jnp.exp(-1.5 * lin_vel_error(t))
+
+
+def seed002_yaw_rate(t: Transition) -> jnp.ndarray:
+    """r_w = exp(-2.0 (w_z,target - w_z)^2)."""
+    return jnp.exp(-2.0 * yaw_rate_error(t))
+
+
+def seed002_lin_vel_z(t: Transition) -> jnp.ndarray:
+    """r_vstability = exp(-1.5 v_z^2): no bobbing of the base."""
+    return jnp.exp(-1.5 * lin_vel_z(t))
+
+
+def seed002_ang_vel_xy(t: Transition) -> jnp.ndarray:
+    """r_wstability = exp(-1.5 |w_xy|^2): no rolling or pitching of the base."""
+    return jnp.exp(-1.5 * ang_vel_xy(t))
 
 
 def tracking_goal_vel(t: Transition) -> jnp.ndarray:
@@ -139,6 +173,10 @@ TERMS: dict[str, Callable[[Transition], jnp.ndarray]] = {
     for f in (
         tracking_lin_vel,
         tracking_ang_vel,
+        seed002_lin_vel,
+        seed002_yaw_rate,
+        seed002_lin_vel_z,
+        seed002_ang_vel_xy,
         tracking_goal_vel,
         world_vel_l2norm,
         tracking_yaw,
@@ -168,6 +206,10 @@ class RewardScales:
 
     tracking_lin_vel: float = 1.5
     tracking_ang_vel: float = 0.5
+    seed002_lin_vel: float = 0.0
+    seed002_yaw_rate: float = 0.0
+    seed002_lin_vel_z: float = 0.0
+    seed002_ang_vel_xy: float = 0.0
     tracking_goal_vel: float = 0.0
     world_vel_l2norm: float = 0.0
     tracking_yaw: float = 0.0
@@ -196,6 +238,17 @@ class RewardScales:
 
     def active(self) -> dict[str, float]:
         return {k: v for k, v in dataclasses.asdict(self).items() if k in TERMS and v != 0.0}
+
+
+# Seed 002 Table III alone: its four terms at its weights (as rates: the step reward is R * dt,
+# a constant factor), nothing else - no alive bonus or fall penalty (a fall ends the reward).
+SEED002_REWARDS = RewardScales(
+    **{**{name: 0.0 for name in TERMS},
+       "seed002_lin_vel": 0.5, "seed002_yaw_rate": 0.2, "seed002_lin_vel_z": 0.1, "seed002_ang_vel_xy": 0.1},
+    only_positive=False,  # every term is positive: the clip would change nothing
+)
+# named reward sets a recipe can pick instead of its task's own (learning.recipes.Recipe.reward)
+REWARD_SETS = {"seed002": SEED002_REWARDS}
 
 
 def compute(t: Transition, scales: RewardScales, dt: float) -> tuple[jnp.ndarray, dict[str, jnp.ndarray]]:

@@ -475,9 +475,15 @@ def parse_xi(text: str) -> np.ndarray:
     return validate_xi(values)
 
 
+def leg_scale_columns(leg: str) -> tuple[int, int]:
+    """xi's (thigh, shank) columns of a canonical leg: the front pair's or the hind pair's."""
+    return (0, 1) if leg[0] == "F" else (2, 3)
+
+
 def leg_scales(xi: np.ndarray, leg: str) -> tuple[float, float]:
     """(thigh scale, shank scale) of a canonical leg."""
-    return (float(xi[0]), float(xi[1])) if leg[0] == "F" else (float(xi[2]), float(xi[3]))
+    thigh, shank = leg_scale_columns(leg)
+    return float(xi[thigh]), float(xi[shank])
 
 
 def eta(xi, coeffs: tuple[float, float, float, float]) -> np.ndarray:

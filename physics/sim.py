@@ -12,7 +12,8 @@ Frame layout (all float32, world-major):
   foot_pos (N, 4, 3)              world positions of the foot bodies, canonical leg order
   body_pos, body_quat             (N, nbody, 3 | 4) every body's world pose (traces, rendering)
   contact (N, 13)                 1 where the body touches the world (penetrating contact), for
-                                  4 feet, base, 4 thighs, 4 shanks (mjcf.ModelIndex.contact_bodies)
+                                  4 feet, base, 4 thighs, 4 shanks (mjcf.ModelIndex.contact_bodies;
+                                  a modular thigh or shank: any of its segments, contact_slots)
   torque (N, 12)                  actuator forces after the clip (N m)
   heights (N, nscan)              terrain height under each scan point (m, world z; heightmap.NO_SURFACE over a pit)
   foot_ground (N, 4, 5)           terrain height under each foot, then FOOT_PROBE m ahead/behind/left/right
@@ -43,7 +44,16 @@ from physics.heightmap import WorldGeoms, surface_height
 from physics.mjcf import model_index
 from physics.robot import Quadruped
 from physics.terrain import TerrainParams
-from physics.world import PER_WORLD_FIELDS, PhysicsParams, WorldSpec, per_world_fields, spawn_qpos, world_model
+from physics.world import (
+    PER_WORLD_FIELDS,
+    PhysicsParams,
+    WorldSpec,
+    design_dim,
+    nominal_design,
+    per_world_fields,
+    spawn_qpos,
+    world_model,
+)
 
 # Constraint capacity. What mujoco_warp 4.0 (io.make_data, collision_driver, constraint, forward) does:
 # - contacts: ONE pool of naconmax entries per Data (make_data: nconmax * nworld unless naconmax is
@@ -122,6 +132,21 @@ def quat_to_mat(q: np.ndarray) -> np.ndarray:
     ], -2)
 
 
+def contact_slots(model, index) -> np.ndarray:
+    """(nbody,) each body's column of the contact flags (index.contact_bodies), -1 if unreported.
+    A body below a reported thigh or shank that is not reported itself (the further segments of
+    a modular leg: FL_thigh_s1, ...) reports into that thigh's or shank's column, so a modular
+    leg's contacts keep the 13-column layout; base robots have no such bodies."""
+    slots = np.full(model.nbody, -1)
+    slots[index.contact_bodies] = np.arange(len(index.contact_bodies))
+    links = set(range(5, len(index.contact_bodies)))  # the columns after 4 feet and the base
+    for body in range(1, model.nbody):  # MuJoCo numbers parents before children
+        parent = slots[model.body_parentid[body]]
+        if slots[body] < 0 and parent in links:
+            slots[body] = parent
+    return slots
+
+
 def default_nshards(device: str) -> int:
     return max(1, len(os.sched_getaffinity(0))) if device == "cpu" else 1
 
@@ -161,7 +186,7 @@ class BatchedSim:
         self.njmax = default_nj if njmax is None else int(njmax)
         nconmax, njmax = self.nconmax, self.njmax
         self.nominal = world.robot.load()
-        template = world_model(world, self.nominal, np.ones(4))
+        template = world_model(world, self.nominal, nominal_design(world, self.nominal))
         self.index = model_index(template, self.nominal)
         self.nq, self.nv = template.nq, template.nv
         nscan = len(scan.points())
@@ -235,10 +260,10 @@ class BatchedSim:
         return [(ids >= lo) & (ids < hi) for lo, hi in self.shards]
 
     def configure(self, ids, xi: np.ndarray, terrain: TerrainParams, physics: list[PhysicsParams] | None = None) -> None:
-        """Gives worlds `ids` the designs xi (len(ids), 4), terrain rows and physics parameters;
-        fills self.buf['spawn'][ids]."""
+        """Gives worlds `ids` the designs xi (len(ids), design_dim(world)) - leg scales or modular
+        genes -, terrain rows and physics parameters; fills self.buf['spawn'][ids]."""
         ids = np.asarray(ids, dtype=int)
-        xi = np.asarray(xi, dtype=float).reshape(len(ids), 4)
+        xi = np.asarray(xi, dtype=float).reshape(len(ids), design_dim(self.world))
         physics = physics if physics is not None else [PhysicsParams()] * len(ids)
         msgs = [
             ("configure", (ids[m], xi[m], terrain.take(m), [p for p, keep in zip(physics, m) if keep]))
@@ -268,9 +293,9 @@ class BatchedSim:
 
     def respawn(self, ids, xi: np.ndarray, terrain: TerrainParams, physics: list[PhysicsParams], joint_noise: np.ndarray) -> None:
         """configure() + a fresh episode standing at the spawn pose (+ joint_noise (len(ids), 12))
-        in one round trip: what the env does for every world that finished."""
+        in one round trip: what the env does for every world that finished. xi as in configure()."""
         ids = np.asarray(ids, dtype=int)
-        xi = np.asarray(xi, dtype=float).reshape(len(ids), 4)
+        xi = np.asarray(xi, dtype=float).reshape(len(ids), design_dim(self.world))
         msgs = [
             ("respawn", (ids[m], xi[m], terrain.take(m), [p for p, keep in zip(physics, m) if keep], joint_noise[m]))
             for m in self._split(ids)
@@ -440,9 +465,9 @@ class ShardCommands:
     def respawn(self, ids, xi, terrain: TerrainParams, physics, joint_noise):
         """configure() + a fresh episode at the spawn pose (+ joint_noise) for worlds `ids`."""
         self.configure(ids, xi, terrain, physics)
-        rows = np.asarray(ids) - self.lo
+        rows = np.asarray(ids, dtype=int) - self.lo
         self.buf["reset_qpos"][rows] = self.buf["spawn"][rows]
-        self.buf["reset_qpos"][rows, 7:] += joint_noise
+        self.buf["reset_qpos"][rows[:, None], self.index.joint_qpos] += joint_noise  # passive joints start at rest
         self.buf["reset_qvel"][rows] = 0.0
         self.write_state(ids, True)
 
@@ -461,7 +486,7 @@ class _Shard(ShardCommands):
         self.world, self.nominal, self.lo, self.hi = world, nominal, lo, hi
         self.n = n = hi - lo
         self.shm, self.buf = attach(names, lo, hi)
-        template = world_model(world, nominal, np.ones(4), TerrainParams.flat(1).row(0))
+        template = world_model(world, nominal, nominal_design(world, nominal), TerrainParams.flat(1).row(0))
         self.index = model_index(template, nominal)
         self.host = {k: np.repeat(v[None], n, axis=0) for k, v in per_world_fields(template).items()}
         spawn = spawn_qpos(template, world, TerrainParams.flat(1).row(0))
@@ -486,8 +511,7 @@ class _Shard(ShardCommands):
             self.scan = scan.points()
             self.geoms = WorldGeoms.of(template)
             self.geom_body = template.geom_bodyid.copy()
-            self.slot_of_body = np.full(template.nbody, -1)
-            self.slot_of_body[self.index.contact_bodies] = np.arange(len(self.index.contact_bodies))
+            self.slot_of_body = contact_slots(template, self.index)
             self.write_state(np.arange(lo, hi), True)
             if camera:
                 from physics.camera import WarpDepth
@@ -506,9 +530,19 @@ class _Shard(ShardCommands):
             if rows is None:
                 array.assign(value)
             elif value.size:
-                for r in map(int, rows):  # numpy ints break warp's slice pointer
-                    array[r : r + 1].assign(value[r : r + 1])
+                self._assign_rows(array, rows, value[rows])
         self._place_static_geoms(slice(None) if rows is None else np.asarray(rows, dtype=int))
+
+    def _assign_rows(self, array, rows, values):
+        """array[rows] = values (len(rows), ...) on the device. On the CPU one indexed write into
+        the array's memory (numpy() aliases it there): per-row assigns cost ~75 us a field."""
+        rows = np.asarray(rows, dtype=int)
+        if self.device.is_cpu:
+            view = array.numpy()
+            view[rows] = values.reshape(len(rows), *view.shape[1:])
+        else:
+            for k, r in enumerate(map(int, rows)):  # numpy ints break warp's slice pointer
+                array[r : r + 1].assign(values[k : k + 1])
 
     def _place_static_geoms(self, rows):
         """World-body geoms' poses in Data from the per-world geom_pos/geom_quat. mujoco_warp
@@ -527,9 +561,8 @@ class _Shard(ShardCommands):
             self.d.geom_xpos.assign(xpos)
             self.d.geom_xmat.assign(xmat)
         else:
-            for k, r in enumerate(map(int, rows)):  # numpy ints break warp's slice pointer
-                self.d.geom_xpos[r : r + 1].assign(xpos[k : k + 1])
-                self.d.geom_xmat[r : r + 1].assign(xmat[k : k + 1])
+            self._assign_rows(self.d.geom_xpos, rows, xpos)
+            self._assign_rows(self.d.geom_xmat, rows, xmat)
 
     def configure(self, ids, xi, terrain: TerrainParams, physics):
         for k, world_id in enumerate(ids):

@@ -212,3 +212,23 @@ def test_results_page_has_the_maml_table(tmp_path):
     assert "| meta | 0.100 | 0.250 |" in text and "| specialist | 0.100 | 0.300 |" in text
     assert "beats the naive policy and is -16.670 % from the specialists" in text
     assert (tmp_path / "docs" / "ablate_maml.png").is_file()
+
+
+def test_an_arm_recorded_before_a_recipe_field_is_resumed(tmp_path):
+    """train_arm reads a stored recipe's missing fields as their defaults (learning.recipes.with_defaults):
+    a finished arm written before `reward` / `action_space` is reused; another value is refused."""
+    from flax import serialization
+
+    from eval.ablate.common import train_arm
+    from learning.recipes import Recipe
+    from learning.train import to_jsonable
+
+    recipe = Recipe(layout="flat", nworld=8, iterations=5)
+    (tmp_path / "checkpoint").mkdir()
+    (tmp_path / "checkpoint" / "train_state.msgpack").write_bytes(serialization.msgpack_serialize({"iteration": 5}))
+    old = {k: v for k, v in to_jsonable(recipe).items() if k not in ("reward", "action_space")}
+    (tmp_path / "config.json").write_text(json.dumps({"recipe": old}))
+    assert train_arm(recipe, tmp_path) == tmp_path / "checkpoint"  # finished: nothing to train
+    (tmp_path / "config.json").write_text(json.dumps({"recipe": {**old, "action_space": "ftg"}}))
+    with pytest.raises(ValueError, match="another recipe"):
+        train_arm(recipe, tmp_path)

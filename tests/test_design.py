@@ -214,3 +214,19 @@ def test_high_jump_searches_start_from_the_climb_teacher(tmp_path):
     assert SearchConfig(task="long_jump", out=tmp_path).validate().checkpoint == "assets/policies/jump-pretrained"
     given = "assets/policies/walk-pretrained"
     assert SearchConfig(task="high_jump", out=tmp_path, checkpoint=given).validate().checkpoint == given
+
+
+def test_finetune_folder_written_before_a_recipe_field_still_resumes(tmp_path):
+    """A fine-tune folder recorded before Recipe had `reward` / `action_space` reads them as their
+    defaults (learning.recipes.with_defaults): resumed; a stored other value is still refused."""
+    from design.fitness import check_finetune_folder, finetune_identity
+    from learning.recipes import Recipe, finetune_recipe
+
+    identity = finetune_identity(finetune_recipe(Recipe(), (1.2, 0.8, 1.1, 0.9), 8, 3), "assets/policies/walk-pretrained")
+    old = {k: v for k, v in identity["recipe"].items() if k not in ("reward", "action_space")}
+    config = tmp_path / "config.json"
+    config.write_text(json.dumps({"finetune_of": {**identity, "recipe": old}}))
+    check_finetune_folder(tmp_path, identity)
+    config.write_text(json.dumps({"finetune_of": {**identity, "recipe": {**old, "reward": "seed002"}}}))
+    with pytest.raises(DesignError, match="other settings \\(reward: seed002 -> task\\)"):
+        check_finetune_folder(tmp_path, identity)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from learning.conditions import EvalCondition
-from learning.recipes import Recipe, condition_env, env_config, train_config
+from learning.recipes import Recipe, condition_env, env_config, train_config, with_defaults
 from learning.train import read_metrics, to_jsonable, train
 
 
@@ -55,6 +55,8 @@ class Preset:
     maml_held_out: int = 3  # held-out designs, a specialist each
     maml_adapt_steps: int = 20
     maml_eval_nworld: int = 256
+    maml_reward: str = "seed002"  # Table III (learning.recipes.Recipe.reward; "task": the walking set)
+    maml_action_space: str = "ftg"  # Table I's foot trajectory generator ("joint": joint offsets)
 
     def table_sizes(self, task: str) -> tuple[float, ...]:
         from eval.jump import SWEEPS
@@ -112,7 +114,8 @@ def train_arm(recipe: Recipe, folder: Path, init: Path | None = None) -> Path:
     recipe = recipe.validate()
     ckpt = folder / "checkpoint"
     if ckpt.is_dir():
-        stored = json.loads((folder / "config.json").read_text()).get("recipe", {})
+        # a field added since it was written: its default
+        stored = with_defaults(json.loads((folder / "config.json").read_text()).get("recipe", {}))
         mine = dict(to_jsonable(recipe), iterations=None)
         if dict(stored, iterations=None) != mine:
             raise ValueError(f"{folder} holds a run of another recipe (another preset?); use another --out")

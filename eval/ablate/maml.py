@@ -5,8 +5,9 @@ env-step budget per policy; each adapts at the held-out designs by the same inne
 after 1, 5 and 20 adaptation steps.
 
 All three read the design (the actor's `design` group): seed 002's policy is design-conditioned.
-The robot, ground and reward are the preset's walking task, not seed 002's own reward and FTG
-action space (not built).
+The robot and ground are the preset's walking task; the reward and action space are seed 002's by
+default (Preset.maml_reward: Table III's four terms; Preset.maml_action_space: Table I's foot
+trajectory generator with residuals, physics.ftg).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ def recipes(preset: Preset) -> dict[str, Recipe]:
     """Every policy of the comparison, with the same env steps each (a meta iteration collects
     twice)."""
     base = Recipe(task="walk", robot=preset.maml_robot, layout=preset.layout, nworld=preset.maml_nworld, seed=0,
-                  checkpoint_every=preset.checkpoint_every, nshards=preset.nshards, actor_design=True)
+                  checkpoint_every=preset.checkpoint_every, nshards=preset.nshards, actor_design=True,
+                  reward=preset.maml_reward, action_space=preset.maml_action_space)
     meta_iterations = max(1, preset.maml_env_steps // (2 * base.nworld * base.unroll))
     ppo_iterations = 2 * meta_iterations  # the same env steps exactly
     out = {"meta": dataclasses.replace(base, algo="maml", iterations=meta_iterations, meta_designs=preset.maml_meta_designs),
@@ -54,7 +56,8 @@ def adaptation(ckpt: Path, recipe: Recipe, xi, preset: Preset, cache: Path) -> l
 
     at = dataclasses.replace(recipe, algo="ppo", dr="none", xi=tuple(float(v) for v in xi), nworld=preset.maml_eval_nworld)
     mcfg = meta_config(dataclasses.replace(recipe, algo="maml"))
-    what = json.dumps([list(at.xi), preset.maml_eval_nworld, preset.maml_adapt_steps, dataclasses.asdict(mcfg.maml)]).encode()
+    what = json.dumps([list(at.xi), preset.maml_eval_nworld, preset.maml_adapt_steps, dataclasses.asdict(mcfg.maml),
+                       at.reward, at.action_space]).encode()
     key = hashlib.sha256(what + (Path(ckpt) / "policy.msgpack").read_bytes()).hexdigest()[:16]
     file = Path(cache) / f"adapt-{key}.json"
     if file.is_file():
@@ -95,8 +98,9 @@ def maml(out: Path, preset: Preset, progress=None) -> dict:
         "meta_beats_naive": m > n, "meta_vs_specialist": round((m - s) / abs(s), 4) if s else None,
         "curves": {name: curve(out / name) for name in plan},
         "reward": "mean training reward per env step of the rollout after k adaptation steps (learning.meta)",
-        "setting": (f"{preset.maml_robot} walking ({preset.layout} layout), design-conditioned actors; adaptation "
-                    "in each policy's training env at the held-out design, its curriculum from the start"),
+        "setting": (f"{preset.maml_robot} walking ({preset.layout} layout), reward {preset.maml_reward}, action space "
+                    f"{preset.maml_action_space}, design-conditioned actors; adaptation in each policy's training env "
+                    "at the held-out design, its curriculum from the start"),
         "paper": {"claim": "after a few adaptation steps the meta-policy beats the naive multi-task policy and nears "
                            "the specialists (seed 002 Fig. 6)", "target": "meta >= naive and within 10 % of specialists at 5"},
     }
