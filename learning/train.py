@@ -197,9 +197,10 @@ def train(
             if getattr(env, "cfg", None) is not None and env.cfg.task != "walk":
                 row["env/success_rate"] = float(success[ends].mean())  # physics.episode's one definition
             if getattr(env, "cfg", None) is not None and env.cfg.rewards.penetration():
-                # the curriculum's measures: the episode's sums per metre of obstacle passed
-                row["env/penetration_depth_per_m"] = float(penetration[ends][:, 0].mean())
-                row["env/penetration_volume_per_m"] = float(penetration[ends][:, 1].mean())
+                # the curriculum's measures: the episode's sums per metre of obstacle passed; the
+                # median, since an episode that penetrates after passing ~0 m gives ~1e13 (seen)
+                row["env/penetration_depth_per_m"] = float(np.median(penetration[ends][:, 0]))
+                row["env/penetration_volume_per_m"] = float(np.median(penetration[ends][:, 1]))
         for name, total in info["term_sums"].items():
             row[f"reward/{name}"] = float(total) / pcfg.unroll
         if hasattr(env, "rollout_metrics"):
