@@ -267,6 +267,8 @@ def pretrain(
     first_order: bool = False,
     reward: str = "task",
     action_space: str = "joint",
+    modular_segments: int | None = None,
+    modular_thigh: int | None = None,
     device: str = "cpu",
 ) -> None:
     """Pre-train one policy across leg scales (spatial DR over xi ~ U(0.6, 1.4)^4, gamma_reg).
@@ -309,6 +311,12 @@ def pretrain(
         action_space: joint (joint-position offsets) | ftg (seed 002 Table I: per leg a
             frequency offset and a foot-position residual of a foot trajectory generator, joint
             targets by inverse kinematics; physics.ftg).
+        modular_segments: seed 003's modular legs (physics.modular) with this many segments per
+            leg (5-10): the designs are genes [l, theta, k] per segment, front and hind, drawn
+            under --dr within their bounds (--dr none: the base robot's legs); --actor-design
+            reads them normalised to [-1, 1]. Joint actions and hard dynamics only; fine-tuning,
+            eval and search of such a policy are not supported yet.
+        modular_thigh: with --modular-segments, the segments of the thigh (default half).
         device: Warp device.
     """
     from learning.checkpoint import load_policy
@@ -322,7 +330,8 @@ def pretrain(
                     network=network, gru_size=gru_size, soft=soft, actor_design=actor_design, seed=seed,
                     checkpoint_every=checkpoint_every, device=device, init_std=init_std, perception_m=perception,
                     energy=energy, robot=robot, algo=algo, meta_designs=meta_designs, inner_lr=inner_lr,
-                    first_order=first_order, reward=reward, action_space=action_space)
+                    first_order=first_order, reward=reward, action_space=action_space,
+                    modular_segments=modular_segments, modular_thigh=modular_thigh)
     _robot(robot)  # a bad robot file fails here, naming the key
     if perception is not None and not 0.3 <= perception <= 5.0:
         raise UserError(f"perception range must be in [0.3, 5] m, got {perception}")

@@ -20,8 +20,9 @@ from learning.train import TrainConfig, to_jsonable
 from physics.depth import DepthConfig
 from physics.env_config import (ACTION_DIMS, PARKOUR_TERMINATIONS, TASK_OBSTACLES, CommandRanges, CurriculumConfig,
                                 DomainRandomization, EnvConfig, Terminations)
+from physics.modular import ModularConfig
 from physics.rewards import REWARD_SETS, RewardScales
-from physics.robot import validate_xi
+from physics.robot import DesignError, validate_xi
 from physics.scene import SceneConfig
 from physics.sim import ScanConfig
 from physics.terrain import ObstacleRanges
@@ -86,9 +87,24 @@ class Recipe:
     # "joint" (joint-position offsets) | "ftg" (seed 002 Table I: foot trajectory generator + IK,
     # physics.ftg; the actor and critic also read its `ftg` group); recorded before: "joint"
     action_space: str = "joint"
+    # seed 003's modular legs (physics.modular): this many segments per leg, the designs genes
+    # (6N,) front then hind, drawn under `dr` within their bounds (physics.env_config.
+    # DomainRandomization); None: leg scales xi. Recorded before these fields: None
+    modular_segments: int | None = None
+    modular_thigh: int | None = None  # segments in the thigh; None: modular_segments // 2
 
     def validate(self) -> "Recipe":
         check_task(self.task)
+        modular = modular_config(self)  # a bad segment count fails here (physics.robot.DesignError)
+        if modular is not None:
+            # the FTG's inverse kinematics and the soft stage's sample points assume straight
+            # two-segment legs; MAML draws xi designs (learning.meta)
+            clash = {"action space 'ftg'": self.action_space == "ftg", "soft dynamics": self.soft,
+                     "algo 'maml'": self.algo == "maml"}
+            bad = [name for name, on in clash.items() if on]
+            if bad:
+                raise ValueError(f"modular legs (modular_segments {self.modular_segments}) do not support "
+                                 f"{' or '.join(bad)} yet")
         if self.reward != "task" and self.reward not in REWARD_SETS:
             raise ValueError(f"unknown reward {self.reward!r}; known: {['task', *sorted(REWARD_SETS)]}")
         if self.action_space not in ACTION_DIMS:
@@ -112,6 +128,24 @@ class Recipe:
         another version) are dropped, and fields it lacks take their defaults."""
         known = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items() if k in known})
+
+
+def modular_config(r: Recipe) -> ModularConfig | None:
+    """The recipe's modular-leg config (EnvConfig.modular), or None for leg scales xi; raises
+    physics.robot.DesignError for a segment count out of range or a thigh without a segment count."""
+    if r.modular_segments is None:
+        if r.modular_thigh is not None:
+            raise DesignError(f"modular_thigh {r.modular_thigh} needs modular_segments (the segments per leg)")
+        return None
+    return ModularConfig(n_segments=r.modular_segments, n_thigh=r.modular_thigh)
+
+
+def refuse_modular(r: Recipe, what: str) -> None:
+    """Raises DesignError if `r` is a modular-leg recipe: `what` (fine-tuning, an evaluation
+    condition) takes a leg-scale vector xi, not genes, for now."""
+    if r.modular_segments is not None:
+        raise DesignError(f"{what} of a modular-leg policy (modular_segments {r.modular_segments}) at a design is not "
+                          "supported yet: it takes leg scales xi, not genes")
 
 
 def with_defaults(stored: dict) -> dict:
@@ -240,6 +274,7 @@ def env_config(r: Recipe) -> EnvConfig:
         nshards=r.nshards,
         seed=r.seed,
         action_space=r.action_space,
+        modular=modular_config(r),
     )
 
 
@@ -249,7 +284,9 @@ def finetune_recipe(base: Recipe, xi, nworld: int, iterations: int, obstacle_siz
     """Fine-tuning of the policy trained with `base` for one design (seed 000): design DR off
     (every world xi), the hardest curriculum level or one obstacle size, gamma 0.99, hard
     dynamics (a soft-stage policy is fine-tuned where it must work). The env's other training
-    randomisation (commands, friction, added mass) stays as it was."""
+    randomisation (commands, friction, added mass) stays as it was. A modular-leg `base` is
+    refused (refuse_modular)."""
+    refuse_modular(base, "fine-tuning")
     return dataclasses.replace(
         base, task=task or base.task, nworld=nworld, iterations=iterations, dr="none", soft=False,
         xi=tuple(float(v) for v in validate_xi(xi)), gamma=gamma, hardest=True, obstacle_size=obstacle_size,
@@ -266,7 +303,9 @@ def condition_env(recipe: Recipe, condition: EvalCondition, xi, nworld: int) -> 
     for every world (or the training ranges), friction / added mass drawn from the training
     ranges only where the condition says so, its episode length and obstacle start where it
     sets them. A condition that leaves everything to the recipe gives `env_config(recipe)` of
-    a fine-tune recipe exactly (design.fitness then scores on the fine-tune's env)."""
+    a fine-tune recipe exactly (design.fitness then scores on the fine-tune's env). A modular-leg
+    `recipe` is refused (refuse_modular)."""
+    refuse_modular(recipe, "an evaluation")
     c = condition.validate()
     r = dataclasses.replace(
         recipe, nworld=nworld, dr="none", xi=tuple(float(v) for v in validate_xi(xi)), hardest=True,

@@ -9,6 +9,12 @@ A = cfg.action_dim: 12 joint-position offsets (action_space "joint"), or seed 00
 trajectory generator's 16 (action_space "ftg", physics.ftg: per leg a frequency offset and a foot
 position residual, joint targets by inverse kinematics of each world's own design).
 
+A world's design (EnvState.xi, (N, D), D = physics.world.design_dim) is its leg scales xi (4,),
+or with cfg.modular seed 003's modular-leg genes (6N,), front then hind (physics.modular): the
+`design` observation group is then the genes normalised to [-1, 1], the privileged group reads
+their effective xi. Modular worlds take joint actions and hard dynamics only (the FTG's inverse
+kinematics and the soft-dynamics sample points assume straight two-segment legs).
+
 Everything after the physics (rewards, terminations, observations, curriculum, resampling of
 designs at reset: physics.episode, physics.env_state) is a jitted pure function of EnvState and
 the simulator's output frame. The only side effect is the simulator itself, whose per-world
@@ -28,12 +34,13 @@ import numpy as np
 from physics import depth, episode, ftg
 from physics.depth import DepthConfig, DepthStream
 from physics.env_config import ACTION_DIMS, TASK_OBSTACLES, EnvConfig
-from physics.env_state import PRIVILEGED_DIM, EnvState, Frame, Statics, observe, proprio_dim
+from physics.env_state import PRIVILEGED_DIM, EnvState, Frame, GeneLayout, Statics, observe, proprio_dim
+from physics.modular import validate_genes
 from physics.penetration import BodyPoints, body_points
 from physics.robots import get as get_robot
 from physics.sim import BatchedSim
 from physics.terrain import Obstacle, TerrainParams, obstacle_size
-from physics.world import PhysicsParams, WorldSpec
+from physics.world import PhysicsParams, WorldSpec, design_dim, nominal_design
 
 
 class BatchedEnv:
@@ -51,7 +58,10 @@ class BatchedEnv:
         # the FTG's leg model is checked before the simulator's workers start (a robot it cannot
         # drive is bad input, physics.robot.RobotDescriptionError)
         legs = ftg.LegGeometry.of(robot.load(), robot.default_pose) if cfg.action_space == "ftg" else None
-        self.world = WorldSpec(robot, cfg.scene, cfg.options)
+        self.world = WorldSpec(robot, cfg.scene, cfg.options, modular=cfg.modular)
+        if cfg.modular is None and cfg.dr.fixed_genes is not None:
+            raise ValueError("dr.fixed_genes is the design of modular worlds (EnvConfig.modular); use dr.fixed_xi")
+        genes = _check_designs(cfg, self.world, robot.load()) if cfg.modular is not None else None
         self.sim = BatchedSim(self.world, cfg.nworld, cfg.scan, cfg.nshards, cfg.device, engine=cfg.engine,
                               camera=cfg.depth is not None)
         idx = self.sim.index
@@ -61,7 +71,9 @@ class BatchedEnv:
             joint_dof=jnp.asarray(idx.joint_dof),
             eta_coeffs=jnp.asarray(robot.eta_coeffs, jnp.float32),
             points=body_points(self.sim.nominal) if cfg.rewards.penetration() else BodyPoints.none(),
+            genes=genes,
         )
+        self.design_dim = design_dim(self.world)
         self._links = idx.contact_bodies[4:] if cfg.rewards.penetration() else idx.contact_bodies[:0]
         self.default_pose = np.tile(robot.default_pose, 4).astype(np.float32)
         self.action_scale = robot.action_scale
@@ -75,7 +87,7 @@ class BatchedEnv:
             "privileged": PRIVILEGED_DIM,
             "height_scan": len(cfg.scan.points()),
             "history": proprio_dim(cfg) * cfg.history,
-            "design": 4,
+            "design": self.design_dim,
             "obstacle": 2 + len(Obstacle) + 2,
         }
         if cfg.action_space == "ftg":
@@ -93,7 +105,7 @@ class BatchedEnv:
             self._depth_start = jax.jit(functools.partial(depth.start, cfg=cfg.depth))
         self._transition = jax.jit(functools.partial(episode.transition, cfg, self.statics, self.dt, self.max_steps))
         self._observe = jax.jit(functools.partial(observe, cfg, self.statics))
-        self._sample = jax.jit(functools.partial(episode.sample, cfg), static_argnums=(1,))
+        self._sample = jax.jit(functools.partial(episode.sample, cfg, self.statics), static_argnums=(1,))
         self._next_level = jax.jit(functools.partial(episode.next_level, cfg))
         self._assemble = jax.jit(functools.partial(episode.assemble, cfg, self.statics))
         self._usage = _Usage()
@@ -114,12 +126,13 @@ class BatchedEnv:
             level = jnp.asarray(levels, jnp.int32).reshape(n)
         else:
             level = jax.random.randint(k_level, (n,), 0, cfg.curriculum.init_max_level + 1)
-        shared_xi = jax.random.uniform(k_xi, (4,), minval=cfg.dr.xi_low, maxval=cfg.dr.xi_high)
+        shared_xi = episode.shared_design(cfg, self.statics, k_xi)
         zeros = jnp.zeros((n,))
+        nominal = jnp.asarray(nominal_design(self.world, self.sim.nominal), jnp.float32)
         state = EnvState(
             key=key,
             frame=self._frame(),
-            xi=jnp.ones((n, 4)),
+            xi=jnp.broadcast_to(nominal, (n, self.design_dim)),
             level=level,
             obstacle=jnp.zeros(n, jnp.int32),
             size=zeros,
@@ -193,8 +206,7 @@ class BatchedEnv:
         done = np.asarray(state.done)
         if bool(episode.temporal_cut(self.cfg, state.total_steps)):  # temporal DR: the next episodes share a new design
             key, sub = jax.random.split(state.key)
-            shared = jax.random.uniform(sub, (4,), minval=self.cfg.dr.xi_low, maxval=self.cfg.dr.xi_high)
-            state = state.replace(key=key, shared_xi=shared)
+            state = state.replace(key=key, shared_xi=episode.shared_design(self.cfg, self.statics, sub))
         ids = np.flatnonzero(done)
         if ids.size:
             key, sub = jax.random.split(state.key)
@@ -308,6 +320,28 @@ class BatchedEnv:
         pushed = np.zeros(self.cfg.nworld, bool)
         pushed[due] = True
         return state.replace(key=key, frame=self._frame(), pushed=jnp.asarray(pushed))
+
+
+def _check_designs(cfg: EnvConfig, world: WorldSpec, nominal) -> GeneLayout:
+    """The GeneLayout of a modular env, once its config is checked: joint actions, no soft-dynamics
+    terms, and every given design (dr.fixed_genes, dr.designs) a valid genes vector of 6N entries;
+    raises ValueError (physics.robot.DesignError for a bad gene) before any simulator starts."""
+    if cfg.action_space == "ftg":
+        raise ValueError("modular legs (EnvConfig.modular) cannot use action space 'ftg': the foot trajectory "
+                         "generator's inverse kinematics assumes straight two-segment legs; use action space 'joint'")
+    if cfg.rewards.penetration():
+        raise ValueError("modular legs (EnvConfig.modular) do not support the soft-dynamics penetration terms yet: "
+                         "their sample points (physics.penetration) follow straight thighs and shanks; "
+                         "set penetrate_depth and penetrate_volume to 0")
+    dim = design_dim(world)
+    given = ([("fixed_genes", cfg.dr.fixed_genes)] if cfg.dr.fixed_genes is not None else []) + \
+        [(f"designs[{i}]", d) for i, d in enumerate(cfg.dr.designs)]
+    for name, design in given:
+        if len(design) != dim:
+            raise ValueError(f"dr.{name} of a modular world must be {dim} genes (front, hind x "
+                             f"{cfg.modular.n_segments} segments x (l, theta, k)), got {len(design)}")
+        validate_genes(np.reshape(design, (2, -1)), nominal, cfg.modular)
+    return GeneLayout.of(nominal, cfg.modular)
 
 
 class _Usage:

@@ -10,6 +10,7 @@ from physics import rewards
 from physics.ftg import ACTION_DIM as FTG_ACTION_DIM
 from physics.ftg import FTGConfig
 from physics.mjcf import SimOptions
+from physics.modular import ModularConfig
 from physics.scene import SceneConfig
 from physics.sim import ScanConfig
 from physics.terrain import Obstacle, ObstacleRanges
@@ -46,7 +47,12 @@ class CommandRanges:
 @dataclasses.dataclass(frozen=True)
 class DomainRandomization:
     """Seed 000 Table 1: spatial (each world its own xi, resampled at reset), temporal (one xi
-    for all worlds at a time, redrawn every `temporal_period` policy steps), none (fixed_xi)."""
+    for all worlds at a time, redrawn every `temporal_period` policy steps), none (fixed_xi).
+
+    In modular worlds (EnvConfig.modular) the design is the genes (6N,) instead, front then hind:
+    spatial and temporal draw every gene uniformly within physics.modular.gene_bounds (xi_low and
+    xi_high do not apply; ModularConfig bounds the genes), none takes fixed_genes (default: the
+    base robot's legs), and `designs` hold genes."""
 
     mode: Literal["spatial", "temporal", "none"] = "spatial"
     # temporal: every `temporal_period` policy steps all worlds take a new shared design; the
@@ -55,8 +61,12 @@ class DomainRandomization:
     xi_low: float = 0.6
     xi_high: float = 1.4
     fixed_xi: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)  # the design when mode == none
-    # mode none: world i has designs[i % len(designs)] instead (many designs scored in one batch)
-    designs: tuple[tuple[float, float, float, float], ...] = ()
+    # modular worlds, mode none: their genes (6N,) [front l1, theta1, k1, ..., hind ...]; None:
+    # physics.modular.default_genes (the base robot's legs)
+    fixed_genes: tuple[float, ...] | None = None
+    # mode none: world i has designs[i % len(designs)] instead (many designs scored in one batch);
+    # each a design vector of physics.world.design_dim entries (xi (4,), or genes (6N,))
+    designs: tuple[tuple[float, ...], ...] = ()
     temporal_period: int = 250
     friction: tuple[float, float] | None = (0.6, 1.25)  # None: off
     added_mass: tuple[float, float] | None = (-0.5, 1.5)  # kg on the base
@@ -140,6 +150,9 @@ class EnvConfig:
     perception_m: float | None = None
     action_space: str = "joint"  # a key of ACTION_DIMS
     ftg: FTGConfig = FTGConfig()  # action_space "ftg": the generator's constants
+    # seed 003's modular legs (physics.modular): designs are genes (6N,) instead of xi (4,), and
+    # EnvState.xi holds them (physics.world.design_dim); None: leg scales xi
+    modular: ModularConfig | None = None
 
     @property
     def action_dim(self) -> int:

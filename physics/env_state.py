@@ -2,20 +2,25 @@
 observations read off them: pure functions, jitted by physics.env.BatchedEnv.
 
 Conventions: N worlds, J = 12 joints in canonical order (FL, FR, HL, HR x hip, thigh, knee),
-A = cfg.action_dim policy actions (12 joint offsets, or 16 with seed 002's FTG).
+A = cfg.action_dim policy actions (12 joint offsets, or 16 with seed 002's FTG), D the length
+of a world's design vector (physics.world.design_dim): 4 leg scales xi, or in modular worlds
+(cfg.modular) 6N genes, front then hind, whose effective xi (4,) the privileged group reads.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from physics.env_config import EnvConfig
 from physics import depth as depth_camera
-from physics import ftg
+from physics import ftg, modular
 from physics.depth import DepthStream
+from physics.modular import ModularConfig
 from physics.penetration import BodyPoints
+from physics.robot import Quadruped
 from physics.terrain import Obstacle
 
 PRIVILEGED_DIM = 1 + 3 + 4 + 1 + 4
@@ -42,7 +47,7 @@ class Frame:
 class EnvState:
     key: jnp.ndarray
     frame: Frame
-    xi: jnp.ndarray  # (N, 4)
+    xi: jnp.ndarray  # (N, D) each world's design vector: leg scales, or modular genes (design_xi: its xi)
     level: jnp.ndarray  # (N,) int
     obstacle: jnp.ndarray  # (N,) int
     size: jnp.ndarray  # (N,) m
@@ -62,7 +67,7 @@ class EnvState:
     history: jnp.ndarray  # (N, H, proprio_dim(cfg)), newest last
     step: jnp.ndarray  # (N,) int, policy steps into the episode
     total_steps: jnp.ndarray  # () int
-    shared_xi: jnp.ndarray  # (4,) temporal DR's design
+    shared_xi: jnp.ndarray  # (D,) temporal DR's design
     reward: jnp.ndarray  # (N,)
     terms: dict  # name -> (N,) scaled reward terms of the last step
     done: jnp.ndarray  # (N,) bool
@@ -111,6 +116,47 @@ def wrap_angle(a):
 
 
 @struct.dataclass
+class GeneLayout:
+    """What the env needs to draw, read and observe the genes of a modular world, D = 6N of them
+    (front then hind, physics.world.design_dim): constants of the robot and its ModularConfig."""
+
+    bounds: jnp.ndarray  # (2, D) [low, high] gene_bounds in float32, each rounded inwards
+    nominal: jnp.ndarray  # (D,) default_genes: the base robot's legs
+    lengths: jnp.ndarray  # (2, 2) base_lengths
+    n_thigh: int = struct.field(pytree_node=False, default=1)
+
+    @staticmethod
+    def of(robot: Quadruped, cfg: ModularConfig) -> GeneLayout:
+        bounds = modular.gene_bounds(robot, cfg).reshape(2, -1)
+        inward = bounds.astype(np.float32)  # a float32 gene at a rounded bound would fail validate_genes
+        inward[0] = np.where(inward[0] < bounds[0], np.nextafter(inward[0], np.float32(np.inf)), inward[0])
+        inward[1] = np.where(inward[1] > bounds[1], np.nextafter(inward[1], np.float32(-np.inf)), inward[1])
+        return GeneLayout(jnp.asarray(inward), jnp.asarray(modular.default_genes(robot, cfg).ravel(), jnp.float32),
+                          jnp.asarray(modular.base_lengths(robot), jnp.float32), cfg.thigh_segments)
+
+    @property
+    def dim(self) -> int:
+        return self.bounds.shape[1]
+
+    def xi(self, genes: jnp.ndarray) -> jnp.ndarray:
+        """(..., 4) physics.modular.effective_xi of genes (..., D)."""
+        return modular.effective_xi(genes, self.lengths, self.n_thigh)
+
+    def observe(self, genes: jnp.ndarray) -> jnp.ndarray:
+        """(..., D) physics.modular.normalised_genes: every gene on [-1, 1] across its bounds."""
+        return modular.normalised_genes(genes, self.bounds)
+
+    def clip(self, genes: jnp.ndarray) -> jnp.ndarray:
+        """genes (..., D) within the bounds (a design given in float64 may round out of them)."""
+        return jnp.clip(genes, self.bounds[0], self.bounds[1])
+
+    def uniform(self, key, shape: tuple[int, ...]) -> jnp.ndarray:
+        """(*shape, D) genes drawn uniformly within the bounds, each independently."""
+        drawn = jax.random.uniform(key, (*shape, self.dim), minval=self.bounds[0], maxval=self.bounds[1])
+        return self.clip(drawn)
+
+
+@struct.dataclass
 class Statics:
     """Per-robot constants the pure functions need (arrays, so they trace as constants)."""
 
@@ -119,6 +165,19 @@ class Statics:
     joint_dof: jnp.ndarray  # (J,) int
     eta_coeffs: jnp.ndarray  # (4,)
     points: BodyPoints  # body sample points for the soft-dynamics terms (empty when off)
+    genes: GeneLayout | None = None  # modular worlds: their genes' bounds and meaning; None: designs are xi
+
+
+def design_xi(st: Statics, design: jnp.ndarray) -> jnp.ndarray:
+    """(N, 4) the leg scales of designs (N, D): xi itself, or modular genes' effective xi (each
+    pair's total thigh and shank length over the base's, what the PD gains' eta reads)."""
+    return design if st.genes is None else st.genes.xi(design)
+
+
+def design_observation(st: Statics, design: jnp.ndarray) -> jnp.ndarray:
+    """(N, D) the `design` group: xi as it is (about 1), or modular genes normalised to [-1, 1]
+    across their bounds (lengths in m, bends in rad and stiffnesses in N m/rad share no scale)."""
+    return design if st.genes is None else st.genes.observe(design)
 
 
 def base_kinematics(frame: Frame):
@@ -146,9 +205,10 @@ def observe(cfg: EnvConfig, st: Statics, state: EnvState) -> dict[str, jnp.ndarr
     """Named observation groups, each (N, dim)."""
     frame = state.frame
     lin_vel, _, _ = base_kinematics(frame)
-    eta = ((st.eta_coeffs[0] * state.xi + st.eta_coeffs[1]) * state.xi + st.eta_coeffs[2]) * state.xi + st.eta_coeffs[3]
+    xi = design_xi(st, state.xi)  # (N, 4) leg scales, also of modular legs
+    eta = ((st.eta_coeffs[0] * xi + st.eta_coeffs[1]) * xi + st.eta_coeffs[2]) * xi + st.eta_coeffs[3]
     privileged = jnp.concatenate(
-        [state.added_mass[:, None], state.com_offset * 10.0, state.xi, state.friction[:, None], eta], axis=1
+        [state.added_mass[:, None], state.com_offset * 10.0, xi, state.friction[:, None], eta], axis=1
     )
     heights = jnp.clip(frame.qpos[:, 2:3] - 0.3 - frame.heights, -1.0, 1.0)
     goal_rel = state.goal - frame.qpos[:, :2]
@@ -168,7 +228,7 @@ def observe(cfg: EnvConfig, st: Statics, state: EnvState) -> dict[str, jnp.ndarr
         "privileged": privileged,
         "height_scan": heights,
         "history": state.history.reshape(state.history.shape[0], -1),
-        "design": state.xi,  # the leg scales: known to the controller of a built robot
+        "design": design_observation(st, state.xi),  # the design: known to the controller of a built robot
         # Teacher inputs of the parkour study: goal, obstacle type, size, distance to it.
         "obstacle": obstacle_group(goal_base, state.obstacle, state.size, to_obstacle, cfg.perception_m),
     }

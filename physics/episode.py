@@ -200,18 +200,44 @@ def _uniform(key, shape, lo_hi):
     return jax.random.uniform(key, shape, minval=lo_hi[0], maxval=lo_hi[1])
 
 
-def sample(cfg: EnvConfig, key, n: int, level, shared_xi):
-    """New world parameters for all n worlds (the caller keeps them only where a world resets)."""
+def shared_design(cfg: EnvConfig, st: Statics, key) -> jnp.ndarray:
+    """(D,) a design for every world at once (temporal DR): xi ~ U(xi_low, xi_high)^4, or modular
+    genes uniform within their bounds."""
+    if st.genes is None:
+        return jax.random.uniform(key, (4,), minval=cfg.dr.xi_low, maxval=cfg.dr.xi_high)
+    return st.genes.uniform(key, ())
+
+
+def sample_designs(cfg: EnvConfig, st: Statics, key, n: int, shared_xi) -> jnp.ndarray:
+    """(n, D) designs under cfg.dr (D = physics.world.design_dim): spatial draws one per world
+    (xi ~ U(xi_low, xi_high)^4, or each gene uniform within its bounds), temporal repeats
+    shared_xi (D,), none gives world i designs[i % len] or the fixed design (fixed_xi, or for
+    modular worlds fixed_genes, by default the base robot's legs)."""
+    dr = cfg.dr
+    if st.genes is not None:  # modular genes, kept within their bounds in float32
+        if dr.mode == "spatial":
+            return st.genes.uniform(key, (n,))
+        if dr.mode == "temporal":
+            return jnp.broadcast_to(shared_xi, (n, st.genes.dim))
+        if dr.designs:
+            return st.genes.clip(jnp.asarray(dr.designs, jnp.float32)[jnp.arange(n) % len(dr.designs)])
+        fixed = st.genes.nominal if dr.fixed_genes is None else jnp.asarray(dr.fixed_genes, jnp.float32)
+        return jnp.broadcast_to(st.genes.clip(fixed), (n, st.genes.dim))
+    if dr.mode == "spatial":
+        return _uniform(key, (n, 4), (dr.xi_low, dr.xi_high))
+    if dr.mode == "temporal":
+        return jnp.broadcast_to(shared_xi, (n, 4))
+    if dr.designs:
+        return jnp.asarray(dr.designs, jnp.float32)[jnp.arange(n) % len(dr.designs)]
+    return jnp.broadcast_to(jnp.asarray(dr.fixed_xi, jnp.float32), (n, 4))
+
+
+def sample(cfg: EnvConfig, st: Statics, key, n: int, level, shared_xi):
+    """New world parameters for all n worlds (the caller keeps them only where a world resets);
+    xi: (n, D) designs (sample_designs)."""
     ks = jax.random.split(key, 12)
     dr = cfg.dr
-    if dr.mode == "spatial":
-        xi = _uniform(ks[0], (n, 4), (dr.xi_low, dr.xi_high))
-    elif dr.mode == "temporal":
-        xi = jnp.broadcast_to(shared_xi, (n, 4))
-    elif dr.designs:
-        xi = jnp.asarray(dr.designs, jnp.float32)[jnp.arange(n) % len(dr.designs)]
-    else:
-        xi = jnp.broadcast_to(jnp.asarray(dr.fixed_xi, jnp.float32), (n, 4))
+    xi = sample_designs(cfg, st, ks[0], n, shared_xi)
     kinds = jnp.asarray([int(k) for k in TASK_OBSTACLES[cfg.task]])
     obstacle = kinds[jax.random.randint(ks[1], (n,), 0, len(kinds))]
     levels = max(cfg.curriculum.levels, 2)

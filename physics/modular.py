@@ -32,8 +32,7 @@ import mujoco
 import numpy as np
 
 from physics.mjcf import SimOptions, robot_spec
-from physics.robot import (LEGS, XI_HIGH, XI_LOW, DesignError, Joint, Link, Quadruped, RobotDescriptionError, Shape,
-                           leg_scale_columns)
+from physics.robot import LEGS, XI_HIGH, XI_LOW, DesignError, Joint, Link, Quadruped, RobotDescriptionError, Shape
 from physics.robots import RobotConfig
 
 MIN_SEGMENTS, MAX_SEGMENTS = 5, 10  # seed 003's N
@@ -149,6 +148,32 @@ def gene_bounds(robot: Quadruped, cfg: ModularConfig = ModularConfig()) -> np.nd
     return out
 
 
+def base_lengths(robot: Quadruped) -> np.ndarray:
+    """(2, 2) [front, hind] x [thigh, shank] base segment lengths (m) that the genes' totals are
+    measured against (the FL and HL legs; the right legs mirror them)."""
+    return np.array([[length for _, _, length in _segment_axes(robot, leg)] for leg in ("FL", "HL")])
+
+
+def effective_xi(genes, lengths, n_thigh: int):
+    """(..., 4) the leg scales of modular legs, in xi's order (front thigh, front shank, hind thigh,
+    hind shank): each pair's total thigh (first n_thigh segments) and shank length over the base's.
+
+    genes: (..., 6N) flat front then hind [l1, theta1, k1, ...] (numpy or jax; the result is the
+    same kind); lengths: (2, 2) from base_lengths. modular_robot's xi (the PD gains' eta) is the
+    base robot's xi times this; the env's privileged observation reads it."""
+    xp = genes.__array_namespace__()  # numpy or jax.numpy: this module imports no jax
+    seg = genes.reshape(*genes.shape[:-1], 2, -1)[..., 0::3]  # (..., 2, N) segment lengths
+    totals = xp.stack([seg[..., :n_thigh].sum(-1), seg[..., n_thigh:].sum(-1)], axis=-1)  # (..., 2, 2)
+    return (totals / lengths).reshape(*genes.shape[:-1], 4)
+
+
+def normalised_genes(genes, bounds):
+    """genes (..., D) mapped affinely onto [-1, 1] by bounds (2, D) [low, high] (the env's
+    `design` observation of a modular world); numpy or jax in, the same kind out."""
+    low, high = bounds[0], bounds[1]
+    return 2.0 * (genes - low) / (high - low) - 1.0
+
+
 def default_genes(robot: Quadruped, cfg: ModularConfig = ModularConfig()) -> np.ndarray:
     """(2, 3N) the base robot's legs: equal segments, straight, the stiffest springs."""
     genes = np.zeros((2, 3 * cfg.n_segments))
@@ -254,8 +279,7 @@ def modular_robot(robot: Quadruped, genes, cfg: ModularConfig = ModularConfig())
         replace[foot.name] = [dataclasses.replace(foot, parent=s_joints[-1].child, pos=row[-1, 0] * u_s)]
         links.update(t_links | s_links)
         stiffness.update(t_k | s_k)
-        if leg in ("FL", "HL"):  # xi's entries are per leg pair
-            xi[list(leg_scale_columns(leg))] *= (row[:n_t, 0].sum() / thigh, row[n_t:, 0].sum() / shank)
+    xi = xi * effective_xi(genes.ravel(), base_lengths(robot), n_t)  # xi's entries are per leg pair
     joints = tuple(j for joint in robot.joints for j in replace.get(joint.name, [joint]))
     return dataclasses.replace(robot, links=links, joints=joints, xi=tuple(float(v) for v in xi)), stiffness
 
