@@ -283,7 +283,7 @@ def pretrain(
         gamma: discount; 0.98 = discount regularisation, 0.99 standard.
         network: mlp | gru.
         gru_size: GRU width (seed 001's skill teachers: 256).
-        soft: skills (climb, leap, crawl, tilt): the soft-dynamics stage - obstacles do not
+        soft: skills with obstacles (climb, leap, crawl, tilt; run trains on hard dynamics only): the soft-dynamics stage - obstacles do not
             collide and a penetration penalty pays instead; train the hard stage after it with
             --init from this run's checkpoint.
         actor_design: the actor observes the leg scales xi too (a design-conditioned policy;
@@ -527,7 +527,8 @@ def evaluate(
         mass_dr: draw each world's added base mass from the training range (default: none).
         json_output: print only the JSON line.
         table: success rate per obstacle size (eval.jump.SWEEPS): gap widths for long_jump / leap, box
-            heights for high_jump / climb, bar clearances for crawl, slit widths for tilt; and the figure.
+            heights for high_jump / climb, bar clearances for crawl, slit widths for tilt, the rough
+            layout's terrains for run (success = kept 75% of the commanded pace to the time-out); and the figure.
         engine: warp: the training simulator; mujoco: sim2sim, the same evaluation in the training simulator
             and in native MuJoCo (deployment solver, ray-cast height scan) side by side with the drop in points;
             mujoco-analytic: native physics with the training engine's height scan (the perception swap).

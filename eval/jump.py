@@ -24,6 +24,9 @@ GAP_WIDTHS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
 BOX_HEIGHTS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
 BAR_CLEARANCES = (0.45, 0.4, 0.35, 0.3, 0.26, 0.22)  # lower is harder
 SLIT_WIDTHS = (0.4, 0.36, 0.32, 0.3, 0.28, 0.26)  # narrower is harder
+# run: the rough layout's levels, 0 flat ground, k the (k-1)-th heightfield of
+# physics.scene.SceneConfig.heightfields (fractal 4 cm, fractal 8 cm, hills 12 cm, steps 6 cm)
+TERRAIN_LEVELS = (0, 1, 2, 3, 4)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,6 +38,9 @@ class Sweep:
     label: str
     figure: str
     hardest: Callable[[Iterable[float]], float] = max
+    # the figure when no size passes: a jump of 0 m; no clearance, width or terrain (0 would read
+    # as the best bar, or as flat ground passed)
+    none_passed: float | None = 0.0
 
 
 SWEEPS = {
@@ -42,8 +48,10 @@ SWEEPS = {
     "leap": Sweep(GAP_WIDTHS, "gap width (m)", "jump_distance_m"),
     "high_jump": Sweep(BOX_HEIGHTS, "box height (m)", "jump_height_m"),
     "climb": Sweep(BOX_HEIGHTS, "box height (m)", "jump_height_m"),
-    "crawl": Sweep(BAR_CLEARANCES, "bar clearance (m)", "min_clearance_m", min),
-    "tilt": Sweep(SLIT_WIDTHS, "slit width (m)", "min_width_m", min),
+    "crawl": Sweep(BAR_CLEARANCES, "bar clearance (m)", "min_clearance_m", min, None),
+    "tilt": Sweep(SLIT_WIDTHS, "slit width (m)", "min_width_m", min, None),
+    # the hardest level passed: the highest index (the levels are not ordered by roughness)
+    "run": Sweep(TERRAIN_LEVELS, "terrain level (0 flat, 1-4 heightfields)", "hardest_terrain_level", max, None),
 }
 TABLE_TASKS = tuple(SWEEPS)
 
@@ -63,16 +71,21 @@ def sweep(checkpoint_dir: str, cfg, sizes=None) -> dict:
     # (an env per size cost ~10 s of start-up each, more than its episodes)
     condition = dataclasses.replace(cfg.condition, obstacle_size=None)  # each row's size_m instead
     env_cfg = condition_env(recipe, condition, xi, cfg.episodes * len(sizes))
-    env_cfg = dataclasses.replace(env_cfg, obstacle_sizes=tuple(float(s) for s in sizes))
+    if cfg.task == "run":  # the rows are terrains, not obstacle sizes
+        env_cfg = dataclasses.replace(env_cfg, terrain_levels=tuple(int(s) for s in sizes))
+    else:
+        env_cfg = dataclasses.replace(env_cfg, obstacle_sizes=tuple(float(s) for s in sizes))
     with BatchedEnv(env_cfg) as env:
         ep = run_episodes(policy, env, cfg.seed)
     row_of = np.arange(env_cfg.nworld) % len(sizes)
+    speed = ep.speed_fraction()
     rows = [{"size_m": size, "success_rate": float(ep.success[row_of == k].mean()), "episodes": cfg.episodes,
-             "mean_return": float(ep.returns[row_of == k].mean())} for k, size in enumerate(sizes)]
+             "mean_return": float(ep.returns[row_of == k].mean()),
+             "survival_rate": float(ep.survived[row_of == k].mean()),
+             "speed_fraction": float(speed[row_of == k].mean())} for k, size in enumerate(sizes)]
     passed = [r["size_m"] for r in rows if r["success_rate"] >= 0.5]
-    # none passed: a jump of 0 m; no clearance or width (0 would read as the best)
-    none = 0.0 if table.hardest is max else None
-    return {"task": cfg.task, "xi": [float(v) for v in xi], table.figure: table.hardest(passed) if passed else none,
+    return {"task": cfg.task, "xi": [float(v) for v in xi],
+            table.figure: table.hardest(passed) if passed else table.none_passed,
             "figure": table.figure, "size_label": table.label, "table": rows,
             "overflow_world_steps": ep.constraints.get("env/overflow_world_steps"),  # of the whole table
             "condition": stated_condition(recipe, condition)}
@@ -80,6 +93,11 @@ def sweep(checkpoint_dir: str, cfg, sizes=None) -> dict:
 
 def format_table(result: dict) -> str:
     label = result.get("size_label") or ("gap width (m)" if result["task"] == "long_jump" else "box height (m)")
-    lines = [f"| {label} | success | episodes |", "|---|---|---|"]
-    lines += [f"| {r['size_m']:.2f} | {100 * r['success_rate']:.1f}% | {r['episodes']} |" for r in result["table"]]
+    lines = [f"| {label} | success | survival | speed / command | episodes |", "|---|---|---|---|---|"]
+    lines += [f"| {r['size_m']:.2f} | {100 * r['success_rate']:.1f}% | {_pct(r.get('survival_rate'))} | "
+              f"{_pct(r.get('speed_fraction'))} | {r['episodes']} |" for r in result["table"]]
     return "\n".join(lines)
+
+
+def _pct(v) -> str:
+    return "-" if v is None else f"{100 * v:.1f}%"

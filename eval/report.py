@@ -272,7 +272,7 @@ def run_training(checkpoint: Path) -> dict:
         "git_dirty": config.get("git_dirty"),  # None for runs older than the field
         "iterations": iteration,
         "env_steps": rows[-1]["env_steps"],
-        "wall_time_h": round(seconds / 3600, 3),
+        "wall_time_h": _hours(seconds / 3600),
         "machine": config.get("machine", machine()),
         "final_episode_return": rows[-1].get("train/episode_return"),
         "final_episode_length": rows[-1].get("train/episode_length"),
@@ -324,8 +324,13 @@ def _init_of(argv: list[str]) -> dict | None:
     if prior is not None:
         before = prior.get("init") or {}
         info.update(env_steps=prior["env_steps"] + before.get("env_steps", 0),
-                    wall_time_h=round(prior["wall_time_h"] + before.get("wall_time_h", 0.0), 3))
+                    wall_time_h=_hours(prior["wall_time_h"] + before.get("wall_time_h", 0.0)))
     return info
+
+
+def _hours(h: float) -> float:
+    """Four significant figures: a test-sized run of a second is not 0.0 h."""
+    return float(f"{h:.4g}")
 
 
 def _shift(record: dict) -> str:

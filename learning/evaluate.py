@@ -31,9 +31,14 @@ class Episodes:
     end_x: np.ndarray
     energy_j: np.ndarray  # integral of sum |tau * qdot|
     stability: np.ndarray  # seed 003: 1 / mean |roll/pitch angular acceleration| (s^2/rad)
-    success: np.ndarray  # cleared the obstacle (the env's last_success); False on flat ground
+    success: np.ndarray  # the env's last_success: cleared the obstacle, or on flat ground (run) kept the pace
     obstacle_x: np.ndarray  # (N, 2) world x of the obstacle's start and far end (start = end on flat)
     constraints: dict = dataclasses.field(default_factory=dict)  # the env's rollout_metrics over these episodes
+    command_vx: np.ndarray | None = None  # m/s, the episode's forward command
+
+    def speed_fraction(self) -> np.ndarray:
+        """(N,) forward distance over the commanded distance (command_vx x duration)."""
+        return (self.end_x - self.start_x) / np.maximum(self.command_vx * self.duration_s, 1e-9)
 
     def outcomes(self) -> dict[str, float]:
         """Obstacle episodes by outcome, fractions summing to 1: crossed, fell at the obstacle
@@ -68,6 +73,7 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
     success = np.zeros(n, bool)
     begin = np.asarray(state.origin[:, 0] + state.start)  # the first episode's obstacle
     obstacle_x = np.stack([begin, begin + np.asarray(state.size)], axis=1)
+    command_vx = np.asarray(state.command[:, 0]).copy()
     joint_dof = np.asarray(env.statics.joint_dof)  # the 12 motors' dofs (modular legs add passive ones)
     for _ in range(env.max_steps):
         action, _, _, _, h, _, _ = act(view, env.observe(state), h, key)
@@ -93,4 +99,4 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
         if finished.all():
             break
     stability = 1.0 / np.maximum(ang_acc / np.maximum(steps, 1), 1e-9)
-    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability, success, obstacle_x, usage())
+    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability, success, obstacle_x, usage(), command_vx)

@@ -19,7 +19,7 @@ from learning.ppo import PPOConfig
 from learning.train import TrainConfig, to_jsonable
 from physics.depth import DepthConfig
 from physics.env_config import (ACTION_DIMS, PARKOUR_TERMINATIONS, TASK_OBSTACLES, CommandRanges, CurriculumConfig,
-                                DomainRandomization, EnvConfig, Terminations)
+                                DomainRandomization, EnvConfig, Terminations, task_layout)
 from physics.modular import ModularConfig
 from physics.rewards import REWARD_SETS, RewardScales
 from physics.robot import DesignError, validate_xi
@@ -115,10 +115,11 @@ class Recipe:
             raise ValueError(f"reward {self.reward!r} is a walking reward (seed 002 Table III): only for task 'walk' "
                              f"without soft dynamics, not for task {self.task!r}{' with soft dynamics' if self.soft else ''}; "
                              "use reward 'task'")
-        if self.soft and self.task not in SKILLS:
-            raise ValueError(f"soft dynamics is a stage of the parkour skills {sorted(SKILLS)}, not of {self.task!r}")
-        if self.task != "walk" and self.layout != "parkour":
-            return dataclasses.replace(self, layout="parkour")
+        if self.soft and self.task not in SOFT_SKILLS:
+            raise ValueError(f"soft dynamics is a stage of the parkour skills {sorted(SOFT_SKILLS)}, not of {self.task!r}")
+        layout = task_layout(self.task)
+        if layout is not None and self.layout != layout:
+            return dataclasses.replace(self, layout=layout)
         return self
 
     @classmethod
@@ -203,6 +204,8 @@ class Skill:
     # soft stage's box length (m): a soft box cannot be stood on, so the stage is to get over a
     # short one (the reference's climb blocks are 0.1-0.2 m deep); None: the scene's platform
     soft_platform: float | None = None
+    soft_stage: bool = True  # False: trained on hard dynamics only (`run`: it has no obstacle)
+    episode_s: float | None = None  # None: an obstacle track's 8 s
 
 
 def _cmd(lo, hi) -> CommandRanges:
@@ -226,12 +229,19 @@ SKILLS = {
     "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(slit=(0.40, 0.26)), ObstacleRanges(slit=(0.40, 0.26)),
                   penetration=-2e-3, penetration_harder=(100.0, 4000.0),
                   penetration_easier=(300.0, 10000.0)),
+    # run (seed 001: trained directly on hard dynamics): forward at 0.8-1.5 m/s over the rough
+    # layout's terrains under the success staircase (physics.episode.ran_the_course), 6 s so
+    # that 1.5 m/s stays on the 9 m of heightfield ahead (RUN_HFIELD_AHEAD)
+    "run": Skill(_cmd(0.8, 1.5), ObstacleRanges(), ObstacleRanges(), soft_stage=False, episode_s=6.0),
 }
+SOFT_SKILLS = tuple(k for k, v in SKILLS.items() if v.soft_stage)
+RUN_HFIELD_AHEAD = 4.0  # m: `run` spawns 1 m inside the near edge of its 10 m heightfield
 
 
 def env_config(r: Recipe) -> EnvConfig:
     r = r.validate()
-    levels = 5 if r.task == "walk" else 9  # walk: flat + 4 heightfields; gaps 0.1-0.8 m in 8.75 cm steps
+    # the rough layout (walk, run): flat + 4 heightfields; obstacles: gaps 0.1-0.8 m in 8.75 cm steps
+    levels = 5 if r.layout == "rough" and r.task in ("walk", "run") else 9
     curriculum = CurriculumConfig(enabled=not r.hardest, levels=levels, init_max_level=0 if r.task == "walk" else levels // 2)
     commands = CommandRanges() if r.task == "walk" else PARKOUR_COMMANDS
     rewards = RewardScales() if r.task == "walk" else PARKOUR_REWARDS
@@ -250,6 +260,8 @@ def env_config(r: Recipe) -> EnvConfig:
                                              penetration_easier=skill.penetration_easier)
             if skill.soft_platform is not None:
                 scene = dataclasses.replace(scene, platform_length=skill.soft_platform)
+        if r.task == "run":
+            scene = dataclasses.replace(scene, hfield_ahead=RUN_HFIELD_AHEAD)
     if r.reward != "task":
         rewards = REWARD_SETS[r.reward]
     if r.energy is not None:
@@ -261,10 +273,11 @@ def env_config(r: Recipe) -> EnvConfig:
         robot=r.robot,
         scene=scene,
         nworld=r.nworld,
-        episode_s=r.episode_s or (20.0 if r.task == "walk" else 8.0),
+        episode_s=r.episode_s or (SKILLS[r.task].episode_s if r.task in SKILLS else None) or (20.0 if r.task == "walk" else 8.0),
         commands=commands,
         rewards=rewards,
-        terminations=Terminations() if r.task == "walk" else PARKOUR_TERMINATIONS,
+        # running falls like walking (base contact, tilt): a robot down on rough ground has not survived
+        terminations=Terminations() if r.task in ("walk", "run") else PARKOUR_TERMINATIONS,
         dr=DomainRandomization(mode=r.dr, fixed_xi=tuple(r.xi)),
         curriculum=curriculum,
         difficulty=1.0 if r.hardest else None,

@@ -33,7 +33,7 @@ import numpy as np
 
 from physics import depth, episode, ftg
 from physics.depth import DepthConfig, DepthStream
-from physics.env_config import ACTION_DIMS, TASK_OBSTACLES, EnvConfig
+from physics.env_config import ACTION_DIMS, TASK_OBSTACLES, EnvConfig, task_layout
 from physics.env_state import PRIVILEGED_DIM, EnvState, Frame, GeneLayout, Statics, observe, proprio_dim
 from physics.modular import validate_genes
 from physics.penetration import BodyPoints, body_points
@@ -49,8 +49,9 @@ class BatchedEnv:
     def __init__(self, cfg: EnvConfig):
         if cfg.task not in TASK_OBSTACLES:
             raise KeyError(f"unknown task {cfg.task!r}; known tasks: {sorted(TASK_OBSTACLES)}")
-        if cfg.task != "walk" and cfg.scene.layout != "parkour":
-            raise ValueError(f"task {cfg.task!r} needs scene layout 'parkour', got {cfg.scene.layout!r}")
+        needs = task_layout(cfg.task)
+        if needs is not None and cfg.scene.layout != needs:
+            raise ValueError(f"task {cfg.task!r} needs scene layout {needs!r}, got {cfg.scene.layout!r}")
         if cfg.action_space not in ACTION_DIMS:
             raise KeyError(f"unknown action space {cfg.action_space!r}; known: {sorted(ACTION_DIMS)}")
         self.cfg = cfg

@@ -30,6 +30,15 @@ TASK_OBSTACLES = {
     "parkour": (Obstacle.FLAT, Obstacle.GAP, Obstacle.BOX, Obstacle.BAR, Obstacle.SLIT),
 }
 
+
+def task_layout(task: str) -> str | None:
+    """The scene layout a task runs on: obstacle tasks on the parkour track, `run` (seed 001's
+    fifth skill: fast forward running, no obstacle) on the rough layout's heightfields; None for
+    walk, which runs on any layout."""
+    if task == "walk":
+        return None
+    return "rough" if task == "run" else "parkour"
+
 # what a policy action is (physics.env.BatchedEnv.step): joint-position offsets from the default
 # pose, or seed 002's foot trajectory generator (physics.ftg); the action's size
 ACTION_DIMS = {"joint": 12, "ftg": FTG_ACTION_DIM}
@@ -131,6 +140,9 @@ class EnvConfig:
     # m: world i's obstacle has size obstacle_sizes[i % len] whatever its kind or level (a whole
     # size table in one batch, eval.jump.sweep); (): sizes from `obstacles` and the difficulty
     obstacle_sizes: tuple[float, ...] = ()
+    # world i is at curriculum level terrain_levels[i % len] whatever its curriculum (the rough
+    # layout's terrains side by side, eval.jump.sweep of `run`); (): levels from the curriculum
+    terrain_levels: tuple[int, ...] = ()
     scan: ScanConfig = ScanConfig()
     history: int = 5  # proprioceptive frames kept
     rewards: rewards.RewardScales = rewards.RewardScales()

@@ -24,6 +24,7 @@ SUCCESS_UPRIGHT = -0.8  # gravity z in the base frame (tilt < 37 deg)
 GAP_BASE_BEYOND = 0.3  # m past the far edge, every foot beyond it too
 BOX_TOP_TOLERANCE = 0.02  # m: ground under each foot within this of the box top
 OTHER_BEYOND = 2.0  # m past the obstacle start (bar, slit, stairs)
+RUN_SPEED_FRACTION = 0.75  # flat ground: of the commanded distance, by the time-out (issue 12's run target)
 
 
 def on_far_side(kind, start, size, rel_x, feet_rel_x, feet_ground, feet_z, gravity_z,
@@ -49,6 +50,14 @@ def on_far_side(kind, start, size, rel_x, feet_rel_x, feet_ground, feet_z, gravi
     there = jnp.where(kind == int(Obstacle.GAP), across,
                       jnp.where(kind == int(Obstacle.BOX), on_top, (kind != int(Obstacle.FLAT)) & past))
     return there & (gravity_z < SUCCESS_UPRIGHT)
+
+
+def ran_the_course(kind, rel_x, command_vx, elapsed_s, truncated):
+    """(N,) bool: success on flat ground (`run`, seed 001's fifth skill), the other half of the
+    one definition: the episode reached its time-out without a fall (`truncated`) and the base
+    went at least RUN_SPEED_FRACTION of the commanded forward distance (rel_x, m from the spawn,
+    vs command_vx * elapsed_s). Never for a world with an obstacle."""
+    return (kind == int(Obstacle.FLAT)) & truncated & (rel_x >= RUN_SPEED_FRACTION * command_vx * elapsed_s)
 
 
 def success_update(there, fell, hold, succeeded, dt: float):
@@ -112,6 +121,9 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
                         frame.foot_pos[..., 0] - state.origin[:, 0:1], ground, frame.foot_pos[..., 2], gravity[:, 2],
                         cfg.scene.platform_length, cfg.scene.soft)
     success_hold, succeeded = success_update(there, fell, state.success_hold, state.succeeded, dt)
+    if cfg.task != "walk":  # flat ground of an obstacle task (`run`): kept up the pace to the time-out
+        succeeded |= ran_the_course(state.obstacle, base[:, 0] - state.origin[:, 0], state.command[:, 0],
+                                    step * dt, truncated)
 
     points = body_points_now(st, state.xi, frame)
     rel = points - jnp.concatenate([state.origin, jnp.zeros((state.origin.shape[0], 1))], 1)[:, None]
@@ -243,6 +255,8 @@ def sample(cfg: EnvConfig, st: Statics, key, n: int, level, shared_xi):
     levels = max(cfg.curriculum.levels, 2)
     if cfg.difficulty is not None:  # fixed difficulty (fine-tuning, evaluation) overrides the level
         level = jnp.full((n,), round(cfg.difficulty * (levels - 1)), jnp.int32)
+    if cfg.terrain_levels:  # the terrains side by side (an evaluation table of `run`)
+        level = jnp.asarray(cfg.terrain_levels, jnp.int32)[jnp.arange(n) % len(cfg.terrain_levels)]
     difficulty = level / (levels - 1)
     start = _uniform(ks[2], (n,), cfg.obstacle_start)
     if cfg.scene.layout == "rough":
@@ -304,7 +318,10 @@ def assemble(cfg: EnvConfig, st: Statics, state: EnvState, new: dict, size, mask
     n = mask.shape[0]
     pick = lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
     origin = frame.qpos[:, :2]
-    ahead = 100.0 if cfg.task == "walk" else new["start"] + size + GOAL_AHEAD
+    # walking and flat-ground running (`run`, the parkour track's flat worlds): a waypoint no
+    # episode reaches; an obstacle: GOAL_AHEAD past it
+    flat = (new["obstacle"] == int(Obstacle.FLAT)) | (cfg.task == "walk")
+    ahead = jnp.where(flat, 100.0, new["start"] + size + GOAL_AHEAD)
     goal = origin + jnp.stack([jnp.broadcast_to(ahead, (n,)), jnp.zeros(n)], 1)
     zero_action = jnp.zeros((n, cfg.action_dim))
     phases = ftg.FTGState.start(cfg.ftg, n)  # a fresh episode's generator

@@ -49,6 +49,9 @@ class SceneConfig:
     )
     hfield_half_extent: float = 5.0  # m, square
     hfield_samples: int = 101  # per side (10 cm)
+    # m: the raised heightfield's centre ahead of the spawn (`run` starts 1 m inside its near
+    # edge so a fast run stays on it; 0: centred on the spawn, as walking)
+    hfield_ahead: float = 0.0
     track_width: float = 4.0  # m, parkour floor and bar width; the slit walls reach its edges
     platform_length: float = PLATFORM_LENGTH  # m along x (the soft climb stage: a short box to get over)
     # soft dynamics (seed 001, stage 1): box, bar and walls do not collide (the floors, the gap and
@@ -125,7 +128,7 @@ def place(spec: mujoco.MjSpec, cfg: SceneConfig, terrain: dict) -> None:
     """Moves/resizes the world geoms of `spec` for one world's terrain (a TerrainParams row)."""
     if cfg.layout == "rough":
         for k in range(len(cfg.heightfields)):
-            spec.geom(f"hfield{k}").pos = [0, 0, 0.0 if terrain["rough"] == k else PARKED_BELOW]
+            spec.geom(f"hfield{k}").pos = [cfg.hfield_ahead, 0, 0.0 if terrain["rough"] == k else PARKED_BELOW]
     elif cfg.layout == "parkour":
         place_parkour(spec, cfg, terrain)
 

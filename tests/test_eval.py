@@ -267,7 +267,8 @@ def test_skill_sweeps_set_each_size_and_take_the_hardest_passed(monkeypatch):
 
     def fake_episodes(policy, env, seed):
         sizes = np.asarray(env.obstacle_sizes)[np.arange(env.nworld) % len(env.obstacle_sizes)]  # world i's size
-        return SimpleNamespace(success=(sizes >= rule[0]).astype(float), returns=np.zeros(env.nworld), constraints={})
+        return SimpleNamespace(success=(sizes >= rule[0]).astype(float), returns=np.zeros(env.nworld), constraints={},
+                               survived=np.ones(env.nworld, bool), speed_fraction=lambda: np.ones(env.nworld))
 
     monkeypatch.setattr(jump, "BatchedEnv", fake_env)
     monkeypatch.setattr(jump, "run_episodes", fake_episodes)
@@ -282,3 +283,53 @@ def test_skill_sweeps_set_each_size_and_take_the_hardest_passed(monkeypatch):
     seen.clear()
     leap = jump.sweep(JUMP, EvalConfig(task="leap", episodes=4), sizes=(0.4, 0.5))
     assert leap["jump_distance_m"] == 0.5 and [c.obstacle_sizes for c in seen] == [(0.4, 0.5)]
+
+
+def test_run_sweep_sets_terrain_levels_and_reports_survival_and_pace(monkeypatch):
+    """`cli eval --task run --table`: the rows are the rough layout's levels side by side (world i
+    at level i % 5), each with success, survival and forward distance over the commanded one; no
+    level passed gives no figure (level 0 would read as flat ground passed)."""
+    import contextlib
+
+    from eval import jump
+    from eval.rollout import EvalConfig
+    from learning.evaluate import Episodes
+
+    seen, passes = [], [2]
+
+    @contextlib.contextmanager
+    def fake_env(cfg):
+        seen.append(cfg)
+        yield cfg
+
+    def fake_episodes(policy, env, seed):
+        level = np.asarray(env.terrain_levels)[np.arange(env.nworld) % len(env.terrain_levels)]
+        n = env.nworld
+        return Episodes(returns=np.zeros(n), survived=level <= 3, duration_s=np.full(n, 6.0), start_x=np.zeros(n),
+                        end_x=np.where(level <= passes[0], 6.0, 3.0), energy_j=np.ones(n), stability=np.ones(n),
+                        success=level <= passes[0], obstacle_x=np.zeros((n, 2)), command_vx=np.full(n, 1.0))
+
+    monkeypatch.setattr(jump, "BatchedEnv", fake_env)
+    monkeypatch.setattr(jump, "run_episodes", fake_episodes)
+    run = jump.sweep(JUMP, EvalConfig(task="run", episodes=3))
+    assert [(c.terrain_levels, c.obstacle_sizes, c.scene.layout, c.nworld) for c in seen] == [
+        (jump.TERRAIN_LEVELS, (), "rough", 15)]
+    assert run["hardest_terrain_level"] == 2
+    assert [r["survival_rate"] for r in run["table"]] == [1.0, 1.0, 1.0, 1.0, 0.0]
+    assert [r["speed_fraction"] for r in run["table"]] == [1.0, 1.0, 1.0, 0.5, 0.5]
+    passes[0] = -1
+    assert jump.sweep(JUMP, EvalConfig(task="run", episodes=3))["hardest_terrain_level"] is None
+
+
+def test_run_recipe_is_hard_dynamics_on_the_rough_layout():
+    from learning.recipes import RUN_HFIELD_AHEAD, SKILLS, env_config
+
+    recipe = Recipe(task="run", layout="parkour").validate()
+    env = env_config(recipe)
+    assert recipe.layout == "rough" and env.scene.layout == "rough" and env.scene.hfield_ahead == RUN_HFIELD_AHEAD
+    assert env.curriculum.levels == 5 and env.episode_s == SKILLS["run"].episode_s and env.commands.vx == (0.8, 1.5)
+    assert env.terminations.base_contact and not env.rewards.penetration()
+    # 1.5 m/s for the episode stays on the heightfield ahead of the spawn
+    assert 1.5 * env.episode_s <= RUN_HFIELD_AHEAD + env.scene.hfield_half_extent
+    with pytest.raises(ValueError, match="soft dynamics"):
+        Recipe(task="run", soft=True).validate()

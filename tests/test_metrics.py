@@ -5,7 +5,7 @@ import numpy as np
 
 from eval.jump import format_table
 from learning.evaluate import Episodes
-from physics.episode import SUCCESS_HOLD_S, on_far_side, success_update
+from physics.episode import RUN_SPEED_FRACTION, SUCCESS_HOLD_S, on_far_side, ran_the_course, success_update
 from physics.terrain import Obstacle
 
 DT = 0.02
@@ -87,6 +87,17 @@ def test_flat_ground_never_counts_as_a_success():
     assert not bool(_there(9.0, [9.1, 9.1, 8.9, 8.9], [0, 0, 0, 0], kind=Obstacle.FLAT)[0])
 
 
+def test_run_succeeds_at_the_time_out_only_at_three_quarters_of_the_commanded_pace():
+    """Flat ground (`run`): 6 s at 1.2 m/s commanded is 7.2 m; 0.75 of it is 5.4 m."""
+    assert RUN_SPEED_FRACTION == 0.75
+    a = lambda *v: jnp.asarray(v, jnp.float32)  # noqa: E731
+    flat, gap = int(Obstacle.FLAT), int(Obstacle.GAP)
+    got = ran_the_course(jnp.asarray([flat, flat, flat, gap]), a(5.5, 5.3, 5.5, 9.0), a(1.2, 1.2, 1.2, 1.2),
+                         a(6.0, 6.0, 6.0, 6.0), jnp.asarray([True, True, False, True]))
+    # fast enough; 5.3 m < 5.4 m; a fall or still running (not truncated); an obstacle world
+    assert got.tolist() == [True, False, False, False]
+
+
 def test_outcomes_split_failures_by_where_they_ended():
     """Four worlds with a gap from 2.0 to 2.5 m: crossed; fell in it; fell 1 m before it; stood
     at its edge until the time-out."""
@@ -100,4 +111,4 @@ def test_outcomes_split_failures_by_where_they_ended():
 
 def test_table_format():
     text = format_table({"task": "long_jump", "table": [{"size_m": 0.3, "success_rate": 0.75, "episodes": 8}]})
-    assert "| 0.30 | 75.0% | 8 |" in text
+    assert "| 0.30 | 75.0% | - | - | 8 |" in text
