@@ -585,7 +585,7 @@ def evaluate(
 
 
 def ablate(
-    name: Annotated[Literal["dr", "gamma", "finetune", "grid", "crural", "codesign", "maml"], tyro.conf.Positional],
+    name: Annotated[Literal["dr", "gamma", "finetune", "grid", "crural", "codesign", "maml", "leap"], tyro.conf.Positional],
     out: Path | None = None,
     preset: Literal["smoke", "cpu", "full"] = "cpu",
     result: Path | None = None,
@@ -601,7 +601,9 @@ def ablate(
             vs < 100, from the grid: run in the grid's folder), codesign (Tables 2-3: a search
             per jump task, best vs default design through the jump tables), maml (seed 002 Fig. 6:
             the meta-policy vs naive multi-task vs specialists, the same env steps each, rewards
-            after 0, 1, 5, 20 adaptation steps at held-out designs).
+            after 0, 1, 5, 20 adaptation steps at held-out designs), leap (seed 001 Table 1: the
+            leap skill from one start with perception 1.51 m, 3.51 m, 3.51 m + a lower energy
+            weight, success per gap 0.4-0.7 m).
         out: the ablation's folder (one run folder per arm and seed); default runs/ablate/NAME-PRESET.
         preset: budget: smoke (seconds, for tests), cpu (this 2-core machine), full (the paper's, a GPU).
         result: the result JSON; default results/ablate_NAME.json (smoke: OUT/result-NAME.json).

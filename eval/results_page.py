@@ -20,6 +20,7 @@ TITLES = {
     "crural": "Crural index above vs below 100 (seed 000 Sec. V)",
     "codesign": "Co-designed vs default robot (seed 000 Tables 2-3)",
     "maml": "MAML meta-policy vs naive multi-task vs specialists (seed 002 Fig. 6)",
+    "leap": "Leap: perception range and energy weight (seed 001 Table 1)",
 }
 
 
@@ -111,7 +112,21 @@ def _maml(result: dict) -> list[str]:
                         f"Paper: {result['paper']['claim']}."]
 
 
-SECTIONS = {"grid": _grid, "crural": _crural, "codesign": _codesign, "finetune": _finetune, "maml": _maml}
+def _leap(result: dict) -> list[str]:
+    arms = list(result["columns"])
+    lines = ["| gap width (m) | " + " | ".join(f"{arm}: here | paper" for arm in arms) + " |",
+             "|---|" + "---|---|" * len(arms)]
+    for k, gap in enumerate(result["gaps_m"]):
+        cells = [f"{100 * result['columns'][arm]['success_rate'][k]:.1f}% | {result['paper'][arm][k]:.1f}%" for arm in arms]
+        lines.append(f"| {gap:.2f} | " + " | ".join(cells) + " |")
+    distances = ", ".join(f"{arm} {_fmt(result['columns'][arm]['jump_distance_m'])} m" for arm in arms)
+    cond = result["condition"]
+    return lines + ["", f"Jump distance (largest gap with success >= 50 %): {distances}. Default design, "
+                        f"{cond['command_vx']} m/s, {result['budget']['episodes_per_gap']} episodes per gap; arms: "
+                        + "; ".join(f"{arm} {result['columns'][arm]['recipe']}" for arm in arms) + "."]
+
+
+SECTIONS = {"leap": _leap, "grid": _grid, "crural": _crural, "codesign": _codesign, "finetune": _finetune, "maml": _maml}
 
 
 def _plot(name: str, result: dict, path: Path) -> bool:
@@ -135,6 +150,9 @@ def _plot(name: str, result: dict, path: Path) -> bool:
     if "arms" in result:
         for arm, a in result["arms"].items():
             series[arm] = list(a["curves"].values())
+    elif "columns" in result:  # leap: one run per arm
+        for arm, a in result["columns"].items():
+            series[arm] = [a["curve"]]
     else:
         for k, r in enumerate(result["designs"]):
             for kind, c in r["curves"].items():

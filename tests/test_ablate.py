@@ -232,3 +232,54 @@ def test_an_arm_recorded_before_a_recipe_field_is_resumed(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps({"recipe": {**old, "action_space": "ftg"}}))
     with pytest.raises(ValueError, match="another recipe"):
         train_arm(recipe, tmp_path)
+
+
+def test_leap_study_trains_three_arms_from_one_start_and_sweeps_each_alike(monkeypatch, tmp_path):
+    """Seed 001 Table 1: baseline (1.51 m), longer range (3.51 m), longer range + lower energy;
+    the same start, budget and evaluation condition for all; the success rows in gap order."""
+    import eval.jump
+    from eval.ablate import leap as study
+
+    trained, swept = [], []
+
+    def fake_train(recipe, folder, init=None):
+        trained.append((recipe, folder.name, init))
+        return folder / "checkpoint"
+
+    def fake_sweep(ckpt, cfg, sizes=None):
+        swept.append((ckpt, cfg, sizes))
+        rate = {"baseline": 0.5, "range": 0.75, "range_energy": 1.0}[ckpt.split("/")[-2]]
+        table = [{"size_m": s, "success_rate": rate if s < 0.55 else 0.0} for s in sizes]
+        return {"table": table, "jump_distance_m": 0.5}
+
+    monkeypatch.setattr(study, "train_arm", fake_train)
+    monkeypatch.setattr(eval.jump, "sweep", fake_sweep)
+    preset = PRESETS["smoke"]
+    result = study.leap(tmp_path, preset)
+    assert [name for _, name, _ in trained] == ["baseline", "range", "range_energy"]
+    recipes = [r for r, _, _ in trained]
+    assert [r.perception_m for r in recipes] == [1.51, 3.51, 3.51]
+    assert [r.energy for r in recipes] == [None, None, study.LOW_ENERGY] and study.LOW_ENERGY < 0
+    assert len({(r.task, r.iterations, r.nworld, r.gamma, r.seed) for r in recipes}) == 1 and recipes[0].task == "leap"
+    assert {str(i) for _, _, i in trained} == {preset.leap_init}
+    assert len({(c.condition, c.xi, c.episodes, s) for _, c, s in swept}) == 1 and swept[0][1].condition.command_vx == 1.25
+    assert result["gaps_m"] == [0.4, 0.5][: preset.table_size_count]
+    assert result["columns"]["range"]["success_rate"] == [0.75, 0.75]
+    assert result["paper"]["range_energy"] == [100.0, 93.33]
+
+
+def test_results_page_has_the_leap_table(tmp_path):
+    from eval.report import write_result
+    from eval.results_page import write_results_page
+
+    col = lambda r: {"recipe": {"perception_m": 1.51}, "success_rate": r, "jump_distance_m": 0.4,  # noqa: E731
+                     "curve": [(0, 1.0), (100, 2.0)]}
+    res = {"ablation": "leap", "preset": {"name": "cpu"}, "budget": {"env_steps_per_arm": 100, "episodes_per_gap": 16},
+           "gaps_m": [0.4, 0.5], "condition": {"command_vx": 1.25},
+           "columns": {"baseline": col([1.0, 0.25]), "range": col([1.0, 0.5])},
+           "paper": {"baseline": [100.0, 50.0], "range": [100.0, 88.33]}}
+    write_result(tmp_path / "results" / "ablate_leap.json", res, command="cli ablate leap",
+                 git={"git_commit": "abc1234def", "git_dirty": False})
+    text = write_results_page(tmp_path / "results", tmp_path / "docs", repo=tmp_path).read_text()
+    assert "| 0.50 | 25.0% | 50.0% | 50.0% | 88.3% |" in text and "baseline 0.400 m" in text
+    assert (tmp_path / "docs" / "ablate_leap.png").is_file()

@@ -57,6 +57,10 @@ class Preset:
     maml_eval_nworld: int = 256
     maml_reward: str = "seed002"  # Table III (learning.recipes.Recipe.reward; "task": the walking set)
     maml_action_space: str = "ftg"  # Table I's foot trajectory generator ("joint": joint offsets)
+    # seed 001's leap study (eval/ablate/leap.py): three arms from one start, one seed each
+    leap_init: str = "assets/policies/jump-pretrained"
+    leap_nworld: int = 4096
+    leap_iterations: int = 100  # ~10M env steps per arm: about 25 min of both cores each
 
     def table_sizes(self, task: str) -> tuple[float, ...]:
         from eval.jump import SWEEPS
@@ -84,7 +88,7 @@ PRESETS = {
                     search_budget=1, search_iterations=1, search_nworld=8, search_robots=4, search_episode_s=0.5,
                     grid_levels=2, codesign_tasks=("long_jump",), table_episodes=2, table_size_count=2,
                     maml_nworld=8, maml_env_steps=2 * 8 * 24, maml_meta_designs=2, maml_held_out=1, maml_adapt_steps=1,
-                    maml_eval_nworld=4),
+                    maml_eval_nworld=4, leap_nworld=16, leap_iterations=1),
     # ~15M env steps per pre-training arm: about an hour of both cores each
     "cpu": Preset("cpu", nworld=4096, iterations=150, seeds=(0, 1), designs=100, episodes=2, layout="rough",
                   finetune_iterations=60, finetune_designs=3),
@@ -92,7 +96,8 @@ PRESETS = {
     "full": Preset("full", nworld=8192, iterations=1500, seeds=(0, 1, 2), designs=100, episodes=10, layout="rough",
                    finetune_iterations=400, finetune_designs=3, search_budget=50, search_iterations=400,
                    search_nworld=8192, search_robots=1024, table_episodes=64, maml_nworld=4096,
-                   maml_env_steps=100_000_000, maml_held_out=5, maml_eval_nworld=1024),
+                   maml_env_steps=100_000_000, maml_held_out=5, maml_eval_nworld=1024, leap_nworld=8192,
+                   leap_iterations=1000),
 }
 
 DESIGN_SEED = 2024  # the one draw of random designs every arm of every ablation is scored on
