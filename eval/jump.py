@@ -43,6 +43,16 @@ class Sweep:
     none_passed: float | None = 0.0
 
 
+def all_up_to(sizes, passed):
+    """The last of `sizes` with it and every size before it passed (None: the first failed)."""
+    last = None
+    for size in sizes:
+        if size not in passed:
+            break
+        last = size
+    return last
+
+
 SWEEPS = {
     "long_jump": Sweep(GAP_WIDTHS, "gap width (m)", "jump_distance_m"),
     "leap": Sweep(GAP_WIDTHS, "gap width (m)", "jump_distance_m"),
@@ -50,8 +60,10 @@ SWEEPS = {
     "climb": Sweep(BOX_HEIGHTS, "box height (m)", "jump_height_m"),
     "crawl": Sweep(BAR_CLEARANCES, "bar clearance (m)", "min_clearance_m", min, None),
     "tilt": Sweep(SLIT_WIDTHS, "slit width (m)", "min_width_m", min, None),
-    # the hardest level passed: the highest index (the levels are not ordered by roughness)
-    "run": Sweep(TERRAIN_LEVELS, "terrain level (0 flat, 1-4 heightfields)", "hardest_terrain_level", max, None),
+    # the levels are not ordered by roughness (hills 12 cm before steps 6 cm): the figure is the
+    # last level of the first run of passed ones, so a 4 with 3 failed cannot be read
+    "run": Sweep(TERRAIN_LEVELS, "terrain level (0 flat, 1-4 heightfields)", "hardest_terrain_level",
+                 lambda passed: all_up_to(TERRAIN_LEVELS, passed), None),
 }
 TABLE_TASKS = tuple(SWEEPS)
 

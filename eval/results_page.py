@@ -120,10 +120,13 @@ def _leap(result: dict) -> list[str]:
         cells = [f"{100 * result['columns'][arm]['success_rate'][k]:.1f}% | {result['paper'][arm][k]:.1f}%" for arm in arms]
         lines.append(f"| {gap:.2f} | " + " | ".join(cells) + " |")
     distances = ", ".join(f"{arm} {_fmt(result['columns'][arm]['jump_distance_m'])} m" for arm in arms)
+    spacing = ", ".join(f"{arm} {_fmt(result['columns'][arm].get('scan_spacing_m'))} m" for arm in arms)
     cond = result["condition"]
     return lines + ["", f"Jump distance (largest gap with success >= 50 %): {distances}. Default design, "
                         f"{cond['command_vx']} m/s, {result['budget']['episodes_per_gap']} episodes per gap; arms: "
-                        + "; ".join(f"{arm} {result['columns'][arm]['recipe']}" for arm in arms) + "."]
+                        + "; ".join(f"{arm} {result['columns'][arm]['recipe']}" for arm in arms) + ". "
+                        f"The height scan keeps its 12 rows ahead, so a longer range also spaces them wider "
+                        f"({spacing}): range and resolution change together."]
 
 
 SECTIONS = {"leap": _leap, "grid": _grid, "crural": _crural, "codesign": _codesign, "finetune": _finetune, "maml": _maml}
@@ -170,7 +173,7 @@ def _plot(name: str, result: dict, path: Path) -> bool:
         if len(curves) > 1:
             ax.fill_between(steps, values.min(0), values.max(0), alpha=0.2)
     ax.set_xlabel("env steps (M)")
-    ax.set_ylabel("training episode return")
+    ax.set_ylabel("training success rate" if "columns" in result else "training episode return")
     ax.legend(fontsize=7)
     return _save(fig, path)
 

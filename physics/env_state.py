@@ -234,10 +234,19 @@ def observe(cfg: EnvConfig, st: Statics, state: EnvState) -> dict[str, jnp.ndarr
     }
 
 
+GOAL_SEEN_M = 12.0  # m: the obstacle group's goal vector is clipped to this length
+
+
 def obstacle_group(goal_base, kind, size, to_obstacle, perception_m: float | None) -> jnp.ndarray:
     """(N, 2 + len(Obstacle) + 2): the goal in the base frame / 5 m, then what the robot knows of
     its obstacle - type one-hot, size (m), distance to its near edge / 5 m - all zero while the
     near edge is more than perception_m ahead (seed 001's perception range; None: always known)."""
     known = jnp.ones_like(to_obstacle) if perception_m is None else (to_obstacle <= perception_m).astype(jnp.float32)
+    # flat ground has no near edge: its distance would be the unused obstacle start, noise
+    to_obstacle = jnp.where(kind == int(Obstacle.FLAT), 0.0, to_obstacle)
     what = jnp.concatenate([jax.nn.one_hot(kind, len(Obstacle)), size[:, None], to_obstacle[:, None] / 5.0], axis=1)
+    # the waypoint of flat ground is out of reach (100 m); seen no further than an obstacle
+    # task's ever is at its spawn (<= 2.5 + 0.8 + 8 m), so both read on one scale
+    far = jnp.linalg.norm(goal_base, axis=1, keepdims=True)
+    goal_base = goal_base * jnp.minimum(1.0, GOAL_SEEN_M / jnp.maximum(far, 1e-6))
     return jnp.concatenate([goal_base / 5.0, what * known[:, None]], axis=1)

@@ -52,12 +52,18 @@ def on_far_side(kind, start, size, rel_x, feet_rel_x, feet_ground, feet_z, gravi
     return there & (gravity_z < SUCCESS_UPRIGHT)
 
 
-def ran_the_course(kind, rel_x, command_vx, elapsed_s, truncated):
+def pace(rel_x, command_vx, elapsed_s):
+    """Forward distance from the spawn (m) over the commanded one (command_vx m/s for elapsed_s),
+    arrays of numpy or jax alike: the one measure of keeping up the commanded speed."""
+    return rel_x / (command_vx * elapsed_s + 1e-9)
+
+
+def ran_the_course(kind, rel_x, command_vx, elapsed_s, timed_out):
     """(N,) bool: success on flat ground (`run`, seed 001's fifth skill), the other half of the
-    one definition: the episode reached its time-out without a fall (`truncated`) and the base
-    went at least RUN_SPEED_FRACTION of the commanded forward distance (rel_x, m from the spawn,
-    vs command_vx * elapsed_s). Never for a world with an obstacle."""
-    return (kind == int(Obstacle.FLAT)) & truncated & (rel_x >= RUN_SPEED_FRACTION * command_vx * elapsed_s)
+    one definition: the episode reached its own time-out without a fall (`timed_out`) at a pace
+    (rel_x m from the spawn after elapsed_s) of at least RUN_SPEED_FRACTION. Never for a world
+    with an obstacle."""
+    return (kind == int(Obstacle.FLAT)) & timed_out & (pace(rel_x, command_vx, elapsed_s) >= RUN_SPEED_FRACTION)
 
 
 def success_update(there, fell, hold, succeeded, dt: float):
@@ -122,8 +128,9 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
                         cfg.scene.platform_length, cfg.scene.soft)
     success_hold, succeeded = success_update(there, fell, state.success_hold, state.succeeded, dt)
     if cfg.task != "walk":  # flat ground of an obstacle task (`run`): kept up the pace to the time-out
+        # the episode's own time-out, not a temporal-DR cut
         succeeded |= ran_the_course(state.obstacle, base[:, 0] - state.origin[:, 0], state.command[:, 0],
-                                    step * dt, truncated)
+                                    step * dt, (step >= max_steps) & ~fell)
 
     points = body_points_now(st, state.xi, frame)
     rel = points - jnp.concatenate([state.origin, jnp.zeros((state.origin.shape[0], 1))], 1)[:, None]

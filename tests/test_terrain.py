@@ -123,6 +123,23 @@ def test_heightmap_matches_mj_ray_on_rough_ground(lite3):
         np.testing.assert_array_equal(batch[i], _heights(model, x, y))
 
 
+def test_run_places_its_heightfield_ahead_of_the_spawn(lite3):
+    """`run`'s scene (hfield_ahead 4 m): the raised heightfield spans x in [-1, 9] m, what the
+    height lookup and C MuJoCo's rays both see; behind it only the floor."""
+    from learning.recipes import RUN_HFIELD_AHEAD, Recipe, env_config
+
+    cfg, robot = lite3
+    scene = env_config(Recipe(task="run")).scene
+    assert scene.hfield_ahead == RUN_HFIELD_AHEAD == 4.0
+    model = world_model(WorldSpec(cfg, scene), robot, np.ones(4), dict(obstacle=0, size=0.0, start=2.0, rough=1))
+    x = np.linspace(-3.0, 10.0, 131)
+    y = np.full_like(x, 0.3)
+    h = _heights(model, x, y)
+    np.testing.assert_allclose(h, _ray(model, x, y), atol=1e-6)
+    on = (x > -0.95) & (x < 8.95)
+    assert np.all(h[(x < -1.05) | (x > 9.05)] == 0.0) and np.count_nonzero(h[on]) > 0.9 * on.sum()
+
+
 def test_heightfields_are_unit_and_seeded():
     for make in (fractal_noise, hills, steps):
         a, b, c = make(33, seed=1), make(33, seed=1), make(33, seed=2)

@@ -199,6 +199,6 @@ def paired_p(a, b) -> float | None:
     return float(stats.ttest_rel(a, b).pvalue)
 
 
-def curve(folder: Path) -> list[tuple[int, float]]:
-    """(env steps, training episode return) per iteration of a run folder."""
-    return [(r["env_steps"], round(r["train/episode_return"], 4)) for r in read_metrics(folder) if "train/episode_return" in r]
+def curve(folder: Path, key: str = "train/episode_return") -> list[tuple[int, float]]:
+    """(env steps, a training metric: by default the episode return) per iteration of a run folder."""
+    return [(r["env_steps"], round(r[key], 4)) for r in read_metrics(folder) if key in r]

@@ -13,7 +13,7 @@ from pathlib import Path
 from eval.ablate.common import Preset, curve, train_arm
 from learning.checkpoint import load_policy
 from learning.conditions import EvalCondition
-from learning.recipes import SKILLS, Recipe
+from learning.recipes import SKILLS, Recipe, env_config
 
 LEAP_GAPS = (0.4, 0.5, 0.6, 0.7)  # m, the paper's rows
 # the paper lowers the energy weight (its value unstated): a tenth of the skill's own here
@@ -46,11 +46,17 @@ def leap(out: Path, preset: Preset, progress=None) -> dict:
         ckpt = train_arm(recipe, folder, init=init)
         table = sweep(str(ckpt), EvalConfig(task="leap", episodes=preset.table_episodes, condition=CONDITION),
                       sizes=LEAP_GAPS[: preset.table_size_count])
+        scan = env_config(recipe).scan
         columns[arm] = {"recipe": fields, "success_rate": [r["success_rate"] for r in table["table"]],
-                        "jump_distance_m": table["jump_distance_m"], "table": table["table"], "curve": curve(folder)}
+                        "jump_distance_m": table["jump_distance_m"], "table": table["table"],
+                        # the training success rate: the arms' returns differ by their energy terms
+                        "curve": curve(folder, "env/success_rate"),
+                        # the scan keeps its 12 rows: a longer reach spaces them wider (a confound
+                        # of range and resolution, stated with the result)
+                        "scan_spacing_m": round((scan.x_max - scan.x_min) / (scan.nx - 1), 4)}
     gaps = list(LEAP_GAPS[: preset.table_size_count])
     return {"ablation": "leap", "preset": dataclasses.asdict(preset), "init": str(init), "gaps_m": gaps,
-            "budget": {"env_steps_per_arm": preset.leap_nworld * preset.leap_iterations * 24, "seeds_per_arm": 1,
+            "budget": {"env_steps_per_arm": preset.leap_nworld * preset.leap_iterations * recipe.unroll, "seeds_per_arm": 1,
                        "episodes_per_gap": preset.table_episodes, "start": str(init)},
             "condition": dataclasses.asdict(CONDITION), "columns": columns,
             "paper": {arm: v[: len(gaps)] for arm, v in PAPER.items()}}
