@@ -89,10 +89,7 @@ def export(
         from physics.modular import export_modular, load_design
 
         if genes is not None:
-            try:
-                modular = {"genes": [float(v) for v in genes.split(",")]}
-            except ValueError:
-                raise UserError(f"--genes must be comma-separated numbers, got {genes!r}") from None
+            modular = {"genes": _parse_genes(genes)}
         layout, leg_cfg = load_design(modular)
         path = export_modular(nominal, cfg, layout, leg_cfg, out)
         print(json.dumps({"out": str(path), "genes": layout.tolist(), "robot": nominal.name}))
@@ -172,6 +169,14 @@ def report(readme: Path = Path("README.md"), results: Path = Path("results"),
     cards = sorted(str(write_model_card(p.parent)) for p in Path(policies).glob("*/training.json"))
     page = write_results_page(results, Path(readme).parent / "docs")
     print(json.dumps({"updated": changed, "model_cards": cards, "results_page": str(page) if page else None}))
+
+
+def _parse_genes(text: str) -> list[float]:
+    """--genes 'l1,theta1,k1,...' as numbers; their count and bounds are checked where they are used."""
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UserError(f"--genes must be comma-separated numbers, got {text!r}") from None
 
 
 def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, label: str,
@@ -314,8 +319,9 @@ def pretrain(
         modular_segments: seed 003's modular legs (physics.modular) with this many segments per
             leg (5-10): the designs are genes [l, theta, k] per segment, front and hind, drawn
             under --dr within their bounds (--dr none: the base robot's legs); --actor-design
-            reads them normalised to [-1, 1]. Joint actions and hard dynamics only; fine-tuning,
-            eval and search of such a policy are not supported yet.
+            reads them normalised to [-1, 1]. Joint actions and hard dynamics only. Fine-tune
+            and evaluate such a policy at one design with `cli finetune/eval --genes`, search its
+            genes with `cli search --optimizer ga --objective seed003` (seed 003).
         modular_thigh: with --modular-segments, the segments of the thigh (default half).
         device: Warp device.
     """
@@ -442,13 +448,15 @@ def distill(
 
 def finetune(
     checkpoint: Path,
-    xi: str,
+    xi: str | None = None,
+    genes: str | None = None,
     out: Path | None = None,
     task: str | None = None,
     iterations: int | None = None,
     nworld: int = 1024,
     gamma: float | None = None,
     size: float | None = None,
+    terrain: str | None = None,
     seed: int = 0,
     device: str = "cpu",
 ) -> None:
@@ -456,22 +464,31 @@ def finetune(
 
     Args:
         checkpoint: pre-trained checkpoint folder.
-        xi: the design 'a,b,c,d'.
-        out: run folder (default runs/finetune-<xi>).
+        xi: the design 'a,b,c,d' (leg scales).
+        genes: instead of --xi, the design of a modular-leg policy (`cli pretrain
+            --modular-segments N`): 'l1,theta1,k1,...' (m, rad, N m/rad), 3N for every leg or 6N
+            front then hind, each within its bounds.
+        out: run folder (default runs/finetune-<xi>, or runs/finetune-genes-<hash of the genes>).
         task: task (default: the checkpoint's).
         iterations: PPO iterations (default: seed 000's ~400, learning.recipes.PAPER_FINETUNE_ITERATIONS).
         nworld: parallel worlds, all with this design.
         gamma: discount while fine-tuning (default learning.recipes.FINETUNE_GAMMA, 0.99).
         size: obstacle size, m (gap width / box height); default the hardest level.
+        terrain: walking tasks: the ground, flat or the rough layout's heightfields of one
+            generator (fractal, hills, steps; seed 003: fractal); default the hardest level.
         seed: RNG seed.
         device: Warp device.
     """
+    import hashlib
+
     from design.fitness import check_finetune_folder, finetune_identity
     from learning.checkpoint import load_policy
     from learning.recipes import FINETUNE_GAMMA, PAPER_FINETUNE_ITERATIONS, Recipe, finetune_recipe
-    from physics.robot import parse_xi
+    from physics.robot import DesignError, parse_xi
 
-    design = parse_xi(xi)
+    if (xi is None) == (genes is None):
+        raise UserError("give one of --xi (leg scales) or --genes (the design of a modular-leg policy)")
+    design = parse_xi(xi) if xi is not None else _parse_genes(genes)
     if size is not None and not 0.0 < size <= 1.5:
         raise UserError(f"--size must be in (0, 1.5] m, got {size}")
     policy = load_policy(checkpoint)
@@ -479,10 +496,16 @@ def finetune(
         recipe = finetune_recipe(Recipe.from_record(policy.meta.get("recipe", {})), design,
                                  nworld, PAPER_FINETUNE_ITERATIONS if iterations is None else iterations,
                                  obstacle_size=size, task=task, gamma=FINETUNE_GAMMA if gamma is None else gamma,
-                                 seed=seed, device=device)
+                                 seed=seed, device=device, terrain=terrain)
+    except DesignError:  # a design the policy does not read (its own message)
+        raise
     except ValueError as err:  # the policy's recipe does not fit --task (learning.recipes.Recipe.validate)
         raise UserError(f"cannot fine-tune {checkpoint} for this task: {err}") from None
-    out = out or Path("runs") / ("finetune-" + "_".join(f"{v:.3f}" for v in design))
+    if xi is not None:
+        name = "finetune-" + "_".join(f"{v:.3f}" for v in design)
+    else:
+        name = "finetune-genes-" + hashlib.sha256(json.dumps(recipe.genes).encode()).hexdigest()[:10]
+    out = out or Path("runs") / name
     identity = finetune_identity(recipe, checkpoint)
     resume = (out / "checkpoint").exists()
     if resume:
@@ -494,6 +517,7 @@ def evaluate(
     checkpoint: Path,
     task: str = "walk",
     xi: str = "1,1,1,1",
+    genes: str | None = None,
     episodes: int = 16,
     command: float = EvalCondition.command_vx,
     episode_s: float | None = None,
@@ -507,6 +531,7 @@ def evaluate(
     friction: float | None = None,
     latency: float = 0.0,
     terrain_noise: float = 0.0,
+    terrain: str | None = None,
     rerun: Path | None = None,
     out: Path | None = None,
     seed: int = 0,
@@ -518,6 +543,8 @@ def evaluate(
         checkpoint: checkpoint folder (assets/policies/<name> or a run's checkpoint/).
         task: walk | long_jump | high_jump | ...
         xi: design 'a,b,c,d'.
+        genes: instead of --xi, the design of a modular-leg policy: 'l1,theta1,k1,...' (3N for
+            every leg or 6N front then hind); not with --table or a native --engine yet.
         episodes: episodes (one world each).
         command: forward velocity command of every episode, m/s (the table's rows too).
         episode_s: episode length, s (default 20 walking, 8 on an obstacle track, as in training).
@@ -535,6 +562,9 @@ def evaluate(
         friction: every world's friction multiplier (a shift condition; default nominal).
         latency: actuation latency, s, a multiple of 0.005 (a shift condition).
         terrain_noise: height (m) of undulations on the parkour floor (a shift condition).
+        terrain: walking tasks: the ground, flat or the rough layout's heightfields of one
+            generator (fractal, hills, steps; seed 003: fractal) with --layout rough; default the
+            hardest level.
         rerun: write a Rerun recording (.rrd) of the first two episodes.
         out: also record the result here (e.g. assets/policies/NAME/eval/xi_1_1_1_1.json, read by the model card).
         seed: RNG seed.
@@ -546,11 +576,18 @@ def evaluate(
 
     design = parse_xi(xi)
     check_task(task)
+    if table and terrain is not None:
+        raise UserError("--table sets each row's ground itself (the run table: the rough layout's terrains); "
+                        "drop --terrain")
+    if genes is not None and (table or engine != "warp"):
+        raise UserError(f"{'--table' if table else f'--engine {engine}'} of a modular-leg design (--genes) is not "
+                        "supported yet: the size tables and sim2sim take leg scales xi; evaluate it without")
     condition = EvalCondition(command_vx=command, episode_s=episode_s, friction_dr=friction_dr, mass_dr=mass_dr,
                               obstacle_size=size, layout=layout, engine=engine, friction=friction,
-                              latency_s=latency, terrain_noise_m=terrain_noise).validate()
+                              latency_s=latency, terrain_noise_m=terrain_noise, terrain=terrain).validate()
     cfg = EvalConfig(task=task, xi=tuple(design.tolist()), episodes=episodes, condition=condition, seed=seed,
-                     device=device, rerun=str(rerun) if rerun is not None else None)
+                     device=device, rerun=str(rerun) if rerun is not None else None,
+                     genes=None if genes is None else tuple(_parse_genes(genes)))
     if table:
         from eval.jump import TABLE_TASKS, format_table, sweep
 
@@ -694,7 +731,12 @@ def search(
     episode_s: float | None = CODESIGN_CONDITION.episode_s,
     friction_dr: bool = CODESIGN_CONDITION.friction_dr,
     mass_dr: bool = CODESIGN_CONDITION.mass_dr,
-    objective: Literal["return", "success"] = "return",
+    objective: Literal["return", "success", "seed003"] = "return",
+    speed_weight: float | None = None,
+    stability_weight: float | None = None,
+    efficiency_weight: float | None = None,
+    terrain: str | None = None,
+    separate_pairs: bool = False,
     confirm_episodes: int | None = None,
     grid: int | None = None,
     seed: int = 0,
@@ -703,14 +745,23 @@ def search(
     ray: str | None = None,
     result: Path | None = None,
 ) -> None:
-    """GP-BO (or random/grid) over leg scales; fitness = mean return (or success rate) after fine-tuning at xi.
+    """GP-BO (or random/grid/GA) over leg scales, or over the genes of a modular-leg policy;
+    fitness = mean return (or success rate, or seed 003's F) after fine-tuning at the design.
+
+    Seed 003: `cli search --task walk --checkpoint MODULAR --optimizer ga --objective seed003`
+    with a policy of `cli pretrain --modular-segments N --actor-design` on the rough layout: each
+    chromosome [l1, theta1, k1, ...] (one for every leg; --separate-pairs: front and hind) is
+    fine-tuned and scored by F on fractal-noise terrain; --optimizer bo or random search the same
+    genes under the same budget, for comparison.
 
     Args:
         task: long_jump | high_jump | multi | walk | ...
         budget: designs to evaluate (the default design is evaluated once more, as reference).
-        out: search folder: record.jsonl (durable, resumable), fine-tune runs, plots, summary.json.
+        out: search folder: record.jsonl (durable, resumable), fine-tune runs, plots, summary.json
+            (a modular search: best_design.json too, for `cli export --modular`).
         optimizer: bo | random | grid | ga (seed 003's genetic algorithm: generations of 8,
-            uniform crossover 0.8, Gaussian mutation 0.1 of the range, 2 elites).
+            uniform crossover 0.8, Gaussian mutation 0.1 of the range, 2 elites). The design
+            space is the checkpoint's: leg scales xi, or a modular-leg policy's genes (not grid).
         checkpoint: the pre-trained policy.
         finetune_iterations: PPO iterations per candidate (default design.run.SearchConfig's, 5:
             the whole search stays under 30 minutes on a 2-core CPU; seed 000: ~400).
@@ -726,7 +777,19 @@ def search(
         episode_s: length of the scored episodes, s (default: the task's training length).
         friction_dr: scored episodes draw friction from the training range, as fine-tuning does.
         mass_dr: scored episodes draw added base mass from the training range, as fine-tuning does.
-        objective: fitness = mean cumulative reward (return, seed 000) or obstacle success rate.
+        objective: fitness = mean cumulative reward (return, seed 000), obstacle success rate, or
+            seed003: F = w1 speed (m/s) + w2 stability (1 / mean |roll, pitch angular
+            acceleration|, s^2/rad) + w3 energy efficiency (m/J) over the scored episodes
+            (design.fitness, learning.evaluate.seed003_metrics).
+        speed_weight: seed003: w1 (default design.run.SearchConfig's, 1).
+        stability_weight: seed003: w2 (default 1).
+        efficiency_weight: seed003: w3 (default 1).
+        terrain: walking tasks: the ground of fine-tuning and scoring, flat or the rough layout's
+            heightfields of one generator (fractal, hills, steps), worlds spread over them;
+            default: fractal with --objective seed003 (seed 003's fractal-noise terrain), else the
+            hardest curriculum level.
+        separate_pairs: a modular-leg policy: the front and the hind pair's genes apart (6N)
+            instead of seed 003's one chromosome (3N) for every leg.
         confirm_episodes: at the end, re-measure the best and the default design on this many
             fresh episodes each, with the fine-tuned and with the pre-trained policy on the same
             episodes (the best was picked on noisy scores; what fine-tuning adds); 0: skip
@@ -748,12 +811,15 @@ def search(
     from design.run import SearchConfig, run_search
 
     condition = dataclasses.replace(CODESIGN_CONDITION, command_vx=command, obstacle_size=size, episode_s=episode_s,
-                                    friction_dr=friction_dr, mass_dr=mass_dr)
+                                    friction_dr=friction_dr, mass_dr=mass_dr, terrain=terrain)
     given = {"finetune_iterations": finetune_iterations, "finetune_nworld": finetune_nworld,
              "eval_robots": eval_robots, "confirm_episodes": confirm_episodes}
+    flags = (speed_weight, stability_weight, efficiency_weight)
+    if any(w is not None for w in flags):  # each weight not given: SearchConfig's
+        given["weights"] = tuple(SearchConfig.weights[k] if w is None else w for k, w in enumerate(flags))
     cfg = SearchConfig(task=task, budget=budget, out=out, optimizer=optimizer, checkpoint=checkpoint and str(checkpoint),
                        condition=condition, objective=objective, grid=grid, seed=seed, device=device,
-                       parallel=parallel, ray=ray,
+                       parallel=parallel, ray=ray, separate_pairs=separate_pairs,
                        **{k: v for k, v in given.items() if v is not None}).validate()  # None: SearchConfig's default
     with Progress(TextColumn("[bold]search"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn()) as bar:

@@ -1,8 +1,19 @@
 """fitness(xi) = fine-tune the pre-trained policy at xi, then the mean cumulative reward of M
-robots with that design (seed 000), or their obstacle success rate, measured under the search's
-evaluation condition (learning.conditions.EvalCondition). Every evaluation has its own fine-tune
-run folder, so a search killed mid-evaluation resumes that fine-tune instead of starting it
-again, and only a folder that fine-tunes the same starting policy for the same design.
+robots with that design (seed 000), or their obstacle success rate, or seed 003's F, measured
+under the search's evaluation condition (learning.conditions.EvalCondition). The design is what
+the policy reads: leg scales xi, or a modular-leg policy's genes (learning.recipes.design_fields).
+Every evaluation has its own fine-tune run folder, so a search killed mid-evaluation resumes that
+fine-tune instead of starting it again, and only a folder that fine-tunes the same starting
+policy for the same design.
+
+Objectives (FitnessConfig.objective, one definition each in objective_value):
+  return   seed 000: the mean cumulative reward of the M robots;
+  success  the fraction that crossed / climbed the obstacle;
+  seed003  seed 003's F = w1 speed + w2 stability + w3 energy efficiency (Section 2.1), its three
+           metrics as learning.evaluate.seed003_metrics defines them over the M robots' episodes
+           (speed m/s, stability s^2/rad, efficiency m/J), weights FitnessConfig.weights; seed 003
+           scores on fractal-noise terrain (SEED003_TERRAIN, design.run.SearchConfig's default
+           ground for this objective), averaged over its trials (the M robots).
 """
 
 from __future__ import annotations
@@ -18,9 +29,9 @@ import numpy as np
 
 from learning import checkpoint
 from learning.conditions import EvalCondition
-from learning.evaluate import run_episodes
-from learning.recipes import (Recipe, condition_env, env_config, finetune_recipe, stated_condition, train_config,
-                              with_defaults)
+from learning.evaluate import run_episodes, seed003_metrics
+from learning.recipes import (Recipe, condition_env, env_config, finetune_recipe, recipe_design, stated_condition,
+                              train_config, with_defaults)
 from learning.train import to_jsonable, train
 from physics.env import BatchedEnv
 from physics.episode import obstacle_sizes
@@ -29,6 +40,8 @@ from physics.robot import DesignError
 CHECKPOINT_EVERY = 10  # fine-tune iterations between checkpoints: what a kill can cost
 FITNESS_SEED = 1000  # episode seeds offset from cfg.seed: the scoring episodes
 FRESH_SEED = 5000  # fresh episodes (confirmation, zero-shot): seeds the scoring never used
+OBJECTIVES = ("return", "success", "seed003")
+SEED003_TERRAIN = "fractal"  # seed 003's ground (Section 4: fractal-noise heightmaps)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,8 +54,9 @@ class FitnessConfig:
     finetune_iterations: int  # 0: score the pre-trained policy itself
     finetune_nworld: int
     eval_robots: int  # M robots, one episode each
-    condition: EvalCondition  # of the scoring episodes; its obstacle size is the fine-tune's too
-    objective: Literal["return", "success"]  # return: seed 000; success: crossed/climbed
+    condition: EvalCondition  # of the scoring episodes; its obstacle size and ground are the fine-tune's too
+    objective: Literal["return", "success", "seed003"]  # return: seed 000; success: crossed/climbed; seed003: F
+    weights: tuple[float, float, float]  # seed003: F's (w1, w2, w3) of speed, stability, energy efficiency
     seed: int
     device: str
 
@@ -59,14 +73,20 @@ def checkpoint_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
+def policy_recipe(cfg: FitnessConfig) -> Recipe:
+    """The recipe the pre-trained policy was trained with (its checkpoint's meta)."""
+    return Recipe.from_record(checkpoint.load_meta(cfg.checkpoint).get("recipe", {}))
+
+
 def recipe_for(cfg: FitnessConfig, xi, iterations: int | None = None) -> Recipe:
-    """The fine-tune recipe of design xi: the pre-trained policy's recipe, fine-tuned at the
-    condition's obstacle size (learning.recipes.finetune_recipe)."""
-    base = Recipe.from_record(checkpoint.load_policy(cfg.checkpoint).meta.get("recipe", {}))
+    """The fine-tune recipe of design xi (leg scales, or a modular policy's genes): the pre-trained
+    policy's recipe, fine-tuned at the condition's obstacle size or ground
+    (learning.recipes.finetune_recipe)."""
+    base = policy_recipe(cfg)
     try:
         return finetune_recipe(base, xi, cfg.finetune_nworld, cfg.finetune_iterations if iterations is None else iterations,
                                obstacle_size=cfg.condition.obstacle_size, task=cfg.task, seed=cfg.seed, device=cfg.device,
-                               checkpoint_every=CHECKPOINT_EVERY)
+                               checkpoint_every=CHECKPOINT_EVERY, terrain=cfg.condition.terrain)
     except DesignError:
         raise
     except ValueError as err:  # the policy's recipe does not fit the task (Recipe.validate)
@@ -75,7 +95,7 @@ def recipe_for(cfg: FitnessConfig, xi, iterations: int | None = None) -> Recipe:
 
 def scoring_condition(cfg: FitnessConfig) -> dict:
     """The condition the scores are measured under, its defaults resolved, as records state it."""
-    return stated_condition(recipe_for(cfg, (1.0, 1.0, 1.0, 1.0)), cfg.condition)
+    return stated_condition(recipe_for(cfg, recipe_design(policy_recipe(cfg))), cfg.condition)
 
 
 def finetune_identity(recipe: Recipe, init_checkpoint: str | Path) -> dict:
@@ -98,9 +118,10 @@ def check_finetune_folder(run_dir: Path, identity: dict) -> None:
         raise DesignError(f"{run_dir} holds a checkpoint but {config} does not say what it fine-tunes; "
                           "remove the folder or use another --out")
     was, now = with_defaults(stored["recipe"]), identity["recipe"]  # a field added since: its default
-    if was.get("xi") != now["xi"]:
-        raise DesignError(f"{run_dir} holds a fine-tune of xi = {tuple(was.get('xi') or ())}, not of xi = "
-                          f"{tuple(now['xi'])}; remove the folder or use another --out")
+    for key in ("xi", "genes"):  # the design (a modular policy's: genes)
+        if was.get(key) != now[key]:
+            raise DesignError(f"{run_dir} holds a fine-tune of {key} = {tuple(was.get(key) or ())}, not of {key} = "
+                              f"{tuple(now[key] or ())}; remove the folder or use another --out")
     if stored.get("init_sha256") != identity["init_sha256"]:
         raise DesignError(f"{run_dir} was fine-tuned from a checkpoint with sha256 {stored.get('init_sha256')}, "
                           f"not from this one ({identity['init_sha256']}); remove the folder or use another --out")
@@ -132,9 +153,9 @@ def finetune_fitness(cfg: FitnessConfig, xi: np.ndarray, run_dir: Path) -> dict:
     if ep is None:
         with BatchedEnv(score_env) as env:
             ep = run_episodes(checkpoint.load_policy(finetuned_checkpoint(cfg, run_dir)), env, seed=cfg.seed + FITNESS_SEED)
-    metrics = _metrics([ep])
+    metrics = _metrics([ep], cfg.objective)
     return {
-        "fitness": objective_value(cfg.objective, metrics),
+        "fitness": objective_value(cfg.objective, metrics, cfg.weights),
         "metrics": {
             **metrics,
             "obstacle_size_m": obstacle_sizes(score_env),
@@ -146,8 +167,13 @@ def finetune_fitness(cfg: FitnessConfig, xi: np.ndarray, run_dir: Path) -> dict:
     }
 
 
-def objective_value(objective: str, metrics: dict) -> float:
-    """The fitness a metrics dict (of _metrics) gives under `objective`."""
+def objective_value(objective: str, metrics: dict, weights: tuple[float, float, float]) -> float:
+    """The fitness a metrics dict (of _metrics) gives under `objective` (see the module's
+    docstring); `weights` (w1, w2, w3) weigh seed003's F = w1 speed + w2 stability + w3 energy
+    efficiency, the other objectives ignore them."""
+    if objective == "seed003":
+        w1, w2, w3 = weights
+        return w1 * metrics["speed_m_s"] + w2 * metrics["stability"] + w3 * metrics["energy_efficiency_m_per_j"]
     return metrics["success_rate"] if objective == "success" else metrics["mean_return"]
 
 
@@ -173,12 +199,13 @@ def fresh_episodes(cfg: FitnessConfig, xi: np.ndarray, policies: dict[str, str |
     with BatchedEnv(condition_env(recipe_for(cfg, xi, 0), cfg.condition, xi, nworld)) as env:
         for name, path in policies.items():
             policy = checkpoint.load_policy(path)
-            out[name] = {**_metrics([run_episodes(policy, env, seed=s) for s in seeds]), "seeds": seeds}
+            out[name] = {**_metrics([run_episodes(policy, env, seed=s) for s in seeds], cfg.objective), "seeds": seeds}
     return out
 
 
-def _metrics(eps: list) -> dict:
-    """Pooled over episode sets; standard errors treat episodes as independent."""
+def _metrics(eps: list, objective: str) -> dict:
+    """Pooled over episode sets; standard errors treat episodes as independent. Objective
+    seed003 adds its three metrics (learning.evaluate.seed003_metrics)."""
     returns = np.concatenate([e.returns for e in eps])
     per_set = [e.outcomes() for e in eps]
     outcomes = {k: float(np.mean([o[k] for o in per_set])) for k in per_set[0]}
@@ -197,4 +224,5 @@ def _metrics(eps: list) -> dict:
         "distance_m": float(np.mean(np.concatenate([e.end_x - e.start_x for e in eps]))),
         "outcomes": outcomes,
         "robots": n,
+        **(seed003_metrics(eps) if objective == "seed003" else {}),
     }

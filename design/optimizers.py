@@ -2,6 +2,8 @@
 and fitnesses evaluated so far, seeded by (seed, number evaluated), so a resumed search asks
 for exactly what the killed one would have asked for next; and a pure
 `suggest_batch(history, q) -> (<= q) xi`, the next round of a parallel search (design.search).
+Each works in its DesignSpace's unit cube, of any dimension: the 4 leg scales xi, or a modular
+space's genes (design.space.ModularSpace; the grid only where k^D stays small).
 
 GP-BO: BoTorch's SingleTaskGP on gpytorch (Matern-5/2 kernel with one lengthscale per input,
 learned Gaussian noise, inputs normalised to the unit cube, outcomes standardised), marginal
@@ -19,16 +21,17 @@ import numpy as np
 from design.space import DesignSpace
 
 MIN_UNIT_DISTANCE = 1e-3  # two designs closer than this in the unit cube are one design (0.0008 in xi)
-Known = tuple[np.ndarray, np.ndarray]  # (k, 4) designs and (k,) fitnesses evaluated outside the search
+Known = tuple[np.ndarray, np.ndarray]  # (k, D) designs and (k,) fitnesses evaluated outside the search
 
 
 class Optimizer(Protocol):
     def suggest(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-        """(4,) the next design after the searched (n, 4) xs with fitnesses (n,) ys."""
+        """(D,) the next design after the searched (n, D) xs with fitnesses (n,) ys (D: the
+        space's dimension, 4 leg scales or a modular space's genes)."""
         ...
 
     def suggest_batch(self, xs: np.ndarray, ys: np.ndarray, q: int, known: Known | None = None) -> np.ndarray:
-        """(m, 4), 1 <= m <= q: the next round's designs after (xs, ys). m < q only where the
+        """(m, D), 1 <= m <= q: the next round's designs after (xs, ys). m < q only where the
         optimiser's own structure ends a batch early (a GA generation); asking again for m
         gives the same m designs. `known`: evaluations outside the search (the default design),
         data for a model of the fitness; the other optimisers ignore it."""
@@ -52,7 +55,7 @@ class RandomSearch:
 
 @dataclasses.dataclass(frozen=True)
 class GridSearch:
-    """Walks a k^4 grid in a seeded random order (so a short budget still spreads out)."""
+    """Walks a k^D grid in a seeded random order (so a short budget still spreads out)."""
 
     space: DesignSpace
     levels: int = 3
@@ -90,7 +93,7 @@ class GPBO:
             acq = LogExpectedImprovement(model, best_f=torch.as_tensor(np.max(ys), dtype=torch.float64))
         else:
             acq = UpperConfidenceBound(model, beta=self.ucb_beta)
-        bounds = torch.tensor([[0.0] * 4, [1.0] * 4], dtype=torch.float64)
+        bounds = torch.tensor([[0.0] * self.space.dim, [1.0] * self.space.dim], dtype=torch.float64)
         best, _ = optimize_acqf(acq, bounds=bounds, q=1, num_restarts=self.restarts, raw_samples=self.raw_samples,
                                 options={"seed": self.seed * 1000 + len(xs)})
         return self.space.from_unit(best.detach().numpy()[0])
@@ -113,17 +116,17 @@ class GPBO:
         unit = self.space.to_unit(xs)
         model = fit_gp(unit, np.asarray(ys, float))
         acq = qLogNoisyExpectedImprovement(model, X_baseline=torch.as_tensor(unit, dtype=torch.float64))
-        bounds = torch.tensor([[0.0] * 4, [1.0] * 4], dtype=torch.float64)
+        bounds = torch.tensor([[0.0] * self.space.dim, [1.0] * self.space.dim], dtype=torch.float64)
         batch, _ = optimize_acqf(acq, bounds=bounds, q=q, num_restarts=self.restarts, raw_samples=self.raw_samples,
                                  options={"seed": seed})
         return self.space.from_unit(_distinct(batch.detach().numpy(), unit, np.random.default_rng([self.seed, n])))
 
     def _sobol(self, m: int) -> np.ndarray:
-        """(>= m, 4) the first points of the seeded scrambled Sobol sequence in the unit cube."""
+        """(>= m, D) the first points of the seeded scrambled Sobol sequence in the unit cube."""
         from scipy.stats import qmc
 
         # at least 8, a power of 2 (Sobol's balance): the sequential search's first 8 points
-        return qmc.Sobol(4, scramble=True, seed=self.seed).random_base2(max(3, int(np.ceil(np.log2(m)))))
+        return qmc.Sobol(self.space.dim, scramble=True, seed=self.seed).random_base2(max(3, int(np.ceil(np.log2(m)))))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,7 +147,7 @@ class GeneticAlgorithm:
     tournament: int = 2
 
     def generation(self, xs: np.ndarray, ys: np.ndarray, g: int) -> np.ndarray:
-        """(population, 4) designs of generation g (needs the g * population evaluated before it)."""
+        """(population, D) designs of generation g (needs the g * population evaluated before it)."""
         p = self.population
         rng = np.random.default_rng([self.seed, g])
         if g == 0:
@@ -177,7 +180,7 @@ class GeneticAlgorithm:
 
 
 def _distinct(batch: np.ndarray, seen: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """The (q, 4) unit-cube batch, where a design closer than MIN_UNIT_DISTANCE to a seen one or
+    """The (q, D) unit-cube batch, where a design closer than MIN_UNIT_DISTANCE to a seen one or
     to an earlier batch-mate is redrawn uniformly (the acquisition's maximum can sit on one
     corner twice)."""
     kept = list(seen)

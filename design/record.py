@@ -1,5 +1,8 @@
 """The search record: one JSON line per finished evaluation, appended and fsynced at once.
 
+Each entry holds at least its index, its design "xi" (a vector of the search's space: leg
+scales, or a modular-leg policy's genes, design.search) and its fitness.
+
 A killed search loses at most the evaluation in flight; rerunning the same command reads the
 record and continues. A corrupt line stops the search with its line number and leaves the file
 as it is (nothing already saved is lost).

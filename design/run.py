@@ -1,5 +1,10 @@
 """`cli search` as a function: optimiser + fine-tune fitness + record + plots in one folder.
 
+The design space is the starting policy's: the 4 leg scales xi, or for a policy trained across
+modular legs (`cli pretrain --modular-segments N`) its genes (design.space.ModularSpace: seed
+003's one chromosome for every leg, or front and hind apart); the best modular design is also
+written as a design file (best_design.json, `cli export --modular`).
+
 At the end the best and the default design are re-measured on fresh episodes under the search's
 condition, each with its fine-tuned policy (role "confirm" in the record) and with the
 pre-trained policy itself (role "zero_shot"), on the same episodes: what fine-tuning adds. A
@@ -22,14 +27,16 @@ from typing import Callable, Literal
 import numpy as np
 
 from design import plots, record
-from design.fitness import (FitnessConfig, checkpoint_sha256, finetune_fitness, finetuned_checkpoint, fresh_episodes,
-                            fresh_seeds, objective_value, scoring_condition)
+from design.fitness import (OBJECTIVES, SEED003_TERRAIN, FitnessConfig, checkpoint_sha256, finetune_fitness,
+                            finetuned_checkpoint, fresh_episodes, fresh_seeds, objective_value, policy_recipe,
+                            scoring_condition)
 from design.optimizers import make
 from design.search import next_index, search
-from design.space import DesignSpace
+from design.space import DesignSpace, ModularSpace
 from learning.checkpoint import load_policy
 from learning.conditions import CODESIGN_CONDITION, EvalCondition
-from learning.recipes import PAPER_FINETUNE_ITERATIONS, check_task
+from learning.evaluate import SEED003_METRICS
+from learning.recipes import PAPER_FINETUNE_ITERATIONS, check_task, modular_config
 from physics.robot import DesignError
 
 # role of a fresh-episode measurement in the record -> which policy it measures
@@ -51,8 +58,16 @@ class SearchConfig:
     finetune_iterations: int = 5
     finetune_nworld: int = 512
     eval_robots: int | None = None  # robots scoring each design, one episode each; None: finetune_nworld
-    condition: EvalCondition = CODESIGN_CONDITION  # of every scored episode; its obstacle size is the fine-tune's
-    objective: Literal["return", "success"] = "return"
+    # of every scored episode; its obstacle size and ground are the fine-tune's
+    condition: EvalCondition = CODESIGN_CONDITION
+    # return (seed 000), success, or seed003: F = w1 speed + w2 stability + w3 energy efficiency
+    # (design.fitness), on the condition's ground, by default SEED003_TERRAIN (fractal noise)
+    objective: Literal["return", "success", "seed003"] = "return"
+    # seed003: (w1, w2, w3); seed 003 states none, so its plain sum
+    weights: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    # a modular-leg policy: search the front and the hind pair's genes apart (6N), not seed 003's
+    # one chromosome (3N) for every leg
+    separate_pairs: bool = False
     # fresh episodes re-measuring the best and the default design, fine-tuned and zero-shot, at
     # the end (0: skip); 256 cost ~2 minutes of the main job and give a standard error of <= 3%
     confirm_episodes: int = 256
@@ -70,13 +85,23 @@ class SearchConfig:
     def fitness_config(self) -> FitnessConfig:
         return FitnessConfig(checkpoint=self.checkpoint, task=self.task, finetune_iterations=self.finetune_iterations,
                              finetune_nworld=self.finetune_nworld, eval_robots=self.eval_robots or self.finetune_nworld,
-                             condition=self.condition, objective=self.objective, seed=self.seed, device=self.device)
+                             condition=self.condition, objective=self.objective, weights=tuple(self.weights),
+                             seed=self.seed, device=self.device)
 
     def validate(self) -> "SearchConfig":
-        """Raises on bad input before any work: unknown task, budget < 1, bad condition or
-        checkpoint, corrupt record."""
+        """Raises on bad input before any work: unknown task, budget < 1, bad condition, objective,
+        weights or checkpoint, a grid or pair option the policy's design space has not, corrupt
+        record. Resolves the checkpoint's default and objective seed003's default ground."""
         check_task(self.task)
         self.condition.validate()
+        if self.objective not in OBJECTIVES:
+            raise DesignError(f"unknown objective {self.objective!r}; known: {', '.join(OBJECTIVES)}")
+        weights = tuple(self.weights)
+        if len(weights) != 3 or not all(isinstance(w, (int, float)) and np.isfinite(w) for w in weights):
+            raise DesignError(f"weights are 3 finite numbers (speed, stability, energy efficiency), got {self.weights}")
+        if self.objective != "seed003" and weights != SearchConfig.weights:
+            raise DesignError(f"weights {weights} are those of objective seed003's F; objective {self.objective!r} "
+                              "has none")
         if self.confirm_episodes < 0:
             raise DesignError(f"confirm episodes must be >= 0, got {self.confirm_episodes}")
         if self.total() < 1:
@@ -86,7 +111,19 @@ class SearchConfig:
         if self.ray is not None and self.parallel == 1:
             raise DesignError(f"a Ray cluster ({self.ray}) needs parallel 2 or more: parallel 1 evaluates one "
                               "design at a time, here, without Ray")
-        resolved = dataclasses.replace(self, checkpoint=self.checkpoint or start_policy(self.task))
+        condition = self.condition
+        if self.objective == "seed003" and condition.terrain is None:
+            condition = dataclasses.replace(condition, terrain=SEED003_TERRAIN)
+        resolved = dataclasses.replace(self, checkpoint=self.checkpoint or start_policy(self.task), condition=condition)
+        modular = modular_config(policy_recipe(resolved.fitness_config()))  # its recipe, not yet its weights
+        if modular is None and self.separate_pairs:
+            raise DesignError(f"separate pairs are a search over modular-leg genes; {resolved.checkpoint} reads leg "
+                              "scales xi (a policy of `cli pretrain --modular-segments N` reads genes)")
+        if modular is not None and self.grid is not None:
+            raise DesignError(f"a grid walks the {self.grid}^4 leg scales; {resolved.checkpoint} is a modular-leg "
+                              f"policy, whose {3 * modular.n_segments} genes a grid cannot cover: use optimizer ga, "
+                              "bo or random")
+        scoring_condition(resolved.fitness_config())  # a condition or ground the policy's task and layout have not
         load_policy(resolved.checkpoint)
         record.load(Path(self.out) / "record.jsonl")  # a corrupt record stops here, untouched
         return resolved
@@ -101,11 +138,28 @@ def start_policy(task: str) -> str:
     return START_POLICIES.get(task, "assets/policies/jump-pretrained")
 
 
+def design_space(cfg: SearchConfig) -> DesignSpace:
+    """The space the search works in: leg scales xi, or the genes of the policy's modular legs
+    (its recipe's robot and segments; one chromosome for every leg unless separate_pairs)."""
+    from physics.robots import get
+
+    base = policy_recipe(cfg.fitness_config())
+    modular = modular_config(base)
+    if modular is None:
+        return DesignSpace()
+    return ModularSpace.of(get(base.robot).load(), modular, separate=cfg.separate_pairs)
+
+
 def search_identity(cfg: SearchConfig) -> dict:
     """What a search's record means: the starting policy's content, the task, the objective, the
     scoring condition (obstacle size included) and every other setting of the fitness or the
-    optimiser. A rerun into the same folder must match it (a larger budget extends the search)."""
+    optimiser; seed003's weights and a modular space's genes and bounds where they apply. A
+    rerun into the same folder must match it (a larger budget extends the search)."""
     fit = cfg.fitness_config()
+    space = design_space(cfg)
+    extra = {"weights": list(cfg.weights)} if cfg.objective == "seed003" else {}
+    if isinstance(space, ModularSpace):
+        extra["space"] = {"genes": list(space.names), "low": list(space.low), "high": list(space.high)}
     return {
         "checkpoint_sha256": checkpoint_sha256(cfg.checkpoint),
         "task": cfg.task,
@@ -117,6 +171,7 @@ def search_identity(cfg: SearchConfig) -> dict:
         "optimizer": "grid" if cfg.grid is not None else cfg.optimizer,
         "grid": cfg.grid,
         "seed": cfg.seed,
+        **extra,
     }
 
 
@@ -147,7 +202,7 @@ def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
     path = out / "record.jsonl"
     out.mkdir(parents=True, exist_ok=True)
     _check_same_search(cfg, out / "search.json")
-    space = DesignSpace()
+    space = design_space(cfg)
     optimizer = "grid" if cfg.grid is not None else cfg.optimizer
     opt = make(optimizer, space, cfg.seed, **({"levels": cfg.grid} if cfg.grid is not None else {}))
     fit_cfg = cfg.fitness_config()
@@ -175,10 +230,16 @@ def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
     final = {k: summary[k] for k in ("best_xi", "best_fitness", "default_fitness", "evaluations")}
     best = next((e for e in entries if e.get("role", "search") == "search" and e["xi"] == summary["best_xi"]), {})
     default = next((e for e in entries if e.get("role") == "default"), {})
+    seed003 = SEED003_METRICS if cfg.objective == "seed003" else ()  # F's terms, stated beside it
     for name, entry in (("best", best), ("default", default)):
         metrics = entry.get("metrics", {})
         final[f"{name}_success_rate"] = metrics.get("success_rate")
         final[f"{name}_episodes"] = metrics.get("robots")
+        for key in seed003:
+            final[f"{name}_{key}"] = metrics.get(key)
+    if isinstance(space, ModularSpace) and best:
+        final["best_design"] = str(_write_design(space, modular_config(policy_recipe(fit_cfg)), best["xi"],
+                                                 out / "best_design.json"))
     final["condition"] = condition
     final["finetune_iterations"] = cfg.finetune_iterations
     final["paper_finetune_iterations"] = PAPER_FINETUNE_ITERATIONS
@@ -186,13 +247,24 @@ def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
         for name, entry in (("best", best), ("default", default)):
             measured = _fresh(fit_cfg, cfg.confirm_episodes, entry, path, condition)
             for role, label in (("zero_shot", "zero_shot"), ("confirm", "finetuned")):
-                for key in ("success_rate", "success_rate_se", "mean_return", "mean_return_se"):
+                for key in ("success_rate", "success_rate_se", "mean_return", "mean_return_se", *seed003):
                     final[f"{name}_{label}_{key}"] = measured[role][key]
+                if seed003:
+                    final[f"{name}_{label}_fitness"] = objective_value(cfg.objective, measured[role], cfg.weights)
         final["confirm_episodes"] = measured["confirm"]["robots"]  # the same episodes for all four
         entries = record.load(path)
     final["evaluation_wall_min"] = round(sum(e.get("wall_s", 0.0) for e in entries) / 60, 2)  # fresh episodes included
     (out / "summary.json").write_text(json.dumps({**final, "task": cfg.task, "optimizer": optimizer}, indent=2))
     return final
+
+
+def _write_design(space: ModularSpace, modular, vector, path: Path) -> Path:
+    """A modular design file (physics.modular.load_design: `cli export --modular`) of a vector of
+    the space: its genes (2, 3N) front and hind, and the segments they are read with."""
+    design = {"genes": space.genes(vector).tolist(), "n_segments": modular.n_segments,
+              "n_thigh": modular.thigh_segments}
+    path.write_text(json.dumps(design, indent=2))
+    return path
 
 
 def _fresh(fit_cfg: FitnessConfig, episodes: int, entry: dict, path: Path, condition: dict) -> dict[str, dict]:
@@ -216,6 +288,7 @@ def _fresh(fit_cfg: FitnessConfig, episodes: int, entry: dict, path: Path, condi
     for role in missing:
         index = next_index(record.load(path))
         record.append(path, {"index": index, "role": role, "xi": entry["xi"], "of_index": entry["index"],
-                             "fitness": objective_value(fit_cfg.objective, measured[role]), "metrics": measured[role],
+                             "fitness": objective_value(fit_cfg.objective, measured[role], fit_cfg.weights),
+                             "metrics": measured[role],
                              "condition": condition, "policy": str(policies[role]), "wall_s": wall})
     return {**found, **measured}

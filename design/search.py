@@ -1,8 +1,10 @@
 """The search loop: optimiser proposes xi, fitness evaluates it, the record keeps it.
 
-`fitness(xi, index) -> dict` must return at least {"fitness": float}; anything else it returns
-(metrics, run path, seed) is recorded. The default design (1, 1, 1, 1) is evaluated with the
-same budget as a reference, recorded with role "default". Entries of other roles (design.run's
+xi is a design vector of the search's DesignSpace: the 4 leg scales, or a modular space's genes
+(design.space.ModularSpace), recorded under "xi" either way. `fitness(xi, index) -> dict` must
+return at least {"fitness": float}; anything else it returns (metrics, run path, seed) is
+recorded. The space's default design ((1, 1, 1, 1); the base robot's legs) is evaluated with
+the same budget as a reference, recorded with role "default". Entries of other roles (design.run's
 fresh-episode re-measurements "confirm" and "zero_shot") are neither searched nor the default.
 
 A parallel search (`parallel` q > 1) runs in rounds. Round r's designs are
@@ -29,8 +31,6 @@ from design.optimizers import Optimizer
 from design.space import DesignSpace
 from physics.robot import DesignError
 
-DEFAULT_XI = (1.0, 1.0, 1.0, 1.0)
-
 Job = tuple[int, np.ndarray]  # (record index, xi) of one evaluation
 # (fitness, jobs) -> (index, result, wall_s) of every job once, in any order
 Mapper = Callable[[Callable[[np.ndarray, int], dict], list[Job]], Iterable[tuple[int, dict, float]]]
@@ -54,14 +54,14 @@ def search(
     if parallel < 1:
         raise DesignError(f"parallel must be at least 1, got {parallel}")
     if parallel > 1:
-        return _search_rounds(fitness, optimizer, budget, record_path, parallel, with_default, progress,
+        return _search_rounds(fitness, space, optimizer, budget, record_path, parallel, with_default, progress,
                               mapper or evaluate_here)
-    entries = record.load(record_path)
+    entries = _load(record_path, space)
     searched = [e for e in entries if e.get("role", "search") == "search"]
     if with_default and not any(e.get("role") == "default" for e in entries):
-        entries.append(_evaluate(fitness, np.asarray(DEFAULT_XI), next_index(entries), "default", record_path))
+        entries.append(_evaluate(fitness, np.asarray(space.default), next_index(entries), "default", record_path))
     while len(searched) < budget:
-        xs = np.array([e["xi"] for e in searched]).reshape(-1, 4)
+        xs = np.array([e["xi"] for e in searched]).reshape(-1, space.dim)
         ys = np.array([e["fitness"] for e in searched], float)
         xi = optimizer.suggest(xs, ys)
         entry = _evaluate(fitness, xi, next_index(entries), "search", record_path)
@@ -72,12 +72,12 @@ def search(
     return summarize(entries)
 
 
-def _search_rounds(fitness, optimizer: Optimizer, budget: int, record_path, q: int, with_default: bool,
-                   progress, mapper: Mapper) -> dict:
-    entries = record.load(record_path)
+def _search_rounds(fitness, space: DesignSpace, optimizer: Optimizer, budget: int, record_path, q: int,
+                   with_default: bool, progress, mapper: Mapper) -> dict:
+    entries = _load(record_path, space)
     if with_default and not any(e.get("role") == "default" for e in entries):
-        [(index, result, wall)] = list(mapper(fitness, [(next_index(entries), np.asarray(DEFAULT_XI))]))
-        entries.append(_entry(index, "default", DEFAULT_XI, result, wall))
+        [(index, result, wall)] = list(mapper(fitness, [(next_index(entries), np.asarray(space.default))]))
+        entries.append(_entry(index, "default", space.default, result, wall))
         record.append(record_path, entries[-1])
     default = next((e for e in entries if e.get("role") == "default"), None)
     known = None if default is None else (np.array([default["xi"]]), np.array([default["fitness"]]))
@@ -85,7 +85,7 @@ def _search_rounds(fitness, optimizer: Optimizer, budget: int, record_path, q: i
     while len(searched) < budget:
         r, first, size, done = _open_round(searched, q, next_index(entries))
         history = _history(searched, first)
-        xs = np.array([e["xi"] for e in history]).reshape(-1, 4)
+        xs = np.array([e["xi"] for e in history]).reshape(-1, space.dim)
         ys = np.array([e["fitness"] for e in history], float)
         designs = optimizer.suggest_batch(xs, ys, size, known)
         size = len(designs)  # a GA generation's end can cut a new round short
@@ -104,6 +104,16 @@ def _search_rounds(fitness, optimizer: Optimizer, budget: int, record_path, q: i
             if progress is not None:
                 progress(len(searched), entry, summarize(entries))
     return summarize(entries)
+
+
+def _load(record_path, space: DesignSpace) -> list[dict]:
+    """The record's entries; raises RecordError if it holds designs of another space's size."""
+    entries = record.load(record_path)
+    other = next((e for e in entries if len(e["xi"]) != space.dim), None)
+    if other is not None:
+        raise record.RecordError(f"{record_path} holds designs of {len(other['xi'])} entries (index {other['index']}), "
+                                 f"not of this search's {space.dim} ({', '.join(space.names[:3])}, ...)")
+    return entries
 
 
 def _round_starts(searched: list[dict]) -> dict[int, int]:

@@ -20,6 +20,8 @@ class DesignSpace:
     high: tuple[float, ...] = (XI_HIGH,) * 4
     names: tuple[str, ...] = XI_NAMES  # one per entry, for messages
     within: tuple[float, float] | None = (XI_LOW, XI_HIGH)  # every bound must lie in it; None: any
+    # the reference design a search evaluates beside its own (design.search): the nominal robot
+    default: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
 
     def __post_init__(self):
         lo, hi = np.asarray(self.low, float), np.asarray(self.high, float)
@@ -30,6 +32,8 @@ class DesignSpace:
                 raise DesignError(f"inverted bounds for {name}: low {a:g} >= high {b:g}")
             if self.within is not None and (a < self.within[0] - 1e-9 or b > self.within[1] + 1e-9):
                 raise DesignError(f"bounds for {name} [{a:g}, {b:g}] leave [{self.within[0]}, {self.within[1]}]")
+        if len(self.default) != len(self.names):
+            raise DesignError(f"the default design needs {len(self.names)} entries, got {len(self.default)}")
 
     @property
     def dim(self) -> int:
@@ -79,8 +83,9 @@ def segment_lengths(robot: str) -> tuple[tuple[float, float], tuple[float, float
 
 @dataclasses.dataclass(frozen=True)
 class ModularSpace(DesignSpace):
-    """Modular-leg genes (physics.modular) as a DesignSpace: a flat (3N,) chromosome for every leg,
-    or (6N,) front then hind with `separate`; `genes` gives a vector in validate_genes' layout."""
+    """Modular-leg genes (physics.modular) as a DesignSpace: a flat (3N,) chromosome for every leg
+    (seed 003's chromosome of one leg), or (6N,) front then hind with `separate`; `genes` gives a
+    vector in validate_genes' layout. Its default is the base robot's legs (default_genes)."""
 
     within: tuple[float, float] | None = None  # the genes' own bounds (physics.modular.gene_bounds)
     separate: bool = False
@@ -89,16 +94,22 @@ class ModularSpace(DesignSpace):
     def of(robot, cfg=None, separate: bool = False) -> ModularSpace:
         """The space of `robot` (a physics.robot.Quadruped) under a physics.modular.ModularConfig;
         shared genes must fit the front and the hind bounds both."""
-        from physics.modular import PAIRS, ModularConfig, gene_bounds, gene_names
+        from physics.modular import PAIRS, ModularConfig, default_genes, gene_bounds, gene_names
 
         cfg = cfg or ModularConfig()
         low, high = gene_bounds(robot, cfg)  # (2, 3N) each
         names = gene_names(cfg.n_segments)
+        default = default_genes(robot, cfg)
         if separate:
             names = [f"{pair} {g}" for pair in PAIRS for g in names]
         else:
             low, high = low.max(axis=0), high.min(axis=0)
-        return ModularSpace(tuple(low.ravel().tolist()), tuple(high.ravel().tolist()), tuple(names), separate=separate)
+            if not np.allclose(default[0], default[1]):
+                raise DesignError("the base robot's front and hind legs differ, so one chromosome for every leg "
+                                  "cannot hold its default legs; search the front and hind genes separately")
+            default = default[0]
+        return ModularSpace(tuple(low.ravel().tolist()), tuple(high.ravel().tolist()), tuple(names),
+                            default=tuple(default.ravel().tolist()), separate=separate)
 
     def genes(self, vector) -> np.ndarray:
         """(2, 3N) front and hind genes (physics.modular.validate_genes' layout) of a (D,) vector."""

@@ -1,6 +1,7 @@
 """Evaluation rollouts of a checkpoint on the same physics as training.
 
-Each world runs one episode at a fixed design under one evaluation condition
+Each world runs one episode at a fixed design (leg scales xi, or a modular-leg policy's genes)
+under one evaluation condition
 (learning.conditions.EvalCondition: command, episode length, friction / mass randomisation,
 obstacle size and start); a world that falls before the time-out counts as not surviving.
 Figures per world are taken over its first episode only.
@@ -10,11 +11,9 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
 from learning import checkpoint
 from learning.conditions import EvalCondition
-from learning.evaluate import run_episodes
+from learning.evaluate import run_episodes, seed003_metrics
 from learning.recipes import Recipe, condition_env, stated_condition
 from physics.env import BatchedEnv
 from physics.episode import obstacle_sizes
@@ -25,6 +24,9 @@ from physics.robot import validate_xi
 class EvalConfig:
     task: str = "walk"
     xi: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    # a modular-leg policy's design instead of xi: genes (3N,) for every leg or (6N,) front then
+    # hind (learning.recipes.design_fields); None: xi
+    genes: tuple[float, ...] | None = None
     episodes: int = 16  # worlds, one episode each
     condition: EvalCondition = EvalCondition()
     seed: int = 0
@@ -40,14 +42,18 @@ def eval_recipe(policy: checkpoint.Policy, cfg: EvalConfig) -> Recipe:
 
 
 def eval_env_config(checkpoint_dir: str, cfg: EvalConfig):
-    """(policy, env config): the env the checkpoint was trained on under cfg.condition at cfg.xi."""
+    """(policy, env config): the env the checkpoint was trained on under cfg.condition at cfg.xi
+    (or cfg.genes)."""
     policy = checkpoint.load_policy(checkpoint_dir)
-    return policy, condition_env(eval_recipe(policy, cfg), cfg.condition, cfg.xi, cfg.episodes)
+    design = cfg.xi if cfg.genes is None else cfg.genes
+    return policy, condition_env(eval_recipe(policy, cfg), cfg.condition, design, cfg.episodes)
 
 
 def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
-    xi = validate_xi(cfg.xi)
+    design = {"xi": [float(x) for x in validate_xi(cfg.xi)]} if cfg.genes is None else {}
     policy, env_cfg = eval_env_config(checkpoint_dir, cfg)
+    if cfg.genes is not None:  # as the env holds them: (6N,) front then hind
+        design = {"genes": [float(g) for g in env_cfg.dr.fixed_genes]}
     with BatchedEnv(env_cfg) as env:
         tracer = None
         if cfg.rerun is not None:
@@ -58,23 +64,26 @@ def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
         if tracer is not None:
             tracer.close()
     distance = ep.end_x - ep.start_x
-    obstacle = {} if cfg.task == "walk" else {
-        "success_rate": float(ep.success.mean()),
-        "outcomes": ep.outcomes(),
-        "obstacle_size_m": obstacle_sizes(env_cfg),
-    }
+    seed003 = seed003_metrics([ep])  # one definition, the search's objective "seed003" too
+    if cfg.task == "walk":
+        obstacle = {}
+    elif cfg.task == "run":  # flat ground: success is the pace to the time-out, no obstacle to fall at
+        obstacle = {"success_rate": float(ep.success.mean()), "speed_fraction": float(ep.speed_fraction().mean())}
+    else:
+        obstacle = {"success_rate": float(ep.success.mean()), "outcomes": ep.outcomes(),
+                    "obstacle_size_m": obstacle_sizes(env_cfg)}
     return {
         "task": cfg.task,
-        "xi": [float(x) for x in xi],
+        **design,
         "episodes": cfg.episodes,
         "survival_rate": float(ep.survived.mean()),
-        "forward_velocity_mps": float(np.mean(distance / np.maximum(ep.duration_s, 1e-9))),
+        "forward_velocity_mps": seed003["speed_m_s"],
         "command_velocity_mps": cfg.condition.command_vx,
         "mean_return": float(ep.returns.mean()),
         "mean_episode_s": float(ep.duration_s.mean()),
         "distance_m": float(distance.mean()),
-        "stability": float(np.mean(ep.stability)),
-        "energy_efficiency_m_per_j": float(np.sum(np.maximum(distance, 0)) / max(float(np.sum(ep.energy_j)), 1e-9)),
+        "stability": seed003["stability"],
+        "energy_efficiency_m_per_j": seed003["energy_efficiency_m_per_j"],
         **obstacle,
         "constraints": ep.constraints,  # capacity use; overflow_world_steps > 0: contacts or rows were dropped
         "condition": stated_condition(eval_recipe(policy, cfg), cfg.condition),

@@ -128,12 +128,18 @@ def _restore(template, file: Path):
     return serialization.from_state_dict(template, raw)
 
 
+def load_meta(path: str | Path) -> dict:
+    """A checkpoint's meta (its recipe, ...) from network.json, without restoring the weights
+    (load_policy checks those)."""
+    return _header(Path(path))["meta"]
+
+
 def load_policy(path: str | Path) -> Policy:
     path = Path(path)
     header = _header(path)
     net, dims = header["network"], header["obs_dims"]
-    template = {
-        "params": networks.init_params(net, dims, jax.random.PRNGKey(0)),
+    template = {  # the parameters' structure and shapes only (eval_shape: no network is run)
+        "params": jax.eval_shape(lambda: networks.init_params(net, dims, jax.random.PRNGKey(0))),
         "actor_stats": RunningStats.zeros(networks.vector_dim(dims, net.actor_obs)),
         "critic_stats": RunningStats.zeros(networks.vector_dim(dims, net.critic_obs)),
     }

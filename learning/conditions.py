@@ -3,10 +3,11 @@
 One definition shared by `cli eval` (eval.rollout), the size tables (eval.jump), the search's
 fitness and its fresh-episode re-measurements (design.fitness): the commanded speed, the episode
 length, whether friction and added mass are randomised, the obstacle's size and where it
-starts. The design xi and the number of episodes are passed beside it. The env config of a
-condition is built in one place, `learning.recipes.condition_env`; every result JSON states the
-condition it was measured under (`"condition"`: `learning.recipes.stated_condition`, the
-condition with its defaults resolved and the command ranges it gave).
+starts, the walking ground. The design (leg scales xi, or a modular-leg policy's genes) and the
+number of episodes are passed beside it. The env config of a condition is built in one place,
+`learning.recipes.condition_env`; every result JSON states the condition it was measured under
+(`"condition"`: `learning.recipes.stated_condition`, the condition with its defaults resolved and
+the command ranges it gave).
 
 This module imports nothing heavy, so the CLI reads its defaults at start-up.
 """
@@ -20,7 +21,8 @@ from typing import Literal
 from physics.engines import ENGINES
 
 
-SINCE_SIM2SIM = {"engine": "warp", "friction": None, "latency_s": 0.0, "terrain_noise_m": 0.0}  # keys added later, and their defaults
+# keys added later, and their defaults (stated only when set: see EvalCondition.to_dict)
+SINCE_SIM2SIM = {"engine": "warp", "friction": None, "latency_s": 0.0, "terrain_noise_m": 0.0, "terrain": None}
 
 
 class ConditionError(ValueError):
@@ -45,6 +47,10 @@ class EvalCondition:
     friction: float | None = None
     latency_s: float = 0.0
     terrain_noise_m: float = 0.0  # parkour: undulations of this height on the floor (scene.SceneConfig.floor_noise)
+    # walking tasks (walk, run): the ground every world walks on, "flat" or the rough layout's
+    # heightfields of one generator (seed 003: "fractal"), worlds spread over them
+    # (physics.env_config.ground_levels); its fine-tune trains there too. None: the hardest level
+    terrain: str | None = None
 
     def validate(self) -> "EvalCondition":
         if self.command_vx is not None and not (math.isfinite(self.command_vx) and 0.0 <= self.command_vx <= 3.0):
@@ -61,6 +67,8 @@ class EvalCondition:
             raise ConditionError(f"latency must be a multiple of 0.005 s in [0, 0.5], got {self.latency_s}")
         if not (math.isfinite(self.terrain_noise_m) and 0.0 <= self.terrain_noise_m <= 0.1):
             raise ConditionError(f"terrain noise must be in [0, 0.1] m, got {self.terrain_noise_m}")
+        if self.terrain is not None and (not isinstance(self.terrain, str) or not self.terrain):
+            raise ConditionError(f"terrain must be a ground's name ('flat', 'fractal', ...), got {self.terrain!r}")
         if self.engine not in ENGINES:
             raise ConditionError(f"unknown engine {self.engine!r}; known: {', '.join(ENGINES)}")
         if self.obstacle_start is not None:

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from learning import checkpoint, networks, ppo
+from physics.episode import pace
 
 
 @dataclasses.dataclass
@@ -35,10 +36,12 @@ class Episodes:
     obstacle_x: np.ndarray  # (N, 2) world x of the obstacle's start and far end (start = end on flat)
     constraints: dict = dataclasses.field(default_factory=dict)  # the env's rollout_metrics over these episodes
     command_vx: np.ndarray | None = None  # m/s, the episode's forward command
+    progress_m: np.ndarray | None = None  # the env's forward distance from the spawn at the episode's end
 
     def speed_fraction(self) -> np.ndarray:
-        """(N,) forward distance over the commanded distance (command_vx x duration)."""
-        return (self.end_x - self.start_x) / np.maximum(self.command_vx * self.duration_s, 1e-9)
+        """(N,) the episode's pace (physics.episode.pace: progress over command_vx x duration), the
+        measure the flat-ground success is judged by."""
+        return pace(self.progress_m, self.command_vx, self.duration_s)
 
     def outcomes(self) -> dict[str, float]:
         """Obstacle episodes by outcome, fractions summing to 1: crossed, fell at the obstacle
@@ -51,6 +54,32 @@ class Episodes:
             "fell_elsewhere": float((fell & ~near).mean()),
             "stuck": float((self.survived & ~self.success).mean()),
         }
+
+
+SEED003_METRICS = ("speed_m_s", "stability", "energy_efficiency_m_per_j")  # seed003_metrics' keys
+
+
+def seed003_metrics(eps: list[Episodes]) -> dict[str, float]:
+    """Seed 003's performance metrics (Section 3) over the episodes of one or more sets pooled:
+
+    * speed_m_s, "average forward velocity over a simulated traversal": per episode its forward
+      distance (end x - start x) over its duration, averaged over the episodes (a fall ends an
+      episode, so a fallen robot's speed is that of the way it went);
+    * stability, "the inverse of the roll and pitch angular acceleration": per episode 1 / the
+      mean over its steps of |d(roll, pitch rate)/dt| (Episodes.stability, s^2/rad; the paper's
+      "rad/s^3" reads as a slip), averaged over the episodes;
+    * energy_efficiency_m_per_j, "distance traveled per unit of energy consumed": the episodes'
+      forward distance (a backward one counts 0) over their energy, integral of sum |tau qdot|
+      over the 12 motors (J), both summed over the episodes.
+
+    `cli eval` (eval.rollout) reports these; design.fitness's objective "seed003" weighs them."""
+    distance = np.concatenate([e.end_x - e.start_x for e in eps])
+    duration = np.concatenate([e.duration_s for e in eps])
+    energy = float(np.sum(np.concatenate([e.energy_j for e in eps])))
+    speed = float(np.mean(distance / np.maximum(duration, 1e-9)))
+    stability = float(np.mean(np.concatenate([e.stability for e in eps])))
+    efficiency = float(np.sum(np.maximum(distance, 0)) / max(energy, 1e-9))
+    return dict(zip(SEED003_METRICS, (speed, stability, efficiency)))
 
 
 def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
@@ -74,6 +103,7 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
     begin = np.asarray(state.origin[:, 0] + state.start)  # the first episode's obstacle
     obstacle_x = np.stack([begin, begin + np.asarray(state.size)], axis=1)
     command_vx = np.asarray(state.command[:, 0]).copy()
+    progress = np.zeros(n)
     joint_dof = np.asarray(env.statics.joint_dof)  # the 12 motors' dofs (modular legs add passive ones)
     for _ in range(env.max_steps):
         action, _, _, _, h, _, _ = act(view, env.observe(state), h, key)
@@ -83,6 +113,7 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
         done = np.asarray(state.done)
         active = ~finished
         success[active & done] = np.asarray(state.last_success)[active & done]
+        progress[active & done] = np.asarray(state.last_progress)[active & done]
         if on_step is not None:
             on_step(state, active)
         returns[active] += np.asarray(state.reward)[active]
@@ -99,4 +130,4 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
         if finished.all():
             break
     stability = 1.0 / np.maximum(ang_acc / np.maximum(steps, 1), 1e-9)
-    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability, success, obstacle_x, usage(), command_vx)
+    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability, success, obstacle_x, usage(), command_vx, progress)

@@ -6,6 +6,8 @@ The CLI records the recipe arguments in the run's config.json (and a checkpoint'
 started and an evaluation sees the env its policy was trained on. `finetune_recipe` is the one
 fine-tuning recipe (`cli finetune` and the search's fitness); `condition_env` the one env of an
 evaluation condition (`cli eval`, its size tables, the search's fitness and re-measurements).
+Both take the design the policy reads: leg scales xi (4,), or for a modular-leg recipe
+(seed 003) its genes (`design_fields`).
 """
 
 from __future__ import annotations
@@ -13,14 +15,16 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+import numpy as np
+
 from learning.conditions import ConditionError, EvalCondition
 from learning.networks import NetworkConfig
 from learning.ppo import PPOConfig
 from learning.train import TrainConfig, to_jsonable
 from physics.depth import DepthConfig
 from physics.env_config import (ACTION_DIMS, PARKOUR_TERMINATIONS, TASK_OBSTACLES, CommandRanges, CurriculumConfig,
-                                DomainRandomization, EnvConfig, Terminations, task_layout)
-from physics.modular import ModularConfig
+                                DomainRandomization, EnvConfig, Terminations, ground_levels, task_layout)
+from physics.modular import ModularConfig, default_genes, validate_genes
 from physics.rewards import REWARD_SETS, RewardScales
 from physics.robot import DesignError, validate_xi
 from physics.scene import SceneConfig
@@ -77,6 +81,9 @@ class Recipe:
     vision: bool = False  # seed 001's student: the actor sees proprioception and the depth camera only
     perception_m: float | None = None  # seed 001's leap study: obstacle group and scan reach (m); None: scan_forward
     energy: float | None = None  # the energy penalty's scale (seed 001's leap study lowers it); None: the task's
+    # the fall penalty's scale (per step it happens, x dt once; seed 001's leap study raises it);
+    # None: the task's. Recorded before this field: None
+    termination: float | None = None
     algo: Literal["ppo", "maml"] = "ppo"  # maml: seed 002's meta-policy (learning.meta), designs side by side
     meta_designs: int = 8  # maml: designs per outer iteration (world i runs design i % meta_designs)
     inner_lr: float = 0.05  # maml: the adaptation step alpha
@@ -92,6 +99,13 @@ class Recipe:
     # DomainRandomization); None: leg scales xi. Recorded before these fields: None
     modular_segments: int | None = None
     modular_thigh: int | None = None  # segments in the thigh; None: modular_segments // 2
+    # a modular recipe's design when dr == none: genes (6N,) front then hind (finetune_recipe,
+    # condition_env: design_fields); None: the base robot's legs. Recorded before: None
+    genes: tuple[float, ...] | None = None
+    # walking tasks (walk, run): every world on this ground whatever its level, "flat" or the rough
+    # layout's heightfields of one generator ("fractal": seed 003's fitness), worlds spread over
+    # them (physics.env_config.ground_levels); None: the curriculum's level. Recorded before: None
+    terrain: str | None = None
 
     def validate(self) -> "Recipe":
         check_task(self.task)
@@ -105,6 +119,13 @@ class Recipe:
             if bad:
                 raise ValueError(f"modular legs (modular_segments {self.modular_segments}) do not support "
                                  f"{' or '.join(bad)} yet")
+            if self.genes is not None and len(self.genes) != 6 * modular.n_segments:
+                raise DesignError(f"genes of modular legs with {modular.n_segments} segments are "
+                                  f"{6 * modular.n_segments} numbers (front, hind x (l, theta, k) per segment), "
+                                  f"got {len(self.genes)}")
+        elif self.genes is not None:
+            raise DesignError("genes are the design of a modular-leg recipe (modular_segments); this recipe's "
+                              "design is the leg scales xi")
         if self.reward != "task" and self.reward not in REWARD_SETS:
             raise ValueError(f"unknown reward {self.reward!r}; known: {['task', *sorted(REWARD_SETS)]}")
         if self.action_space not in ACTION_DIMS:
@@ -118,6 +139,11 @@ class Recipe:
         if self.soft and self.task not in SOFT_SKILLS:
             raise ValueError(f"soft dynamics is a stage of the parkour skills {sorted(SOFT_SKILLS)}, not of {self.task!r}")
         layout = task_layout(self.task)
+        if self.terrain is not None:
+            if self.task not in ("walk", "run"):
+                raise ValueError(f"terrain {self.terrain!r} is the ground of the walking tasks (walk, run), not of "
+                                 f"task {self.task!r}, whose track has obstacles")
+            ground_levels(SceneConfig(layout=layout or self.layout), self.terrain)  # a ground the layout has
         if layout is not None and self.layout != layout:
             return dataclasses.replace(self, layout=layout)
         return self
@@ -141,12 +167,47 @@ def modular_config(r: Recipe) -> ModularConfig | None:
     return ModularConfig(n_segments=r.modular_segments, n_thigh=r.modular_thigh)
 
 
-def refuse_modular(r: Recipe, what: str) -> None:
-    """Raises DesignError if `r` is a modular-leg recipe: `what` (fine-tuning, an evaluation
-    condition) takes a leg-scale vector xi, not genes, for now."""
-    if r.modular_segments is not None:
-        raise DesignError(f"{what} of a modular-leg policy (modular_segments {r.modular_segments}) at a design is not "
-                          "supported yet: it takes leg scales xi, not genes")
+def design_fields(r: Recipe, design) -> dict:
+    """The recipe fields that set `r`'s design (with dr == none): {"xi": 4 floats} of leg scales
+    (physics.robot.validate_xi), or for a modular-leg recipe {"genes": 6N floats}, front then hind,
+    from genes (3N,) for every leg, (6N,) front then hind or (2, 3N) (physics.modular.
+    validate_genes: bounds of the recipe's robot and segments). Raises DesignError naming the
+    problem: a wrong length, a gene out of its bounds."""
+    modular = modular_config(r)
+    if modular is None:
+        return {"xi": tuple(float(v) for v in validate_xi(design))}
+    n = 3 * modular.n_segments
+    try:
+        genes = np.asarray(design, dtype=float)
+    except (TypeError, ValueError):
+        raise DesignError(f"the design of a modular-leg policy is genes, numbers; got {design!r}") from None
+    if genes.shape == (2 * n,):
+        genes = genes.reshape(2, n)
+    if genes.shape not in ((n,), (2, n)):
+        raise DesignError(f"a design of this modular-leg policy ({modular.n_segments} segments) is {n} genes "
+                          f"[l1, theta1, k1, ...] for every leg or {2 * n} front then hind, got shape {genes.shape}"
+                          + ("; 4 numbers are leg scales xi, which a modular-leg policy does not read (give its genes)"
+                             if genes.shape == (4,) else ""))
+    valid = validate_genes(genes, _robot(r), modular)  # (2, 3N)
+    return {"genes": tuple(float(v) for v in valid.ravel())}
+
+
+def recipe_design(r: Recipe) -> tuple[float, ...]:
+    """The design a recipe holds for dr == none: its xi, or a modular recipe's genes (6N,) (the
+    base robot's legs, physics.modular.default_genes, where it names none)."""
+    modular = modular_config(r)
+    if modular is None:
+        return tuple(r.xi)
+    if r.genes is not None:
+        return tuple(r.genes)
+    return tuple(float(v) for v in default_genes(_robot(r), modular).ravel())
+
+
+def _robot(r: Recipe):
+    """The recipe's robot (physics.robot.Quadruped), for the genes' bounds."""
+    from physics.robots import get
+
+    return get(r.robot).load()
 
 
 def with_defaults(stored: dict) -> dict:
@@ -241,7 +302,7 @@ RUN_HFIELD_AHEAD = 4.0  # m: `run` spawns 1 m inside the near edge of its 10 m h
 def env_config(r: Recipe) -> EnvConfig:
     r = r.validate()
     # the rough layout (walk, run): flat + 4 heightfields; obstacles: gaps 0.1-0.8 m in 8.75 cm steps
-    levels = 5 if r.layout == "rough" and r.task in ("walk", "run") else 9
+    levels = 5 if r.task in ("walk", "run") else 9
     curriculum = CurriculumConfig(enabled=not r.hardest, levels=levels, init_max_level=0 if r.task == "walk" else levels // 2)
     commands = CommandRanges() if r.task == "walk" else PARKOUR_COMMANDS
     rewards = RewardScales() if r.task == "walk" else PARKOUR_REWARDS
@@ -266,6 +327,8 @@ def env_config(r: Recipe) -> EnvConfig:
         rewards = REWARD_SETS[r.reward]
     if r.energy is not None:
         rewards = dataclasses.replace(rewards, energy=r.energy)
+    if r.termination is not None:
+        rewards = dataclasses.replace(rewards, termination=r.termination)
     return EnvConfig(
         depth=DepthConfig() if r.vision else None,
         perception_m=r.perception_m,
@@ -278,10 +341,11 @@ def env_config(r: Recipe) -> EnvConfig:
         rewards=rewards,
         # running falls like walking (base contact, tilt): a robot down on rough ground has not survived
         terminations=Terminations() if r.task in ("walk", "run") else PARKOUR_TERMINATIONS,
-        dr=DomainRandomization(mode=r.dr, fixed_xi=tuple(r.xi)),
+        dr=DomainRandomization(mode=r.dr, fixed_xi=tuple(r.xi), fixed_genes=r.genes),
         curriculum=curriculum,
         difficulty=1.0 if r.hardest else None,
         obstacles=obstacles if r.obstacle_size is None else obstacles.fixed(r.obstacle_size),
+        terrain_levels=() if r.terrain is None else ground_levels(scene, r.terrain),
         scan=ScanConfig(x_max=r.scan_forward if r.perception_m is None else r.perception_m),
         device=r.device,
         nshards=r.nshards,
@@ -291,39 +355,42 @@ def env_config(r: Recipe) -> EnvConfig:
     )
 
 
-def finetune_recipe(base: Recipe, xi, nworld: int, iterations: int, obstacle_size: float | None = None,
+def finetune_recipe(base: Recipe, design, nworld: int, iterations: int, obstacle_size: float | None = None,
                     task: str | None = None, gamma: float = FINETUNE_GAMMA, seed: int = 0, device: str = "cpu",
-                    checkpoint_every: int | None = None) -> Recipe:
+                    checkpoint_every: int | None = None, terrain: str | None = None) -> Recipe:
     """Fine-tuning of the policy trained with `base` for one design (seed 000): design DR off
-    (every world xi), the hardest curriculum level or one obstacle size, gamma 0.99, hard
-    dynamics (a soft-stage policy is fine-tuned where it must work). The env's other training
-    randomisation (commands, friction, added mass) stays as it was. A modular-leg `base` is
-    refused (refuse_modular)."""
-    refuse_modular(base, "fine-tuning")
+    (every world the design: leg scales xi, or a modular-leg policy's genes, design_fields), the
+    hardest curriculum level or one obstacle size or, walking, one ground (`terrain`), gamma
+    0.99, hard dynamics (a soft-stage policy is fine-tuned where it must work). The env's other
+    training randomisation (commands, friction, added mass) stays as it was."""
     return dataclasses.replace(
         base, task=task or base.task, nworld=nworld, iterations=iterations, dr="none", soft=False,
-        xi=tuple(float(v) for v in validate_xi(xi)), gamma=gamma, hardest=True, obstacle_size=obstacle_size,
+        **design_fields(base, design), terrain=terrain, gamma=gamma, hardest=True, obstacle_size=obstacle_size,
         seed=seed, device=device, nshards=None, checkpoint_every=checkpoint_every or base.checkpoint_every,
         init_std=None,  # a fine-tune keeps the noise the policy converged to
         algo="ppo",  # a meta-policy is fine-tuned (adapted) by PPO like any other
     ).validate()
 
 
-def condition_env(recipe: Recipe, condition: EvalCondition, xi, nworld: int) -> EnvConfig:
+def condition_env(recipe: Recipe, condition: EvalCondition, design, nworld: int) -> EnvConfig:
     """The env that measures a policy trained with `recipe` (its task, robot, rewards, scan) under
-    `condition` at design xi (4,), with `nworld` worlds, one episode each: every world has xi
-    (no design DR), the hardest level or the condition's obstacle size, the condition's command
-    for every world (or the training ranges), friction / added mass drawn from the training
-    ranges only where the condition says so, its episode length and obstacle start where it
-    sets them. A condition that leaves everything to the recipe gives `env_config(recipe)` of
-    a fine-tune recipe exactly (design.fitness then scores on the fine-tune's env). A modular-leg
-    `recipe` is refused (refuse_modular)."""
-    refuse_modular(recipe, "an evaluation")
+    `condition` at one design (leg scales xi (4,), or a modular-leg recipe's genes: design_fields),
+    with `nworld` worlds, one episode each: every world has the design (no design DR), the
+    hardest level or the condition's obstacle size or ground, the condition's command for every
+    world (or the training ranges), friction / added mass drawn from the training ranges only
+    where the condition says so, its episode length and obstacle start where it sets them. A
+    condition that leaves everything to the recipe gives `env_config(recipe)` of a fine-tune
+    recipe exactly (design.fitness then scores on the fine-tune's env)."""
     c = condition.validate()
     r = dataclasses.replace(
-        recipe, nworld=nworld, dr="none", xi=tuple(float(v) for v in validate_xi(xi)), hardest=True,
+        recipe, nworld=nworld, dr="none", **design_fields(recipe, design), hardest=True, terrain=None,
         obstacle_size=c.obstacle_size, episode_s=c.episode_s or recipe.episode_s, layout=c.layout or recipe.layout,
     ).validate()
+    if c.terrain is not None:
+        try:  # a ground the task walks on and the layout has
+            r = dataclasses.replace(r, terrain=c.terrain).validate()
+        except ValueError as err:
+            raise ConditionError(str(err)) from None
     env = env_config(r)
     friction = env.dr.friction if c.friction_dr else None if c.friction is None else (float(c.friction),) * 2
     dr = dataclasses.replace(env.dr, friction=friction, added_mass=env.dr.added_mass if c.mass_dr else None)
@@ -344,7 +411,7 @@ def stated_condition(recipe: Recipe, condition: EvalCondition) -> dict:
     """What a result states it was measured under (JSON): `condition` with the values it leaves
     to the recipe filled in (episode length, obstacle start, layout) and the command ranges it
     gave ("commands": vx, vy, yaw, each [low, high])."""
-    env = condition_env(recipe, condition, (1.0, 1.0, 1.0, 1.0), 1)
+    env = condition_env(recipe, condition, recipe_design(recipe), 1)
     resolved = dataclasses.replace(condition, episode_s=float(env.episode_s), layout=env.scene.layout,
                                    obstacle_start=tuple(float(v) for v in env.obstacle_start))
     commands = {k: [float(v) for v in getattr(env.commands, k)] for k in ("vx", "vy", "yaw")}

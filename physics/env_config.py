@@ -121,6 +121,24 @@ class CurriculumConfig:
     penetration_easier: tuple[float, float] | None = None
 
 
+def ground_levels(scene: SceneConfig, terrain: str) -> tuple[int, ...]:
+    """The curriculum levels (EnvConfig.terrain_levels) of a walking ground: "flat" level 0, or
+    on the rough layout the levels of its heightfields made by the generator `terrain`
+    (physics.terrain.HEIGHTFIELDS; level k >= 1 raises heightfield k - 1, physics.episode.sample),
+    e.g. seed 003's "fractal": (1, 2) of the default heightfields. Raises ValueError naming the
+    grounds the scene has."""
+    if terrain == "flat":
+        levels = (0,)
+    elif scene.layout == "rough":
+        levels = tuple(k + 1 for k, (kind, _, _) in enumerate(scene.heightfields) if kind == terrain)
+    else:
+        levels = ()
+    if not levels:
+        known = ["flat"] + (sorted({kind for kind, _, _ in scene.heightfields}) if scene.layout == "rough" else [])
+        raise ValueError(f"terrain {terrain!r} is not a ground of the {scene.layout!r} layout; known: {known}")
+    return levels
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     task: str = "walk"

@@ -261,7 +261,9 @@ def test_leap_study_trains_three_arms_from_one_start_and_sweeps_each_alike(monke
     recipes = [r for r, _, _ in trained]
     assert [r.perception_m for r in recipes] == [1.51, 3.51, 3.51]
     assert [r.energy for r in recipes] == [None, None, study.LOW_ENERGY] and study.LOW_ENERGY < 0
-    assert len({dataclasses.replace(r, perception_m=None, energy=None) for r in recipes}) == 1 and recipes[0].task == "leap"
+    assert [r.termination for r in recipes] == [None, None, study.FALL_PENALTY] and study.FALL_PENALTY < 0
+    assert len({dataclasses.replace(r, perception_m=None, energy=None, termination=None) for r in recipes}) == 1
+    assert recipes[0].task == "leap"
     assert [c["scan_spacing_m"] for c in result["columns"].values()] == [round(1.96 / 11, 4)] + [round(3.96 / 11, 4)] * 2
     assert {str(i) for _, _, i in trained} == {preset.leap_init}
     assert len({(c.condition, c.xi, c.episodes, s) for _, c, s in swept}) == 1 and swept[0][1].condition.command_vx == 1.25

@@ -173,7 +173,7 @@ def test_jump_table(killed_and_resumed):
     out = json.loads(result.stdout.strip().splitlines()[-1])
     assert out["condition"]["command_vx"] == 0.6 and out["condition"]["episode_s"] == 0.3  # --command honoured
     assert [r["size_m"] for r in out["table"]] == [0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
-    assert "| gap width (m) | success | episodes |" in result.stdout
+    assert "| gap width (m) | success | survival | speed / command | episodes |" in result.stdout
     assert 0.0 <= out["jump_distance_m"] <= 0.9
 
 

@@ -125,7 +125,8 @@ def test_eval_table_fitness_and_fresh_episodes_measure_in_one_condition(recorder
 
     recorder.clear()
     fit = FitnessConfig(checkpoint=JUMP, task="long_jump", finetune_iterations=0, finetune_nworld=16, eval_robots=6,
-                        condition=dataclasses.replace(cond, obstacle_size=0.6), objective="return", seed=0, device="cpu")
+                        condition=dataclasses.replace(cond, obstacle_size=0.6), objective="return",
+                        weights=(1.0, 1.0, 1.0), seed=0, device="cpu")
     scored = finetune_fitness(fit, np.asarray(XI), "unused")
     tuned = finetune_recipe(base, XI, 16, 0, obstacle_size=0.6, task="long_jump", checkpoint_every=10)
     assert recorder == [condition_env(tuned, fit.condition, XI, 6)]
@@ -149,7 +150,8 @@ def test_search_default_scores_on_the_fine_tune_env(recorder, monkeypatch, tmp_p
 
     monkeypatch.setattr(design.fitness, "train", fake_train)
     fit = FitnessConfig(checkpoint=JUMP, task="long_jump", finetune_iterations=2, finetune_nworld=6, eval_robots=6,
-                        condition=CODESIGN_CONDITION, objective="success", seed=0, device="cpu")
+                        condition=CODESIGN_CONDITION, objective="success", weights=(1.0, 1.0, 1.0), seed=0,
+                        device="cpu")
     scored = finetune_fitness(fit, np.asarray(XI), tmp_path / "eval_001")
     base = Recipe.from_record(checkpoint.load_policy(JUMP).meta["recipe"])
     assert recorder == [env_config(finetune_recipe(base, XI, 6, 2, obstacle_size=0.6, task="long_jump"))]
@@ -197,7 +199,7 @@ def test_finetune_folder_of_another_design_or_checkpoint_is_refused(tmp_path):
     start = tmp_path / "start"
     shutil.copytree(JUMP, start)
     fit = FitnessConfig(checkpoint=str(start), task="long_jump", finetune_iterations=3, finetune_nworld=8, eval_robots=4,
-                        condition=CODESIGN_CONDITION, objective="return", seed=0, device="cpu")
+                        condition=CODESIGN_CONDITION, objective="return", weights=(1.0, 1.0, 1.0), seed=0, device="cpu")
     run = tmp_path / "eval_001"
     shutil.copytree(JUMP, run / "checkpoint")
     other = (1.0, 1.0, 1.0, 1.0)
@@ -306,8 +308,9 @@ def test_run_sweep_sets_terrain_levels_and_reports_survival_and_pace(monkeypatch
         level = np.asarray(env.terrain_levels)[np.arange(env.nworld) % len(env.terrain_levels)]
         n = env.nworld
         return Episodes(returns=np.zeros(n), survived=level <= 3, duration_s=np.full(n, 6.0), start_x=np.zeros(n),
-                        end_x=np.where(level <= passes[0], 6.0, 3.0), energy_j=np.ones(n), stability=np.ones(n),
-                        success=level <= passes[0], obstacle_x=np.zeros((n, 2)), command_vx=np.full(n, 1.0))
+                        end_x=np.zeros(n), energy_j=np.ones(n), stability=np.ones(n),
+                        success=level <= passes[0], obstacle_x=np.zeros((n, 2)), command_vx=np.full(n, 1.0),
+                        progress_m=np.where(level <= passes[0], 6.0, 3.0))
 
     monkeypatch.setattr(jump, "BatchedEnv", fake_env)
     monkeypatch.setattr(jump, "run_episodes", fake_episodes)
@@ -316,7 +319,7 @@ def test_run_sweep_sets_terrain_levels_and_reports_survival_and_pace(monkeypatch
         (jump.TERRAIN_LEVELS, (), "rough", 15)]
     assert run["hardest_terrain_level"] == 2
     assert [r["survival_rate"] for r in run["table"]] == [1.0, 1.0, 1.0, 1.0, 0.0]
-    assert [r["speed_fraction"] for r in run["table"]] == [1.0, 1.0, 1.0, 0.5, 0.5]
+    np.testing.assert_allclose([r["speed_fraction"] for r in run["table"]], [1.0, 1.0, 1.0, 0.5, 0.5])
     passes[0] = -1
     assert jump.sweep(JUMP, EvalConfig(task="run", episodes=3))["hardest_terrain_level"] is None
 

@@ -190,8 +190,7 @@ def test_what_modular_worlds_do_not_support_is_refused_before_a_sim_starts(lite3
 
 
 def test_recipe_fields():
-    from learning.conditions import EvalCondition
-    from learning.recipes import Recipe, condition_env, env_config, finetune_recipe
+    from learning.recipes import Recipe, env_config
 
     assert Recipe.from_record({"task": "walk"}).modular_segments is None  # recorded before the fields
     assert env_config(Recipe()).modular is None
@@ -206,10 +205,6 @@ def test_recipe_fields():
         Recipe(modular_segments=4).validate()
     with pytest.raises(DesignError, match="needs modular_segments"):
         Recipe(modular_thigh=2).validate()
-    with pytest.raises(DesignError, match="fine-tuning of a modular-leg policy"):
-        finetune_recipe(r, (1.0,) * 4, 8, 1)
-    with pytest.raises(DesignError, match="an evaluation of a modular-leg policy"):
-        condition_env(r, EvalCondition(), (1.0,) * 4, 2)
 
 
 def _cli(*args) -> tuple[int, str]:
@@ -221,9 +216,11 @@ def _cli(*args) -> tuple[int, str]:
     return status, err.getvalue()
 
 
-def test_cli_pretrain_across_modular_designs(tmp_path):
+def test_cli_pretrain_across_modular_designs(tmp_path, lite3):
     """`cli pretrain --modular-segments 5`: one iteration, a checkpoint of a design-conditioned
-    policy reading the 30 normalised genes; its recipe records the segments; eval is refused."""
+    policy reading the 30 normalised genes; its recipe records the segments. `cli eval --genes`
+    measures it at one design (every world those genes, seed 003's metrics); leg scales xi are
+    refused, naming the genes it reads."""
     from learning.checkpoint import load_policy
 
     out = tmp_path / "modular"
@@ -236,6 +233,18 @@ def test_cli_pretrain_across_modular_designs(tmp_path):
     config = json.loads((out / "config.json").read_text())
     assert config["env"]["modular"]["n_segments"] == 5 and config["recipe"]["dr"] == "spatial"
     status, err = _cli("eval", "--checkpoint", str(out / "checkpoint"), "--episodes", "1")
-    assert status == 2 and "modular-leg policy" in err
+    assert status == 2 and "4 numbers are leg scales xi, which a modular-leg policy does not read" in err
+    from cli.main import main
+
+    genes = np.random.default_rng(5).uniform(*_flat_bounds(lite3[1]))  # (30,) front then hind
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        status = main(["eval", "--checkpoint", str(out / "checkpoint"), "--genes", ",".join(map(str, genes)),
+                       "--episodes", "2", "--episode-s", "0.1", "--json"])
+    assert status == 0
+    result = json.loads(printed.getvalue().splitlines()[-1])
+    np.testing.assert_allclose(result["genes"], genes, rtol=1e-12)
+    assert result["episodes"] == 2 and np.isfinite([result["stability"], result["forward_velocity_mps"]]).all()
+    assert result["energy_efficiency_m_per_j"] >= 0.0 and result["condition"]["layout"] == "flat"
     status, err = _cli("pretrain", "--modular-segments", "11", "--out", str(tmp_path / "bad"))
     assert status == 2 and "5 to 10 segments" in err

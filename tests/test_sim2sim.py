@@ -102,7 +102,8 @@ def test_sim2sim_table_runs_both_engines_and_subtracts(monkeypatch, tmp_path):
     def fake_episodes(policy, env, seed):
         gap = np.asarray(env.obstacle_sizes)[np.arange(env.nworld) % len(env.obstacle_sizes)]  # world i's gap
         passed = gap <= (0.5 if env.engine == "warp" else 0.4) + 1e-9
-        return SimpleNamespace(success=passed, returns=np.zeros(env.nworld), constraints={})
+        return SimpleNamespace(success=passed, returns=np.zeros(env.nworld), constraints={},
+                               survived=np.ones(env.nworld, bool), speed_fraction=lambda: np.ones(env.nworld))
 
     monkeypatch.setattr(jump, "BatchedEnv", fake_env)
     monkeypatch.setattr(jump, "run_episodes", fake_episodes)

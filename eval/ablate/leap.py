@@ -1,6 +1,6 @@
 """Seed 001's leap study (its Table 1): the leap skill trained three ways from the same start
 with the same budget - the baseline (obstacle and height scan reaching 1.51 m ahead), a longer
-range (3.51 m), and the longer range with a lower energy weight - and each policy's success per
+range (3.51 m), and the longer range with a lower energy weight and a fall penalty - and each policy's success per
 gap width at the default design (eval.jump.sweep, one evaluation condition for all three),
 beside the paper's columns. One seed per arm at every preset (the paper reports one policy each).
 """
@@ -13,15 +13,18 @@ from pathlib import Path
 from eval.ablate.common import Preset, curve, train_arm
 from learning.checkpoint import load_policy
 from learning.conditions import EvalCondition
-from learning.recipes import SKILLS, Recipe, env_config
+from learning.recipes import PARKOUR_REWARDS, SKILLS, Recipe, env_config
 
 LEAP_GAPS = (0.4, 0.5, 0.6, 0.7)  # m, the paper's rows
-# the paper lowers the energy weight (its value unstated): a tenth of the skill's own here
+# the paper lowers the energy weight and raises the penalty for failing the leap (values
+# unstated): a tenth of the skill's energy weight, and the obstacle tasks' fall penalty (the
+# skill reward has none: a fall only forfeits the alive bonus)
 LOW_ENERGY = SKILLS["leap"].rewards.energy / 10
+FALL_PENALTY = PARKOUR_REWARDS.termination
 ARMS = {
     "baseline": {"perception_m": 1.51},
     "range": {"perception_m": 3.51},
-    "range_energy": {"perception_m": 3.51, "energy": LOW_ENERGY},
+    "range_energy": {"perception_m": 3.51, "energy": LOW_ENERGY, "termination": FALL_PENALTY},
 }
 # success (%) per gap width: baseline / observation-enhanced / + reward-tuned
 PAPER = {"baseline": [100.0, 50.0, 0.0, 0.0], "range": [100.0, 88.33, 28.33, 0.0],
