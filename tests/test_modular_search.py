@@ -27,6 +27,7 @@ from learning.recipes import Recipe, condition_env, env_config, finetune_recipe,
 from learning.train import to_jsonable
 from physics.modular import ModularConfig, default_genes, gene_bounds, validate_genes
 from physics.robot import DesignError
+from tests.test_eval import _Recorder  # stands in for BatchedEnv: records each config
 
 MODULAR = ModularConfig(n_segments=5)
 WALK = "assets/policies/walk-pretrained"  # walk on the rough layout; its copy below reads modular legs
@@ -170,22 +171,6 @@ def test_bo_and_random_over_genes_propose_valid_genes(lite3):
         assert v.shape == (15,)
         validate_genes(space.genes(v), robot, MODULAR)
     assert len({tuple(np.round(v, 9)) for v in proposed}) == len(proposed)
-
-
-class _Recorder:
-    """Stands in for physics.env.BatchedEnv: records each config, builds nothing."""
-
-    configs: list = []
-
-    def __init__(self, cfg):
-        self.cfg = cfg
-        _Recorder.configs.append(cfg)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 def _design_episodes(policy, env, seed=0, on_step=None):
