@@ -25,7 +25,7 @@ CODE_PATHS = ("physics", "learning", "design", "eval")
 # What a figure can depend on besides the code the command imports: the dependency pins and the
 # robot descriptions. What it cannot: the code that records results and their provenance.
 # (and the shipped policies' weights, which commands load by default: bench train, the search)
-ALWAYS = ("pyproject.toml", "assets/robots", "assets/policies/*/policy.msgpack", "assets/policies/*/network.json")
+ALWAYS = ("pyproject.toml", "assets/robots")
 OUTPUTS = ("--out", "--result")  # flags whose value is what the command writes, not what it reads
 # a command command_code cannot read: every code folder, the CLI and ALWAYS
 FALLBACK_PATHS = CODE_PATHS + ("cli",) + ALWAYS
@@ -72,7 +72,15 @@ def command_code(command: str, repo: str | Path | None = None) -> tuple[str, ...
         module = path[:-3].replace("/", ".")  # a package's __init__ too: level-1 imports resolve to the package
         todo += [f for m in _imported(ast.walk(ast.parse(source)), module) for f in _files(root, m)]
         todo += [str(p.relative_to(root)) for p in (root / path).parent.glob("*.py") if f'"{p.name}"' in source]
-    return tuple(sorted((files | set(ALWAYS) | _inputs(root, words)) - set(RECORDING)))
+    return tuple(sorted((files | set(ALWAYS) | _inputs(root, words) | _default_policies(root, files)) - set(RECORDING)))
+
+
+def _default_policies(root: Path, files: set[str]) -> set[str]:
+    """The weights of every shipped policy the command's modules name by path (a default start,
+    e.g. design.run's jump-pretrained): shipping another policy changes none of what it runs."""
+    names = {m for f in files if f.endswith(".py") for m in re.findall(r"assets/policies/([\w.-]+)", (root / f).read_text())}
+    return {f"assets/policies/{n}/{leaf}" for n in names for leaf in ("network.json", "policy.msgpack")
+            if (root / "assets" / "policies" / n / leaf).is_file()}
 
 
 def _inputs(root: Path, words: list[str]) -> set[str]:
@@ -433,17 +441,27 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         # records before the "figure" field are long_jump / high_jump tables
         key = r.get("figure") or ("jump_distance_m" if r["task"] == "long_jump" else "jump_height_m")
         label = r.get("size_label") or ("gap width (m)" if r["task"] == "long_jump" else "box height (m)")
+        paced = all("speed_fraction" in row for row in r["table"])  # tables since the run skill
         lines += ["", f"### {r['task']} at xi = ({_cell(r['xi'])}){_shift(record)}", "",
-                  f"| {label} | success | episodes | mean return |", "|---|---|---|---|"]
-        lines += [f"| {row['size_m']:.2f} | {100 * row['success_rate']:.1f}% | {row['episodes']} | {row['mean_return']:.2f} |"
-                  for row in r["table"]]
+                  f"| {label} | success |{' survival | pace (of the command) |' if paced else ''} episodes | mean return |",
+                  "|---|---|" + ("---|---|" if paced else "") + "---|---|"]
+        lines += [f"| {row['size_m']:.2f} | {100 * row['success_rate']:.1f}% |"
+                  + (f" {100 * row['survival_rate']:.1f}% | {100 * row['speed_fraction']:.1f}% |" if paced else "")
+                  + f" {row['episodes']} | {row['mean_return']:.2f} |" for row in r["table"]]
+        command = r.get("condition", {}).get("command_vx")
+        at = f" at {command} m/s" if command is not None else ""
         larger = key in PAPER_TABLE3  # gaps and boxes: larger is harder; bars and slits: smaller
         paper = (f" (seed 000 Table 3: {PAPER_TABLE3[key][0]:.2f} m co-designed, {PAPER_TABLE3[key][1]:.2f} m default "
                  "structure)") if larger else ""
-        figure = "none of the sizes" if r[key] is None else f"**{r[key]:.2f} m**"
-        lines += ["", f"{key.replace('_m', '').replace('_', ' ')} ({'largest' if larger else 'smallest'} size with "
-                  f"success >= 50%): {figure}{paper}; measured at {provenance(record)}."]
-        hardest = (max if larger else min)(row["size_m"] for row in r["table"])
+        if key == "hardest_terrain_level":  # run: terrain levels, not sizes in m
+            figure = "none of the levels" if r[key] is None else f"**level {r[key]}**"
+            lines += ["", f"hardest terrain (it and every level before it with success >= 50%){at}: {figure}; "
+                      f"measured at {provenance(record)}."]
+        else:
+            figure = "none of the sizes" if r[key] is None else f"**{r[key]:.2f} m**"
+            lines += ["", f"{key.replace('_m', '').replace('_', ' ')} ({'largest' if larger else 'smallest'} size with "
+                      f"success >= 50%){at}: {figure}{paper}; measured at {provenance(record)}."]
+        hardest = (max if larger or key == "hardest_terrain_level" else min)(row["size_m"] for row in r["table"])
         if r[key] and r[key] == hardest:
             lines += ["", "The hardest size of the sweep passed: the real figure may be better."]
     lines += _sim2sim_lines(sim2sim)

@@ -232,6 +232,15 @@ def test_a_result_is_stale_only_when_code_its_command_runs_changed(tmp_path, mon
     assert not real & {"design/search.py", "eval/report.py", "eval/jump.py"}
     assert "eval/peer_brax.py" in command_code("cli bench peer", REPO_ROOT)
     assert "design/search.py" in command_code("cli search --task long_jump", REPO_ROOT)
+    # a policy a module names by path (a default start) counts; shipping another one does not
+    _commit(repo, "eval/bench.py", "from physics import sim\nSCRIPT = \"peer.py\"\nSTART = \"assets/policies/p\"\n")
+    _commit(repo, "assets/policies/q/policy.msgpack", "w")
+    plain = json.loads(write_result(tmp_path / "d.json", {"x": 1.0}, "cli bench sim", repo=repo).read_text())
+    assert "assets/policies/p/policy.msgpack" in command_code("cli bench sim", repo)
+    _commit(repo, "assets/policies/q/policy.msgpack", "another policy shipped")
+    assert stale_note(plain, repo) is None
+    _commit(repo, "assets/policies/p/policy.msgpack", "retrained")
+    assert "assets/policies/p/policy.msgpack at" in stale_note(plain, repo)
 
 
 def test_cli_report_rewrites_the_readme_and_every_model_card(tmp_path, capsys):
