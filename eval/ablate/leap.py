@@ -11,7 +11,7 @@ import dataclasses
 from pathlib import Path
 
 from eval.ablate.common import Preset, curve, train_arm
-from learning.checkpoint import load_policy
+from learning.checkpoint import load_meta
 from learning.conditions import EvalCondition
 from learning.recipes import PARKOUR_REWARDS, SKILLS, Recipe, env_config
 
@@ -38,7 +38,7 @@ def leap(out: Path, preset: Preset, progress=None) -> dict:
     from eval.rollout import EvalConfig
 
     init = Path(preset.leap_init)
-    base = Recipe.from_record(load_policy(init).meta.get("recipe", {}))  # a missing start fails here
+    base = Recipe.from_record(load_meta(init).get("recipe", {}))  # a missing start fails here
     columns = {}
     for arm, fields in ARMS.items():
         if progress:
