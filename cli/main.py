@@ -25,6 +25,7 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
 import tyro  # noqa: E402
 
 from learning.conditions import CODESIGN_CONDITION, EvalCondition  # noqa: E402  (light: the flags' defaults)
+from physics.engines import ENGINES  # noqa: E402  (imports nothing)
 
 
 class UserError(Exception):
@@ -527,7 +528,7 @@ def evaluate(
     mass_dr: bool = False,
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
     table: bool = False,
-    engine: Literal["warp", "mujoco", "mujoco-analytic"] = "warp",
+    engine: Literal[ENGINES] = "warp",
     friction: float | None = None,
     latency: float = 0.0,
     terrain_noise: float = 0.0,
@@ -558,7 +559,8 @@ def evaluate(
             layout's terrains for run (success = kept 75% of the commanded pace to the time-out); and the figure.
         engine: warp: the training simulator; mujoco: sim2sim, the same evaluation in the training simulator
             and in native MuJoCo (deployment solver, ray-cast height scan) side by side with the drop in points;
-            mujoco-analytic: native physics with the training engine's height scan (the perception swap).
+            mujoco-analytic: native physics with the training engine's height scan (the perception swap);
+            mujoco-training-solver: native MuJoCo with the training solver settings (the solver swap).
         friction: every world's friction multiplier (a shift condition; default nominal).
         latency: actuation latency, s, a multiple of 0.005 (a shift condition).
         terrain_noise: height (m) of undulations on the parkour floor (a shift condition).

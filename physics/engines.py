@@ -5,6 +5,11 @@
                    (physics.native): sim2sim
   mujoco-analytic  the same native physics with the batched engine's analytic height scan
                    (the perception swap: which of physics or perception a sim2sim drop comes from)
+  mujoco-training-solver
+                   native C MuJoCo with the training solver settings (CG, pyramidal cones, Euler,
+                   few iterations) and the ray-cast scan (the solver swap: whether a physics drop
+                   comes from the deployment solver or from MuJoCo-Warp against C MuJoCo)
 """
 
-ENGINES = ("warp", "mujoco", "mujoco-analytic")
+ENGINES = ("warp", "mujoco", "mujoco-analytic", "mujoco-training-solver")
+DEPLOY_SOLVER_ENGINES = ("mujoco", "mujoco-analytic")  # native engines with physics.native.DEPLOY_OPTIONS

@@ -39,7 +39,7 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
-from physics.engines import ENGINES
+from physics.engines import DEPLOY_SOLVER_ENGINES, ENGINES
 from physics.heightmap import WorldGeoms, surface_height
 from physics.mjcf import model_index
 from physics.robot import Quadruped
@@ -171,7 +171,7 @@ class BatchedSim:
         camera: the workers can render the head depth camera (render_depth, buf['depth'])."""
         if engine not in ENGINES:
             raise ValueError(f"unknown engine {engine!r}; known: {ENGINES}")
-        if engine != "warp":
+        if engine in DEPLOY_SOLVER_ENGINES:
             from physics.native import DEPLOY_OPTIONS
 
             world = dataclasses.replace(world, options=dataclasses.replace(DEPLOY_OPTIONS, timestep=world.options.timestep))
@@ -453,7 +453,7 @@ def _worker(conn):
 def _build_shard(world: WorldSpec, nominal: Quadruped, lo, hi, names, scan, device, nconmax, njmax, engine, camera):
     if engine == "warp":
         return _Shard(world, nominal, lo, hi, names, scan, device, nconmax, njmax, camera)
-    from physics.native import NativeShard  # "mujoco" or "mujoco-analytic" (ENGINES)
+    from physics.native import NativeShard  # the native ENGINES
 
     return NativeShard(world, nominal, lo, hi, names, scan, "analytic" if engine.endswith("analytic") else "ray", camera)
 

@@ -156,7 +156,7 @@ def test_latency_delays_the_targets_exactly():
         EvalCondition(friction=0.4, friction_dr=True).validate()
 
 
-@pytest.mark.parametrize("engine", ["warp", "mujoco"])
+@pytest.mark.parametrize("engine", ["warp", "mujoco", "mujoco-training-solver"])
 def test_a_held_substep_is_a_step_split_in_two(engine):
     """sim.step(4, hold=1) with ctrl_prev = X, ctrl = Y is step(1) at X then step(3) at Y, from the
     same state and warm start, in both engines (the latency's substep part)."""
@@ -182,6 +182,11 @@ def test_a_held_substep_is_a_step_split_in_two(engine):
             opt = sim.get_fields(0)["opt"]
             assert opt[:3] == (int(mujoco.mjtSolver.mjSOL_NEWTON), int(mujoco.mjtCone.mjCONE_ELLIPTIC),
                                int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)) and opt[3] == DEPLOY_OPTIONS.iterations
+        if engine == "mujoco-training-solver":  # the solver swap keeps the training settings
+            train = cfg.options
+            assert train.solver == "cg" and train.iterations < DEPLOY_OPTIONS.iterations
+            assert sim.get_fields(0)["opt"] == (int(mujoco.mjtSolver.mjSOL_CG), int(mujoco.mjtCone.mjCONE_PYRAMIDAL),
+                                                int(mujoco.mjtIntegrator.mjINT_EULER), train.iterations)
 
 
 def test_terrain_noise_undulates_the_floor_the_scan_sees():
