@@ -267,6 +267,7 @@ class Skill:
     soft_platform: float | None = None
     soft_stage: bool = True  # False: trained on hard dynamics only (`run`: it has no obstacle)
     episode_s: float | None = None  # None: an obstacle track's 8 s
+    obstacle_start: tuple[float, float] | None = None  # m ahead of the spawn; None: the track's run-up
 
 
 def _cmd(lo, hi) -> CommandRanges:
@@ -284,12 +285,16 @@ SKILLS = {
                    penetration_harder=(1000.0, 8000.0), penetration_easier=(1600.0, 12000.0), soft_platform=0.15),
     "leap": Skill(_cmd(1.0, 1.5), ObstacleRanges(gap=(0.2, 0.8)), ObstacleRanges(gap=(0.2, 0.8)),
                   rewards=dataclasses.replace(SKILL_REWARDS, collision=-0.5)),
+    # crawl and tilt are slow (from 0.3 m/s): no run-up, the obstacle 1.0-1.5 m out, and episodes
+    # long enough for the slowest command to pass the bar / the 1.5 m walls with the hold to spare
+    # (8 s from 2.5 m out left half the worlds no way to succeed: runs/crawl-soft099, session 14)
     "crawl": Skill(_cmd(0.3, 0.8), ObstacleRanges(bar=(0.45, 0.22)), ObstacleRanges(bar=(0.45, 0.22)),
                    rewards=dataclasses.replace(SKILL_REWARDS, energy=-1e-2), penetration=-6e-2,
-                   penetration_harder=(10.0, 1500.0), penetration_easier=(400.0, 10000.0)),
+                   penetration_harder=(10.0, 1500.0), penetration_easier=(400.0, 10000.0),
+                   episode_s=10.0, obstacle_start=(1.0, 1.5)),
     "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(slit=(0.40, 0.26)), ObstacleRanges(slit=(0.40, 0.26)),
                   penetration=-2e-3, penetration_harder=(100.0, 4000.0),
-                  penetration_easier=(300.0, 10000.0)),
+                  penetration_easier=(300.0, 10000.0), episode_s=13.0, obstacle_start=(1.0, 1.5)),
     # run (seed 001: trained directly on hard dynamics): forward at 0.8-1.5 m/s over the rough
     # layout's terrains under the success staircase (physics.episode.ran_the_course), 6 s so
     # that 1.5 m/s stays on the 9 m of heightfield ahead (RUN_HFIELD_AHEAD)
@@ -308,6 +313,7 @@ def env_config(r: Recipe) -> EnvConfig:
     rewards = RewardScales() if r.task == "walk" else PARKOUR_REWARDS
     obstacles = ObstacleRanges()
     scene = SceneConfig(layout=r.layout, soft=r.soft)
+    start = EnvConfig.obstacle_start  # the track's run-up
     if r.task in SKILLS:
         skill = SKILLS[r.task]
         commands, rewards = skill.commands, skill.rewards
@@ -323,6 +329,8 @@ def env_config(r: Recipe) -> EnvConfig:
                 scene = dataclasses.replace(scene, platform_length=skill.soft_platform)
         if r.task == "run":
             scene = dataclasses.replace(scene, hfield_ahead=RUN_HFIELD_AHEAD)
+        if skill.obstacle_start is not None:
+            start = skill.obstacle_start
     if r.reward != "task":
         rewards = REWARD_SETS[r.reward]
     if r.energy is not None:
@@ -337,6 +345,7 @@ def env_config(r: Recipe) -> EnvConfig:
         scene=scene,
         nworld=r.nworld,
         episode_s=r.episode_s or (SKILLS[r.task].episode_s if r.task in SKILLS else None) or (20.0 if r.task == "walk" else 8.0),
+        obstacle_start=start,
         commands=commands,
         rewards=rewards,
         # running falls like walking (base contact, tilt): a robot down on rough ground has not survived

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from physics import ftg, penetration, rewards
 from physics.env_config import TASK_OBSTACLES, EnvConfig
 from physics.env_state import EnvState, Frame, Statics, base_kinematics, proprioception, roll_pitch, wrap_angle, yaw_of
-from physics.scene import PLATFORM_LENGTH
+from physics.scene import BAR_LENGTH, PLATFORM_LENGTH, SLIT_LENGTH
 from physics.terrain import Obstacle, obstacle_size
 
 # Obstacle success, the one definition (curriculum, training metrics, evaluation tables, search):
@@ -23,7 +23,8 @@ SUCCESS_HOLD_S = 0.5  # s; all four feet on the 1.5 m platform lasts ~0.7 s at 1
 SUCCESS_UPRIGHT = -0.8  # gravity z in the base frame (tilt < 37 deg)
 GAP_BASE_BEYOND = 0.3  # m past the far edge, every foot beyond it too
 BOX_TOP_TOLERANCE = 0.02  # m: ground under each foot within this of the box top
-OTHER_BEYOND = 2.0  # m past the obstacle start (bar, slit, stairs)
+PAST_END = 0.3  # m: the base past the far end of a bar or of the slit's walls
+OTHER_BEYOND = 2.0  # m past the obstacle start (stairs)
 RUN_SPEED_FRACTION = 0.75  # flat ground: of the commanded distance, by the time-out (issue 12's run target)
 
 
@@ -35,8 +36,9 @@ def on_far_side(kind, start, size, rel_x, feet_rel_x, feet_ground, feet_z, gravi
     platform length and softness. Gap: base GAP_BASE_BEYOND past the far edge and every foot
     beyond it; box: every foot over the top and up there (a soft box's top is also under the
     feet of a robot walking through it), or for a soft box, which cannot be stood on, across it
-    like a gap (the penetration curriculum tells over from through); others: OTHER_BEYOND past
-    the start; never on flat ground. Always upright."""
+    like a gap (the penetration curriculum tells over from through); bar and slit: the base past
+    a bar's or the slit walls' far end (PAST_END), stairs OTHER_BEYOND past the start; never on
+    flat ground. Always upright."""
     def beyond(far):
         return (rel_x > far + GAP_BASE_BEYOND) & (feet_rel_x.min(axis=1) > far)
 
@@ -46,7 +48,8 @@ def on_far_side(kind, start, size, rel_x, feet_rel_x, feet_ground, feet_z, gravi
     on_top = (feet_ground.min(axis=1) > top) & (feet_z.min(axis=1) > top) & feet_on_platform
     if soft:
         on_top = beyond(start + platform_length)
-    past = rel_x > start + OTHER_BEYOND
+    past = rel_x > start + jnp.where(kind == int(Obstacle.BAR), BAR_LENGTH + PAST_END,
+                                     jnp.where(kind == int(Obstacle.SLIT), SLIT_LENGTH + PAST_END, OTHER_BEYOND))
     there = jnp.where(kind == int(Obstacle.GAP), across,
                       jnp.where(kind == int(Obstacle.BOX), on_top, (kind != int(Obstacle.FLAT)) & past))
     return there & (gravity_z < SUCCESS_UPRIGHT)

@@ -2,9 +2,11 @@
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from eval.jump import format_table
 from learning.evaluate import Episodes
+from physics.env_config import TASK_OBSTACLES
 from physics.episode import RUN_SPEED_FRACTION, SUCCESS_HOLD_S, on_far_side, ran_the_course, success_update
 from physics.terrain import Obstacle
 
@@ -70,17 +72,39 @@ def test_a_soft_box_is_cleared_by_getting_across_it():
     assert not bool(_there(2.3, [2.4, 2.4, 2.1, 2.1], [SIZE] * 4, kind=Obstacle.BOX, **soft)[0])
 
 
-def test_crawl_and_tilt_succeed_two_metres_past_the_obstacle_start():
-    """Bar and slit span the track (tests/test_terrain.py), so being OTHER_BEYOND past their
-    start means the robot went under / through; the hold and uprightness rules are the same."""
-    from physics.episode import OTHER_BEYOND
+def test_crawl_and_tilt_succeed_with_the_base_past_the_obstacle_end():
+    """Bar and slit span the track (tests/test_terrain.py), so the base PAST_END beyond the bar
+    (0.2 m long) or the slit's walls (1.5 m) means the robot went under / through; the hold and
+    uprightness rules are the same."""
+    from physics.episode import PAST_END
+    from physics.scene import BAR_LENGTH, SLIT_LENGTH
 
-    for kind in (Obstacle.BAR, Obstacle.SLIT):
-        past = _there(START + OTHER_BEYOND + 0.1, [4.3] * 4, [0] * 4, kind=kind)
-        before = _there(START + OTHER_BEYOND - 0.1, [4.1] * 4, [0] * 4, kind=kind)
+    for kind, length in ((Obstacle.BAR, BAR_LENGTH), (Obstacle.SLIT, SLIT_LENGTH)):
+        end = START + length + PAST_END
+        past = _there(end + 0.05, [end + 0.2] * 4, [0] * 4, kind=kind)
+        before = _there(end - 0.05, [end + 0.1] * 4, [0] * 4, kind=kind)
         assert bool(past[0]) and not bool(before[0])
-        assert not bool(_there(START + OTHER_BEYOND + 0.1, [4.3] * 4, [0] * 4, kind=kind, gravity_z=-0.5)[0])
+        assert not bool(_there(end + 0.05, [end + 0.2] * 4, [0] * 4, kind=kind, gravity_z=-0.5)[0])
         assert _run([past] * round(SUCCESS_HOLD_S / DT))
+
+
+@pytest.mark.parametrize("task", ["leap", "crawl", "tilt"])
+def test_the_slowest_command_can_succeed_within_the_episode(task):
+    """At a skill's slowest command, a robot keeping pace from the spawn passes its farthest,
+    hardest obstacle with the hold to spare before the time-out (crawl and tilt at 0.3 m/s did
+    not within 8 s of an obstacle 2.5 m out: half their worlds could not succeed)."""
+    from learning.recipes import Recipe, env_config
+    from physics.terrain import obstacle_size
+
+    env = env_config(Recipe(task=task))
+    (kind,) = TASK_OBSTACLES[task]
+    size = float(obstacle_size(np.array(kind), np.array(1.0), env.obstacles))  # the hardest level
+    far = env.obstacle_start[1]
+    reach = env.commands.vx[0] * (env.episode_s - SUCCESS_HOLD_S - 0.5)  # 0.5 s to get going
+    feet = [reach - 0.1, reach - 0.1, reach - 0.4, reach - 0.4]  # hind feet 0.4 m behind the base
+    there = on_far_side(jnp.array([int(kind)]), jnp.array([far]), jnp.array([size]), jnp.array([reach]),
+                        jnp.array([feet]), jnp.zeros((1, 4)), jnp.full((1, 4), FOOT_RADIUS), jnp.array([-1.0]))
+    assert bool(there[0]), f"{task}: {reach:.2f} m at {env.commands.vx[0]} m/s is short of the obstacle at {far} m"
 
 
 def test_flat_ground_never_counts_as_a_success():
