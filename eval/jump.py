@@ -9,7 +9,7 @@ episode length, randomisation), its obstacle size set to the row's.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -37,10 +37,15 @@ class Sweep:
     sizes: tuple[float, ...]
     label: str
     figure: str
-    hardest: Callable[[Iterable[float]], float] = max
+    # (the sizes swept in order, those passed) -> the figure
+    hardest: Callable[[Sequence[float], Iterable[float]], float] = lambda sizes, passed: max(passed)
     # the figure when no size passes: a jump of 0 m; no clearance, width or terrain (0 would read
     # as the best bar, or as flat ground passed)
     none_passed: float | None = 0.0
+
+
+def smallest(sizes, passed):
+    return min(passed)
 
 
 def all_up_to(sizes, passed):
@@ -58,12 +63,11 @@ SWEEPS = {
     "leap": Sweep(GAP_WIDTHS, "gap width (m)", "jump_distance_m"),
     "high_jump": Sweep(BOX_HEIGHTS, "box height (m)", "jump_height_m"),
     "climb": Sweep(BOX_HEIGHTS, "box height (m)", "jump_height_m"),
-    "crawl": Sweep(BAR_CLEARANCES, "bar clearance (m)", "min_clearance_m", min, None),
-    "tilt": Sweep(SLIT_WIDTHS, "slit width (m)", "min_width_m", min, None),
+    "crawl": Sweep(BAR_CLEARANCES, "bar clearance (m)", "min_clearance_m", smallest, None),
+    "tilt": Sweep(SLIT_WIDTHS, "slit width (m)", "min_width_m", smallest, None),
     # the levels are not ordered by roughness (hills 12 cm before steps 6 cm): the figure is the
     # last level of the first run of passed ones, so a 4 with 3 failed cannot be read
-    "run": Sweep(TERRAIN_LEVELS, "terrain level (0 flat, 1-4 heightfields)", "hardest_terrain_level",
-                 lambda passed: all_up_to(TERRAIN_LEVELS, passed), None),
+    "run": Sweep(TERRAIN_LEVELS, "terrain level (0 flat, 1-4 heightfields)", "hardest_terrain_level", all_up_to, None),
 }
 TABLE_TASKS = tuple(SWEEPS)
 
@@ -97,7 +101,7 @@ def sweep(checkpoint_dir: str, cfg, sizes=None) -> dict:
              "speed_fraction": float(speed[row_of == k].mean())} for k, size in enumerate(sizes)]
     passed = [r["size_m"] for r in rows if r["success_rate"] >= 0.5]
     return {"task": cfg.task, "xi": [float(v) for v in xi],
-            table.figure: table.hardest(passed) if passed else table.none_passed,
+            table.figure: table.hardest(tuple(sizes), passed) if passed else table.none_passed,
             "figure": table.figure, "size_label": table.label, "table": rows,
             "overflow_world_steps": ep.constraints.get("env/overflow_world_steps"),  # of the whole table
             "condition": stated_condition(recipe, condition)}

@@ -80,7 +80,7 @@ def test_model_card_reads_a_crawl_sweep_as_smaller_is_harder(tmp_path):
     table = [{"size_m": 0.3, "success_rate": 0.9, "episodes": 8, "mean_return": 3.0},
              {"size_m": 0.22, "success_rate": 0.6, "episodes": 8, "mean_return": 2.0}]
     crawl = SWEEPS["crawl"]
-    assert crawl.hardest([0.3, 0.22]) == 0.22
+    assert crawl.hardest(crawl.sizes, [0.3, 0.22]) == 0.22
     write_result(policy / "eval" / "crawl.json", {"task": "crawl", "xi": [1.0] * 4, crawl.figure: 0.22, "figure": crawl.figure,
                                                   "size_label": crawl.label, "table": table}, command="cli eval --table")
     card = write_model_card(policy).read_text()
