@@ -59,6 +59,7 @@ class FitnessConfig:
     weights: tuple[float, float, float]  # seed003: F's (w1, w2, w3) of speed, stability, energy efficiency
     seed: int
     device: str
+    nshards: int | None  # worker processes of each fine-tune's and scoring's env; None: one per core
 
 
 def checkpoint_sha256(path: str | Path) -> str:
@@ -84,9 +85,10 @@ def recipe_for(cfg: FitnessConfig, xi, iterations: int | None = None) -> Recipe:
     (learning.recipes.finetune_recipe)."""
     base = policy_recipe(cfg)
     try:
-        return finetune_recipe(base, xi, cfg.finetune_nworld, cfg.finetune_iterations if iterations is None else iterations,
-                               obstacle_size=cfg.condition.obstacle_size, task=cfg.task, seed=cfg.seed, device=cfg.device,
-                               checkpoint_every=CHECKPOINT_EVERY, terrain=cfg.condition.terrain)
+        recipe = finetune_recipe(base, xi, cfg.finetune_nworld, cfg.finetune_iterations if iterations is None else iterations,
+                                 obstacle_size=cfg.condition.obstacle_size, task=cfg.task, seed=cfg.seed, device=cfg.device,
+                                 checkpoint_every=CHECKPOINT_EVERY, terrain=cfg.condition.terrain)
+        return dataclasses.replace(recipe, nshards=cfg.nshards)
     except DesignError:
         raise
     except ValueError as err:  # the policy's recipe does not fit the task (Recipe.validate)

@@ -86,7 +86,7 @@ class SearchConfig:
         return FitnessConfig(checkpoint=self.checkpoint, task=self.task, finetune_iterations=self.finetune_iterations,
                              finetune_nworld=self.finetune_nworld, eval_robots=self.eval_robots or self.finetune_nworld,
                              condition=self.condition, objective=self.objective, weights=tuple(self.weights),
-                             seed=self.seed, device=self.device)
+                             seed=self.seed, device=self.device, nshards=None)
 
     def validate(self) -> "SearchConfig":
         """Raises on bad input before any work: unknown task, budget < 1, bad condition, objective,
@@ -213,7 +213,9 @@ def run_search(cfg: SearchConfig, progress: Callable | None = None) -> dict:
         from design.parallel import ray_cluster, ray_map  # Ray is imported by a parallel search only
 
         # absolute paths: a Ray worker's working directory need not be this one
-        fit_cfg = dataclasses.replace(fit_cfg, checkpoint=str(Path(cfg.checkpoint).resolve()))
+        # and one shard each: a task holds one CPU, so its envs run in one process (one per core
+        # in every task put `parallel` x cores processes on the cores)
+        fit_cfg = dataclasses.replace(fit_cfg, checkpoint=str(Path(cfg.checkpoint).resolve()), nshards=1)
         finetunes = finetunes.resolve()
         cluster = ray_cluster(cfg.ray)
         mapper = functools.partial(ray_map, num_gpus=0 if cfg.device == "cpu" else 1)  # a GPU per fine-tune

@@ -126,7 +126,7 @@ def test_eval_table_fitness_and_fresh_episodes_measure_in_one_condition(recorder
     recorder.clear()
     fit = FitnessConfig(checkpoint=JUMP, task="long_jump", finetune_iterations=0, finetune_nworld=16, eval_robots=6,
                         condition=dataclasses.replace(cond, obstacle_size=0.6), objective="return",
-                        weights=(1.0, 1.0, 1.0), seed=0, device="cpu")
+                        weights=(1.0, 1.0, 1.0), seed=0, device="cpu", nshards=None)
     scored = finetune_fitness(fit, np.asarray(XI), "unused")
     tuned = finetune_recipe(base, XI, 16, 0, obstacle_size=0.6, task="long_jump", checkpoint_every=10)
     assert recorder == [condition_env(tuned, fit.condition, XI, 6)]
@@ -151,12 +151,17 @@ def test_search_default_scores_on_the_fine_tune_env(recorder, monkeypatch, tmp_p
     monkeypatch.setattr(design.fitness, "train", fake_train)
     fit = FitnessConfig(checkpoint=JUMP, task="long_jump", finetune_iterations=2, finetune_nworld=6, eval_robots=6,
                         condition=CODESIGN_CONDITION, objective="success", weights=(1.0, 1.0, 1.0), seed=0,
-                        device="cpu")
+                        device="cpu", nshards=None)
     scored = finetune_fitness(fit, np.asarray(XI), tmp_path / "eval_001")
     base = Recipe.from_record(checkpoint.load_policy(JUMP).meta["recipe"])
     assert recorder == [env_config(finetune_recipe(base, XI, 6, 2, obstacle_size=0.6, task="long_jump"))]
     assert scored["condition"]["commands"]["vx"] == [0.8, 1.5] and scored["condition"]["friction_dr"] is True
     assert scored["fitness"] == scored["metrics"]["success_rate"]
+    # a Ray task's fine-tune runs its envs in the shards it is given (design.run: one per task)
+    from design.fitness import recipe_for
+
+    assert recipe_for(dataclasses.replace(fit, nshards=1), np.asarray(XI)).nshards == 1
+    assert recipe_for(fit, np.asarray(XI)).nshards is None
 
 
 def test_the_search_has_one_set_of_defaults():
@@ -199,7 +204,7 @@ def test_finetune_folder_of_another_design_or_checkpoint_is_refused(tmp_path):
     start = tmp_path / "start"
     shutil.copytree(JUMP, start)
     fit = FitnessConfig(checkpoint=str(start), task="long_jump", finetune_iterations=3, finetune_nworld=8, eval_robots=4,
-                        condition=CODESIGN_CONDITION, objective="return", weights=(1.0, 1.0, 1.0), seed=0, device="cpu")
+                        condition=CODESIGN_CONDITION, objective="return", weights=(1.0, 1.0, 1.0), seed=0, device="cpu", nshards=None)
     run = tmp_path / "eval_001"
     shutil.copytree(JUMP, run / "checkpoint")
     other = (1.0, 1.0, 1.0, 1.0)
