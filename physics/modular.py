@@ -198,12 +198,14 @@ def validate_genes(genes, robot: Quadruped, cfg: ModularConfig = ModularConfig()
         p, i = np.argwhere(~np.isfinite(arr))[0]
         raise DesignError(f"modular gene {PAIRS[p]} {names[i]} must be finite, got {arr[p, i]}")
     low, high = gene_bounds(robot, cfg)
-    bad = (arr < low - 1e-9) | (arr > high + 1e-9)
+    # a bound that went through float32 (an env's fixed_genes, a record) is off by ~1e-7 of it
+    tol = 1e-6 * np.maximum(1.0, np.maximum(np.abs(low), np.abs(high)))
+    bad = (arr < low - tol) | (arr > high + tol)
     if bad.any():
         p, i = np.argwhere(bad)[0]
         raise DesignError(f"modular gene {PAIRS[p]} {names[i]} = {arr[p, i]:g} is outside "
                           f"[{low[p, i]:g}, {high[p, i]:g}]")
-    return arr
+    return np.clip(arr, low, high)
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:

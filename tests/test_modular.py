@@ -170,6 +170,11 @@ def test_bounds_unit_cube_and_bad_genes(lite3):
     for genes, fragment in cases:
         with pytest.raises(DesignError, match=fragment):
             validate_genes(genes, robot, cfg)
+    # the bounds as float32 (an env's fixed_genes) pass, back inside them
+    for bound in (low, high):
+        np.testing.assert_allclose(validate_genes(bound.astype(np.float32), robot, cfg), bound)
+        assert np.all(validate_genes(bound.astype(np.float32), robot, cfg) >= low)
+        assert np.all(validate_genes(bound.astype(np.float32), robot, cfg) <= high)
     for kw, fragment in [({"n_segments": 4}, "5 to 10 segments"), ({"n_thigh": 6}, "n_thigh"),
                          ({"length_scale": (0.5, 1.4)}, "leaves the xi range")]:
         with pytest.raises(DesignError, match=fragment):
