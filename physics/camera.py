@@ -14,7 +14,7 @@ import os
 import mujoco
 import numpy as np
 
-from physics.mjcf import DEPTH_CAMERA, ROBOT_GROUP, WORLD_GROUP
+from physics.mjcf import CAMERA_GROUPS, DEPTH_CAMERA
 
 
 def camera_id(model: mujoco.MjModel) -> int:
@@ -39,7 +39,7 @@ class WarpDepth:
         self.h, self.w = resolution(template)
         self.rc = mjw.create_render_context(
             template, nworld, cam_res=(self.w, self.h), render_rgb=False, render_depth=True,
-            use_textures=False, use_shadows=False, enabled_geom_groups=[WORLD_GROUP, ROBOT_GROUP],
+            use_textures=False, use_shadows=False, enabled_geom_groups=list(CAMERA_GROUPS),
             cam_active=[DEPTH_CAMERA],
         )
         self.adr = int(self.rc.depth_adr.numpy()[0])
@@ -70,7 +70,7 @@ class NativeDepth:
         self.renderer.enable_depth_rendering()
         self.scene_option = mujoco.MjvOption()
         self.scene_option.geomgroup[:] = 0
-        self.scene_option.geomgroup[[WORLD_GROUP, ROBOT_GROUP]] = 1
+        self.scene_option.geomgroup[list(CAMERA_GROUPS)] = 1
         # background: OpenGL's far plane, returned as depth zfar * extent
         self.far = float(model.vis.map.zfar * model.stat.extent)
 

@@ -18,8 +18,12 @@ from physics.robots import RobotConfig
 # collide with each other. Parent/child filtering alone would still test thigh vs. thigh pairs.
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
 WORLD_CONTYPE, WORLD_CONAFFINITY = 1, 2
-WORLD_GROUP = 0  # ray casts (height scan) see only this geom group
+WORLD_GROUP = 0  # ground: ray casts (height scan, foot probes) see only this geom group
 ROBOT_GROUP = 1
+# world geoms overhead (the crawl bar): they collide and the depth camera sees them, but they are
+# not ground (a scan from above would read the bar's top as a 0.7-1 m wall across the track)
+OVERHEAD_GROUP = 2
+CAMERA_GROUPS = (WORLD_GROUP, OVERHEAD_GROUP, ROBOT_GROUP)
 DEPTH_CAMERA = "depth"  # the head camera's name in every robot model (RobotConfig.camera)
 
 

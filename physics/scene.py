@@ -20,7 +20,7 @@ from typing import Literal
 import mujoco
 import numpy as np
 
-from physics.mjcf import WORLD_CONAFFINITY, WORLD_CONTYPE, WORLD_GROUP
+from physics.mjcf import OVERHEAD_GROUP, WORLD_CONAFFINITY, WORLD_CONTYPE, WORLD_GROUP
 from physics.terrain import HEIGHTFIELDS, Obstacle, TerrainParams, fractal_noise
 
 # Obstacle extents along the track (m); the success checks and the penetration depth read them
@@ -89,6 +89,8 @@ def add_scene(spec: mujoco.MjSpec, cfg: SceneConfig, hfield_data: bool = True) -
     for name in geom_names(cfg):
         geom = spec.worldbody.add_geom(name=name)
         geom.contype, geom.conaffinity, geom.group = WORLD_CONTYPE, WORLD_CONAFFINITY, WORLD_GROUP
+        if name == "bar":  # not ground: the scan sees the floor under it
+            geom.group = OVERHEAD_GROUP
         if cfg.soft and name in SOFT_GEOMS:
             geom.contype = geom.conaffinity = 0
         geom.friction = [cfg.floor_friction, 0.005, 0.0001]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from physics.heightmap import NO_SURFACE, WorldGeoms, surface_height
-from physics.mjcf import WORLD_GROUP
+from physics.mjcf import CAMERA_GROUPS, WORLD_GROUP
 from physics.scene import BAR_HEIGHT, SLIT_LENGTH, WALL_HEIGHT, SceneConfig
 from physics.terrain import Obstacle, ObstacleRanges, fractal_noise, hills, obstacle_size, steps
 from physics.world import WorldSpec, per_world_fields, world_model
@@ -90,6 +90,12 @@ def test_bar_and_slit(parkour):
     assert bar.geom_pos[g, 2] - bar.geom_size[g, 2] == pytest.approx(0.3)  # clearance under the bar
     assert 2 * bar.geom_size[g, 2] == pytest.approx(BAR_HEIGHT) and BAR_HEIGHT >= 0.5
     assert 2 * bar.geom_size[g, 1] == pytest.approx(world.scene.track_width)
+    # the bar is overhead, not ground: the scan and the foot probes see the floor under it (the
+    # analytic heights and mj_ray alike), the depth camera sees the bar
+    under = [1.9, 2.05, 2.15, 2.3]
+    np.testing.assert_allclose(_heights(bar, under, np.zeros(4)), 0.0, atol=1e-9)
+    np.testing.assert_allclose(_ray(bar, under, np.zeros(4)), 0.0, atol=1e-9)
+    assert bar.geom_group[g] in CAMERA_GROUPS and bar.geom_group[g] != WORLD_GROUP
     slit = world_model(world, robot, np.ones(4), dict(obstacle=int(Obstacle.SLIT), size=0.3, start=2.0, rough=-1))
     left = mujoco.mj_name2id(slit, mujoco.mjtObj.mjOBJ_GEOM, "wall_left")
     right = mujoco.mj_name2id(slit, mujoco.mjtObj.mjOBJ_GEOM, "wall_right")
