@@ -293,7 +293,7 @@ SKILLS = {
                    penetration_harder=(10.0, 1500.0), penetration_easier=(400.0, 10000.0),
                    episode_s=10.0, obstacle_start=(1.0, 1.5)),
     "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(slit=(0.40, 0.26)), ObstacleRanges(slit=(0.40, 0.26)),
-                  penetration=-2e-3, penetration_harder=(100.0, 4000.0),
+                  rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=8e-3), penetration=-2e-3, penetration_harder=(100.0, 4000.0),
                   penetration_easier=(300.0, 10000.0), episode_s=13.0, obstacle_start=(1.0, 1.5)),
     # run (seed 001: trained directly on hard dynamics): forward at 0.8-1.5 m/s over the rough
     # layout's terrains under the success staircase (physics.episode.ran_the_course), 6 s so

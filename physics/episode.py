@@ -126,7 +126,8 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
     timeout = (step >= max_steps) | cut  # a design change ends the episode as a time-out
     terminated = fell
     truncated = timeout & ~fell
-    there = on_far_side(state.obstacle, state.start, state.size, base[:, 0] - state.origin[:, 0],
+    rel_x = base[:, 0] - state.origin[:, 0]
+    there = on_far_side(state.obstacle, state.start, state.size, rel_x,
                         frame.foot_pos[..., 0] - state.origin[:, 0:1], ground, frame.foot_pos[..., 2], gravity[:, 2],
                         cfg.scene.platform_length, cfg.scene.soft)
     success_hold, succeeded = success_update(there, fell, state.success_hold, state.succeeded, dt)
@@ -175,6 +176,7 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
         terminated=terminated,
         penetration_depth=pen_depth,
         penetration_volume=pen_volume,
+        in_slit=(state.obstacle == int(Obstacle.SLIT)) & (rel_x >= state.start) & (rel_x <= state.start + SLIT_LENGTH),
     )
     reward, terms = rewards.compute(t, cfg.rewards, dt)
     proprio = proprioception(cfg, st, frame, action, state.command)

@@ -41,6 +41,7 @@ class Transition:
     terminated: jnp.ndarray  # (N,) bool, fell (not a timeout)
     penetration_depth: jnp.ndarray  # (N,) physics.penetration: sum_p depth_p (|v_p| + 1e-3); 0 off
     penetration_volume: jnp.ndarray  # (N,) sum_p 1[p inside] (|v_p| + 1e-3)
+    in_slit: jnp.ndarray  # (N,) bool, the base between the tilt obstacle's walls
 
 
 def lin_vel_error(t: Transition) -> jnp.ndarray:
@@ -160,6 +161,13 @@ def penetrate_volume(t: Transition) -> jnp.ndarray:
     return t.penetration_volume
 
 
+def tilt_roll(t: Transition) -> jnp.ndarray:
+    """(N,) |roll| (rad, up to pi/2) between the slit's walls, -|roll| elsewhere: Robot Parkour
+    Learning's tilt_cond, a positive scale asks for a roll in the slit only."""
+    roll = jnp.minimum(jnp.arctan2(jnp.abs(t.gravity[:, 1]), -t.gravity[:, 2]), jnp.pi / 2)
+    return jnp.where(t.in_slit, roll, -roll)
+
+
 def alive(t: Transition) -> jnp.ndarray:
     return jnp.ones_like(t.command[:, 0])
 
@@ -193,6 +201,7 @@ TERMS: dict[str, Callable[[Transition], jnp.ndarray]] = {
         feet_edge,
         penetrate_depth,
         penetrate_volume,
+        tilt_roll,
         alive,
         termination,
     )
@@ -226,6 +235,7 @@ class RewardScales:
     feet_edge: float = 0.0
     penetrate_depth: float = 0.0  # soft stage only (nonzero: the env samples body points)
     penetrate_volume: float = 0.0
+    tilt_roll: float = 0.0  # the tilt skill's (Robot Parkour Learning: 8e-3)
     alive: float = 1.0  # with the tracking terms, keeps a standing robot's step reward above the clip
     termination: float = -50.0  # per step it happens (x dt = -1 once)
     # legged_gym's only_positive_rewards: the step reward before the termination penalty is

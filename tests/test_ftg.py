@@ -13,7 +13,7 @@ import pytest
 
 from physics import ftg
 from physics.mjcf import model_index, robot_spec
-from physics.rewards import SEED002_REWARDS, Transition, compute
+from physics.rewards import SEED002_REWARDS, TERMS, Transition, compute
 from physics.robot import morph
 from physics.robots import get
 
@@ -100,6 +100,19 @@ def test_seed002_reward_on_a_hand_made_transition():
     r = 0.5 * np.exp(-1.5 * 0.29) + 0.2 * np.exp(-2.0 * 0.04) + 0.1 * np.exp(-1.5 * 0.01) + 0.1 * np.exp(-1.5 * 0.05)
     np.testing.assert_allclose(np.asarray(reward), [0.02 * r, 0.02 * 0.9], rtol=1e-6)  # a fall costs nothing extra
     np.testing.assert_allclose(float(terms["seed002_yaw_rate"][0]), 0.02 * 0.2 * np.exp(-0.08), rtol=1e-6)
+
+
+def test_tilt_roll_pays_a_roll_inside_the_slit_and_charges_it_outside():
+    """Robot Parkour Learning's tilt_cond on hand-made gravity vectors: rolled 30 deg (gravity
+    (0, -0.5, -0.866) in the base frame) inside the slit earns 30 deg in rad, outside costs it,
+    upright is 0 either way, and a roll past 90 deg counts as 90."""
+    from physics.rewards import RewardScales
+
+    g = [[0.0, -0.5, -np.sqrt(0.75)], [0.0, 0.5, -np.sqrt(0.75)], [0.0, 0.0, -1.0], [0.0, -1.0, 0.2]]
+    t = _transition(4, gravity=g, in_slit=[1.0, 0.0, 1.0, 1.0])
+    reward, terms = compute(t, RewardScales(**{**{k: 0.0 for k in TERMS}, "tilt_roll": 8e-3}, only_positive=False), 0.02)
+    np.testing.assert_allclose(np.asarray(terms["tilt_roll"]) / (8e-3 * 0.02), [np.pi / 6, -np.pi / 6, 0.0, np.pi / 2],
+                               atol=1e-6)
 
 
 def test_recipe_options_and_their_errors(tmp_path):
