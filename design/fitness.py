@@ -223,7 +223,7 @@ def _metrics(eps: list, objective: str) -> dict:
         "success_rate": float(success.mean()),  # crossed / climbed (learning.evaluate)
         "success_rate_se": float(np.sqrt(success.mean() * (1 - success.mean()) / n)),
         "survival_rate": float(np.concatenate([e.survived for e in eps]).mean()),
-        "distance_m": float(np.mean(np.concatenate([e.end_x - e.start_x for e in eps]))),
+        "distance_m": float(np.mean(np.concatenate([e.progress_m for e in eps]))),
         "outcomes": outcomes,
         "robots": n,
         **(seed003_metrics(eps) if objective == "seed003" else {}),

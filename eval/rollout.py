@@ -63,7 +63,7 @@ def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
         ep = run_episodes(policy, env, cfg.seed, on_step=tracer)
         if tracer is not None:
             tracer.close()
-    distance = ep.end_x - ep.start_x
+    distance = ep.progress_m
     seed003 = seed003_metrics([ep])  # one definition, the search's objective "seed003" too
     if cfg.task == "walk":
         obstacle = {}

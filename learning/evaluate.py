@@ -28,15 +28,16 @@ class Episodes:
     returns: np.ndarray
     survived: np.ndarray  # reached the time-out without a fall
     duration_s: np.ndarray
-    start_x: np.ndarray
-    end_x: np.ndarray
+    end_x: np.ndarray  # world x where the episode ended (where it fell: Episodes.outcomes)
     energy_j: np.ndarray  # integral of sum |tau * qdot|
     stability: np.ndarray  # seed 003: 1 / mean |roll/pitch angular acceleration| (s^2/rad)
     success: np.ndarray  # the env's last_success: cleared the obstacle, or on flat ground (run) kept the pace
     obstacle_x: np.ndarray  # (N, 2) world x of the obstacle's start and far end (start = end on flat)
+    # the env's forward distance from the spawn at the episode's end (EnvState.last_progress): the
+    # one forward-distance measure (pace, seed 003's speed and efficiency, distance_m)
+    progress_m: np.ndarray
     constraints: dict = dataclasses.field(default_factory=dict)  # the env's rollout_metrics over these episodes
     command_vx: np.ndarray | None = None  # m/s, the episode's forward command
-    progress_m: np.ndarray | None = None  # the env's forward distance from the spawn at the episode's end
 
     def speed_fraction(self) -> np.ndarray:
         """(N,) the episode's pace (physics.episode.pace: progress over command_vx x duration), the
@@ -63,7 +64,7 @@ def seed003_metrics(eps: list[Episodes]) -> dict[str, float]:
     """Seed 003's performance metrics (Section 3) over the episodes of one or more sets pooled:
 
     * speed_m_s, "average forward velocity over a simulated traversal": per episode its forward
-      distance (end x - start x) over its duration, averaged over the episodes (a fall ends an
+      distance (progress_m) over its duration, averaged over the episodes (a fall ends an
       episode, so a fallen robot's speed is that of the way it went);
     * stability, "the inverse of the roll and pitch angular acceleration": per episode 1 / the
       mean over its steps of |d(roll, pitch rate)/dt| (Episodes.stability, s^2/rad; the paper's
@@ -73,7 +74,7 @@ def seed003_metrics(eps: list[Episodes]) -> dict[str, float]:
       over the 12 motors (J), both summed over the episodes.
 
     `cli eval` (eval.rollout) reports these; design.fitness's objective "seed003" weighs them."""
-    distance = np.concatenate([e.end_x - e.start_x for e in eps])
+    distance = np.concatenate([e.progress_m for e in eps])
     duration = np.concatenate([e.duration_s for e in eps])
     energy = float(np.sum(np.concatenate([e.energy_j for e in eps])))
     speed = float(np.mean(distance / np.maximum(duration, 1e-9)))
@@ -96,8 +97,7 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
     finished = np.zeros(n, bool)
     survived = np.ones(n, bool)
     returns, steps, energy, ang_acc = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
-    start_x = np.asarray(state.frame.qpos[:, 0]).copy()
-    end_x = start_x.copy()
+    end_x = np.asarray(state.frame.qpos[:, 0]).copy()
     key = jax.random.PRNGKey(seed + 1)
     success = np.zeros(n, bool)
     begin = np.asarray(state.origin[:, 0] + state.start)  # the first episode's obstacle
@@ -130,4 +130,6 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
         if finished.all():
             break
     stability = 1.0 / np.maximum(ang_acc / np.maximum(steps, 1), 1e-9)
-    return Episodes(returns, survived, steps * env.dt, start_x, end_x, energy, stability, success, obstacle_x, usage(), command_vx, progress)
+    return Episodes(returns=returns, survived=survived, duration_s=steps * env.dt, end_x=end_x, energy_j=energy,
+                    stability=stability, success=success, obstacle_x=obstacle_x, progress_m=progress,
+                    constraints=usage(), command_vx=command_vx)

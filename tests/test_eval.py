@@ -312,7 +312,7 @@ def test_run_sweep_sets_terrain_levels_and_reports_survival_and_pace(monkeypatch
     def fake_episodes(policy, env, seed):
         level = np.asarray(env.terrain_levels)[np.arange(env.nworld) % len(env.terrain_levels)]
         n = env.nworld
-        return Episodes(returns=np.zeros(n), survived=level <= 3, duration_s=np.full(n, 6.0), start_x=np.zeros(n),
+        return Episodes(returns=np.zeros(n), survived=level <= 3, duration_s=np.full(n, 6.0),
                         end_x=np.zeros(n), energy_j=np.ones(n), stability=np.ones(n),
                         success=level <= passes[0], obstacle_x=np.zeros((n, 2)), command_vx=np.full(n, 1.0),
                         progress_m=np.where(level <= passes[0], 6.0, 3.0))

@@ -127,7 +127,7 @@ def test_outcomes_split_failures_by_where_they_ended():
     at its edge until the time-out."""
     n = 4
     ep = Episodes(returns=np.zeros(n), survived=np.array([True, False, False, True]), duration_s=np.ones(n),
-                  start_x=np.zeros(n), end_x=np.array([4.0, 2.2, 1.0, 1.8]), energy_j=np.ones(n),
+                  end_x=np.array([4.0, 2.2, 1.0, 1.8]), progress_m=np.array([4.0, 2.2, 1.0, 1.8]), energy_j=np.ones(n),
                   stability=np.ones(n), success=np.array([True, False, False, False]),
                   obstacle_x=np.tile([2.0, 2.5], (n, 1)))
     assert ep.outcomes() == {"success": 0.25, "fell_at_obstacle": 0.25, "fell_elsewhere": 0.25, "stuck": 0.25}

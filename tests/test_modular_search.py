@@ -91,7 +91,7 @@ def test_a_modular_recipe_holds_genes_and_refuses_bad_ones(lite3):
 def _episodes(distance, duration, stability, energy) -> Episodes:
     n = len(distance)
     return Episodes(returns=np.zeros(n), survived=np.ones(n, bool), duration_s=np.asarray(duration, float),
-                    start_x=np.full(n, 1.0), end_x=1.0 + np.asarray(distance, float),
+                    end_x=1.0 + np.asarray(distance, float), progress_m=np.asarray(distance, float),
                     energy_j=np.asarray(energy, float), stability=np.asarray(stability, float),
                     success=np.zeros(n, bool), obstacle_x=np.zeros((n, 2)))
 
