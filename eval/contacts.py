@@ -22,7 +22,7 @@ import itertools
 import mujoco
 import numpy as np
 
-from physics.heightmap import WorldGeoms, surface_height
+from physics.heightmap import ALL_WORLD, WorldGeoms, surface_height
 from physics.mjcf import SimOptions, model_index
 from physics.robots import RobotConfig
 from physics.scene import SceneConfig
@@ -82,7 +82,7 @@ def drop_qpos(world: WorldSpec, nominal, xi, terrain: dict, pose: str, joints=No
         qpos[model_index(model, nominal).joint_qpos] = joints
     xs = np.linspace(-0.6, 0.6, 25)
     px, py = (a.ravel()[None] for a in np.meshgrid(xs, xs))
-    top = float(surface_height(WorldGeoms.of(model), model.geom_pos[None], model.geom_size[None], px, py).max())
+    top = float(surface_height(WorldGeoms.of(model, ALL_WORLD), model.geom_pos[None], model.geom_size[None], px, py).max())
     data = mujoco.MjData(model)
     data.qpos[:] = qpos
     data.qpos[2] = 0.0

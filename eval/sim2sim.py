@@ -6,7 +6,9 @@ The policy, observations, rewards, success check and condition are the same in b
 (EvalCondition.engine): MuJoCo-Warp with the training solver, then native C MuJoCo with a
 deployment-grade solver and ray-cast perception ("mujoco"), or the native physics with the
 training engine's analytic height scan ("mujoco-analytic", the perception swap: if the drop
-stays, it is the physics; if it goes, the perception).
+stays, it is the physics; if it goes, the perception), or native MuJoCo with the training
+solver's settings ("mujoco-training-solver", the solver swap: of a physics drop, what the
+deployment solver's settings cause and what MuJoCo-Warp against C MuJoCo).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import rerun as rr
 
-from physics.heightmap import WorldGeoms
+from physics.heightmap import ALL_WORLD, WorldGeoms
 
 
 class Tracer:
@@ -34,7 +34,7 @@ class Tracer:
 
     def _static(self):
         rec, m = self.rec, self.model
-        world_geoms = WorldGeoms.of(m)
+        world_geoms = WorldGeoms.of(m, ALL_WORLD)  # the crawl bar too
         for w in range(self.worlds):
             fields = self.env.sim.get_fields(w)
             for g in world_geoms.boxes:

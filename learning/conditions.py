@@ -35,7 +35,7 @@ class EvalCondition:
     commands and randomisation; the episodes that score a policy use this."""
 
     command_vx: float | None = 0.8  # m/s, one forward command for every world (vy = yaw = 0); None: the training ranges
-    episode_s: float | None = None  # s; None: the recipe's (20 s walking, 8 s on an obstacle track)
+    episode_s: float | None = None  # s; None: the recipe's (20 s walking, 8 s on an obstacle track; a skill's own)
     friction_dr: bool = False  # friction drawn from the training range (DomainRandomization.friction); off: nominal
     mass_dr: bool = False  # added base mass drawn from the training range; off: none
     obstacle_size: float | None = None  # m, gap width / box height of every world; None: the hardest training level

@@ -19,6 +19,7 @@ import numpy as np
 
 from learning import checkpoint, networks, ppo
 from physics.episode import pace
+from physics.penetration import extent
 
 
 @dataclasses.dataclass
@@ -101,7 +102,8 @@ def run_episodes(policy: checkpoint.Policy, env, seed: int = 0,
     key = jax.random.PRNGKey(seed + 1)
     success = np.zeros(n, bool)
     begin = np.asarray(state.origin[:, 0] + state.start)  # the first episode's obstacle
-    obstacle_x = np.stack([begin, begin + np.asarray(state.size)], axis=1)
+    length = np.asarray(extent(state.obstacle, state.size, env.cfg.scene.platform_length))  # a gap's width, the walls' 1.5 m
+    obstacle_x = np.stack([begin, begin + length], axis=1)
     command_vx = np.asarray(state.command[:, 0]).copy()
     progress = np.zeros(n)
     joint_dof = np.asarray(env.statics.joint_dof)  # the 12 motors' dofs (modular legs add passive ones)

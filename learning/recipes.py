@@ -73,7 +73,7 @@ class Recipe:
     checkpoint_every: int = 25
     hardest: bool = False  # every world at the hardest curriculum level (fine-tuning)
     scan_forward: float = 1.2  # m, height-scan range ahead of the base
-    episode_s: float | None = None  # None: 20 s walking, 8 s on an obstacle track
+    episode_s: float | None = None  # None: 20 s walking, 8 s on an obstacle track, a skill's own (SKILLS)
     obstacle_size: float | None = None  # m: one gap width / box height for every world; None: by level
     device: str = "cpu"
     nshards: int | None = None

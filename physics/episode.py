@@ -55,6 +55,14 @@ def on_far_side(kind, start, size, rel_x, feet_rel_x, feet_ground, feet_z, gravi
     return there & (gravity_z < SUCCESS_UPRIGHT)
 
 
+def in_slit(kind, start, feet_rel_x):
+    """(N,) bool: the robot is engaging its slit, some foot between the walls (kind, start (N,),
+    feet_rel_x (N, 4) from the spawn): from the front feet's entry to the hind feet's exit, the
+    span in which the tilt skill's roll is paid (rewards.tilt_roll)."""
+    return ((kind == int(Obstacle.SLIT)) & (feet_rel_x.max(axis=1) >= start)
+            & (feet_rel_x.min(axis=1) <= start + SLIT_LENGTH))
+
+
 def pace(rel_x, command_vx, elapsed_s):
     """Forward distance from the spawn (m) over the commanded one (command_vx m/s for elapsed_s),
     arrays of numpy or jax alike: the one measure of keeping up the commanded speed."""
@@ -126,9 +134,8 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
     timeout = (step >= max_steps) | cut  # a design change ends the episode as a time-out
     terminated = fell
     truncated = timeout & ~fell
-    rel_x = base[:, 0] - state.origin[:, 0]
-    there = on_far_side(state.obstacle, state.start, state.size, rel_x,
-                        frame.foot_pos[..., 0] - state.origin[:, 0:1], ground, frame.foot_pos[..., 2], gravity[:, 2],
+    rel_x, feet_rel_x = base[:, 0] - state.origin[:, 0], frame.foot_pos[..., 0] - state.origin[:, 0:1]
+    there = on_far_side(state.obstacle, state.start, state.size, rel_x, feet_rel_x, ground, frame.foot_pos[..., 2], gravity[:, 2],
                         cfg.scene.platform_length, cfg.scene.soft)
     success_hold, succeeded = success_update(there, fell, state.success_hold, state.succeeded, dt)
     if cfg.task != "walk":  # flat ground of an obstacle task (`run`): kept up the pace to the time-out
@@ -176,7 +183,7 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
         terminated=terminated,
         penetration_depth=pen_depth,
         penetration_volume=pen_volume,
-        in_slit=(state.obstacle == int(Obstacle.SLIT)) & (rel_x >= state.start) & (rel_x <= state.start + SLIT_LENGTH),
+        in_slit=in_slit(state.obstacle, state.start, feet_rel_x),
     )
     reward, terms = rewards.compute(t, cfg.rewards, dt)
     proprio = proprioception(cfg, st, frame, action, state.command)

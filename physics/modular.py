@@ -183,7 +183,8 @@ def default_genes(robot: Quadruped, cfg: ModularConfig = ModularConfig()) -> np.
 
 
 def validate_genes(genes, robot: Quadruped, cfg: ModularConfig = ModularConfig()) -> np.ndarray:
-    """genes as a (2, 3N) float array (front, hind); raises DesignError naming the bad gene."""
+    """genes as a (2, 3N) float array (front, hind), inside the bounds; raises DesignError naming
+    the bad gene. A gene off its bound by float32 rounding (1e-6 relative) passes, clipped."""
     n = 3 * cfg.n_segments
     try:
         arr = np.asarray(genes, dtype=float)

@@ -41,7 +41,7 @@ class Transition:
     terminated: jnp.ndarray  # (N,) bool, fell (not a timeout)
     penetration_depth: jnp.ndarray  # (N,) physics.penetration: sum_p depth_p (|v_p| + 1e-3); 0 off
     penetration_volume: jnp.ndarray  # (N,) sum_p 1[p inside] (|v_p| + 1e-3)
-    in_slit: jnp.ndarray  # (N,) bool, the base between the tilt obstacle's walls
+    in_slit: jnp.ndarray  # (N,) bool, engaging the tilt obstacle (physics.episode.in_slit)
 
 
 def lin_vel_error(t: Transition) -> jnp.ndarray:

@@ -55,7 +55,8 @@ class SceneConfig:
     track_width: float = 4.0  # m, parkour floor and bar width; the slit walls reach its edges
     platform_length: float = PLATFORM_LENGTH  # m along x (the soft climb stage: a short box to get over)
     # soft dynamics (seed 001, stage 1): box, bar and walls do not collide (the floors, the gap and
-    # the stairs do); the height scan still sees them and physics.penetration prices going through
+    # the stairs do); the height scan still sees box and walls (the bar, overhead, never) and
+    # physics.penetration prices going through
     soft: bool = False
     floor_friction: float = 1.0
     stair_run: float = 0.3

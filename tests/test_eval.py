@@ -325,6 +325,11 @@ def test_run_sweep_sets_terrain_levels_and_reports_survival_and_pace(monkeypatch
     assert run["hardest_terrain_level"] == 2
     assert [r["survival_rate"] for r in run["table"]] == [1.0, 1.0, 1.0, 1.0, 0.0]
     np.testing.assert_allclose([r["speed_fraction"] for r in run["table"]], [1.0, 1.0, 1.0, 0.5, 0.5])
+    # the figure reads the sizes swept, in their order: levels 0 and 3 swept, 0 passed -> 0
+    # (read against TERRAIN_LEVELS, 3 would follow the unswept 1 and 2: no figure)
+    assert jump.sweep(JUMP, EvalConfig(task="run", episodes=3), sizes=(0, 3))["hardest_terrain_level"] == 0
+    passes[0] = 3
+    assert jump.sweep(JUMP, EvalConfig(task="run", episodes=3), sizes=(0, 3))["hardest_terrain_level"] == 3
     passes[0] = -1
     assert jump.sweep(JUMP, EvalConfig(task="run", episodes=3))["hardest_terrain_level"] is None
 

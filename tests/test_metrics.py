@@ -88,6 +88,18 @@ def test_crawl_and_tilt_succeed_with_the_base_past_the_obstacle_end():
         assert _run([past] * round(SUCCESS_HOLD_S / DT))
 
 
+def test_the_robot_is_in_the_slit_from_its_front_feet_in_to_its_hind_feet_out():
+    """Slit walls from 2.0 to 3.5 m (SLIT_LENGTH 1.5): feet spread 0.45 m along x."""
+    from physics.episode import in_slit
+
+    hind = jnp.array([1.5, 1.6, 2.5, 3.4, 3.6, 2.5])
+    feet = jnp.stack([hind + 0.45, hind + 0.45, hind, hind], axis=1)
+    kind = jnp.array([int(Obstacle.SLIT)] * 5 + [int(Obstacle.BAR)])
+    got = in_slit(kind, jnp.full(6, START), feet)
+    # before; front feet in; all in; hind feet still in; out; not a slit
+    assert got.tolist() == [False, True, True, True, False, False]
+
+
 @pytest.mark.parametrize("task", ["leap", "crawl", "tilt"])
 def test_the_slowest_command_can_succeed_within_the_episode(task):
     """At a skill's slowest command, a robot keeping pace from the spawn passes its farthest,

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from physics.heightmap import NO_SURFACE, WorldGeoms, surface_height
+from physics.heightmap import ALL_WORLD, NO_SURFACE, WorldGeoms, surface_height
 from physics.mjcf import CAMERA_GROUPS, WORLD_GROUP
 from physics.scene import BAR_HEIGHT, SLIT_LENGTH, WALL_HEIGHT, SceneConfig
 from physics.terrain import Obstacle, ObstacleRanges, fractal_noise, hills, obstacle_size, steps
@@ -96,6 +96,10 @@ def test_bar_and_slit(parkour):
     np.testing.assert_allclose(_heights(bar, under, np.zeros(4)), 0.0, atol=1e-9)
     np.testing.assert_allclose(_ray(bar, under, np.zeros(4)), 0.0, atol=1e-9)
     assert bar.geom_group[g] in CAMERA_GROUPS and bar.geom_group[g] != WORLD_GROUP
+    f = per_world_fields(bar)  # all the world geoms (drawing, a drop onto the bar): its top
+    top = surface_height(WorldGeoms.of(bar, ALL_WORLD), f["geom_pos"][None], f["geom_size"][None],
+                         np.array([[2.1]]), np.zeros((1, 1)))
+    assert float(top[0, 0]) == pytest.approx(0.3 + BAR_HEIGHT)
     slit = world_model(world, robot, np.ones(4), dict(obstacle=int(Obstacle.SLIT), size=0.3, start=2.0, rough=-1))
     left = mujoco.mj_name2id(slit, mujoco.mjtObj.mjOBJ_GEOM, "wall_left")
     right = mujoco.mj_name2id(slit, mujoco.mjtObj.mjOBJ_GEOM, "wall_right")
