@@ -157,12 +157,13 @@ def test_soft_climb_env_prices_the_box_and_its_curriculum_reads_penetration():
 
     base = env_config(Recipe(task="climb", soft=True, nworld=2, nshards=1))
     assert base.scene.soft and base.scene.platform_length == SKILLS["climb"].soft_platform
-    # where the soft stage starts its worlds: climb on the easiest three sizes, crawl and tilt on
-    # every size; every hard stage on the easiest three
-    assert base.curriculum.init_max_level == 2
+    # where the stages start their worlds: climb on the easiest three sizes, crawl and tilt on
+    # every size
+    assert base.curriculum.init_max_level == 2 == env_config(Recipe(task="climb")).curriculum.init_max_level
     for task in ("crawl", "tilt"):
-        soft, hard = (env_config(Recipe(task=task, soft=s)).curriculum for s in (True, False))
-        assert soft.init_max_level == soft.levels - 1 and hard.init_max_level == 2
+        for soft in (True, False):
+            c = env_config(Recipe(task=task, soft=soft)).curriculum
+            assert c.init_max_level == c.levels - 1
     for start, inside in ((-0.25, True), (5.0, False), (-1.5, False)):
         cfg = dataclasses.replace(base, obstacle_start=(start, start), obstacles=base.obstacles.fixed(0.4))
         with BatchedEnv(cfg) as env:
