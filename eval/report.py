@@ -16,7 +16,7 @@ import re
 import shlex
 from pathlib import Path
 
-from learning.run_folder import REPO, changed_files, commits_since, git_state, last_change
+from learning.run_folder import REPO, changed_files, commits_since, file_at, git_state, last_change
 
 # the code a result measures when its command cannot be read (command_code is None): a change
 # here can move a figure (the search's fitness and the tables live in design/ and eval/)
@@ -50,16 +50,9 @@ def command_code(command: str, repo: str | Path | None = None) -> tuple[str, ...
         return None
     tree = ast.parse(main.read_text())
     functions = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
-    entry = _commands(tree).get(words[1])
-    if entry not in functions:
+    reached = _reached(tree, words[1])
+    if reached is None:
         return None
-    reached, todo = set(), [entry]
-    while todo:
-        name = todo.pop()
-        if name not in reached:
-            reached.add(name)
-            todo += [n.func.id for n in ast.walk(functions[name])
-                     if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id in functions]
     top = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
     modules = _imported(top, "cli.main") + [m for f in reached for m in _imported(ast.walk(functions[f]), "cli.main")]
     files, todo = {"cli/main.py"}, [f for m in modules for f in _files(root, m)]
@@ -101,6 +94,60 @@ def _inputs(root: Path, words: list[str]) -> set[str]:
         elif path.is_dir():
             out |= {f"{word.rstrip('/')}/{n}" for n in ("network.json", "policy.msgpack") if (path / n).is_file()}
     return out
+
+
+def _reached(tree: ast.Module, subcommand: str) -> set[str] | None:
+    """Names of cli/main.py's functions that `cli <subcommand>` runs: its function and the
+    module's functions it calls, at any depth; None where COMMANDS has no such subcommand."""
+    functions = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
+    entry = _commands(tree).get(subcommand)
+    if entry not in functions:
+        return None
+    reached, todo = set(), [entry]
+    while todo:
+        name = todo.pop()
+        if name not in reached:
+            reached.add(name)
+            todo += [n.func.id for n in ast.walk(functions[name])
+                     if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id in functions]
+    return reached
+
+
+def _main_slice(source: str | None, subcommand: str) -> str | None:
+    """What of cli/main.py a subcommand runs, layout and docstrings aside: the AST of its reached
+    functions and of every statement at module level that is no function (imports, COMMANDS,
+    classes). None where it cannot be read."""
+    if source is None:
+        return None
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return None
+    reached = _reached(tree, subcommand)
+    if reached is None:
+        return None
+    keep = []
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef) and node.name not in reached:
+            continue
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and node.body and isinstance(node.body[0], ast.Expr) \
+                and isinstance(node.body[0].value, ast.Constant) and isinstance(node.body[0].value.value, str):
+            node.body = node.body[1:] or [ast.Pass()]  # the docstring is help text, not behaviour
+        keep.append(ast.dump(node))
+    return "\n".join(keep)
+
+
+def _runs_change(commit: str, paths, command: str, repo) -> bool:
+    """Whether `commit` changed code the command runs: any of `paths` other than cli/main.py, or
+    cli/main.py's part that the subcommand runs (_main_slice: another subcommand's edits do not
+    count)."""
+    changed = changed_files(commit, paths, repo)
+    if changed != ["cli/main.py"]:
+        return True  # (a merge's diff may list nothing: it counts)
+    words = shlex.split(command)
+    before = _main_slice(file_at(f"{commit}^", "cli/main.py", repo), words[1])
+    after = _main_slice(file_at(commit, "cli/main.py", repo), words[1])
+    return before is None or after is None or before != after
 
 
 def _commands(tree: ast.Module) -> dict[str, str]:
@@ -195,6 +242,8 @@ def stale_note(record: dict, repo: str | Path | None = None) -> str | None:
     since = commits_since(commit, paths, repo)
     if since is None:
         return f"**Stale:** measured at {commit[:7]}, a commit this repository does not have; re-run the command."
+    if paths is not FALLBACK_PATHS:  # cli/main.py counts by the part the subcommand runs
+        since = [c for c in since if _runs_change(c, paths, record["command"], repo)]
     if since:
         return (f"**Stale:** measured at {commit[:7]}, before the last change of the code it runs "
                 f"({_where(since[0], paths, repo)}); re-run the command.")
@@ -389,6 +438,24 @@ def solver_line(policy_dir: Path) -> str:
             f"iterations, {o.cone} cones, {o.integrator}, {o.timestep * 1e3:g} ms)")
 
 
+def _soft_study_lines(policy_dir: Path, repo) -> list[str]:
+    """A skill teacher's card carries the soft-stage comparison of its skill (results/ablate_soft.json)."""
+    from eval.results_page import soft_table
+
+    parents = policy_dir.resolve().parents  # <repo>/assets/policies/<name>
+    root = Path(repo) if repo is not None else parents[2] if len(parents) > 2 else None
+    file = root / "results" / "ablate_soft.json" if root is not None else None
+    if file is None or not file.is_file():
+        return []
+    record = json.loads(file.read_text())
+    if policy_dir.name != f"{record['result']['skill']}-teacher":
+        return []
+    note = stale_note(record, repo)
+    return (["", "### Soft stage then hard vs hard dynamics only (`cli ablate soft`, not this policy)", ""]
+            + ([note, ""] if note else []) + soft_table(record["result"])
+            + ["", f"From `{record['command']}` at {provenance(record)}."])
+
+
 def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> Path:
     """MODEL_CARD.md from training.json and every eval/*.json beside the policy; evaluations
     that are stale in `repo` (stale_note) are flagged."""
@@ -479,6 +546,7 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         if r[key] and r[key] == hardest:
             lines += ["", "The hardest size of the sweep passed: the real figure may be better."]
     lines += _sim2sim_lines(sim2sim)
+    lines += _soft_study_lines(policy_dir, repo)
     if records:
         lines += ["", f"Commands: {', '.join(sorted({r['command'] for r in records}))}.",
                   f"Machine: {records[0]['machine']}."]

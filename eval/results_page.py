@@ -21,6 +21,7 @@ TITLES = {
     "codesign": "Co-designed vs default robot (seed 000 Tables 2-3)",
     "maml": "MAML meta-policy vs naive multi-task vs specialists (seed 002 Fig. 6)",
     "leap": "Leap: perception range and energy weight (seed 001 Table 1)",
+    "soft": "Soft stage then hard vs hard dynamics only (seed 001's two stages)",
 }
 
 
@@ -129,7 +130,23 @@ def _leap(result: dict) -> list[str]:
                         f"({spacing}): range and resolution change together."]
 
 
-SECTIONS = {"leap": _leap, "grid": _grid, "crural": _crural, "codesign": _codesign, "finetune": _finetune, "maml": _maml}
+def soft_table(result: dict) -> list[str]:
+    """The soft-stage comparison's table (also in the skill teacher's model card)."""
+    arms, figure = list(result["columns"]), result["figure"]
+    lines = [f"| {result['size_label']} | " + " | ".join(arms) + " |", "|---|" + "---|" * len(arms)]
+    for k, size in enumerate(result["sizes_m"]):
+        lines.append(f"| {size:.2f} | " + " | ".join(f"{100 * result['columns'][a]['success_rate'][k]:.1f}%" for a in arms) + " |")
+    b = result["budget"]
+    figures = ", ".join(f"{a} {_fmt(result['columns'][a][figure])} m" for a in arms)
+    return lines + ["", f"{result['skill']} from `{result['init']}`, {b['env_steps_per_arm']:,} env steps per arm "
+                        f"(soft_then_hard: {b['soft_stage_env_steps']:,} of them in soft dynamics, sizes "
+                        f"{_fmt(result['soft_sizes_m'][0])}-{_fmt(result['soft_sizes_m'][1])} m; hard sizes "
+                        f"{_fmt(result['hard_sizes_m'][0])}-{_fmt(result['hard_sizes_m'][1])} m), one seed each; "
+                        f"success in hard dynamics at the default design, {b['episodes_per_size']} episodes per size. "
+                        f"{figure.removesuffix('_m').replace('_', ' ')}: {figures}. Claim: {result['claim']}."]
+
+
+SECTIONS = {"soft": soft_table, "leap": _leap, "grid": _grid, "crural": _crural, "codesign": _codesign, "finetune": _finetune, "maml": _maml}
 
 
 def _plot(name: str, result: dict, path: Path) -> bool:
@@ -149,6 +166,8 @@ def _plot(name: str, result: dict, path: Path) -> bool:
         return _bars(name, result, path)
     if name == "maml":
         return _adaptation_plot(result, path)
+    if name == "soft":
+        return _stages_plot(result, path)
     series = {}
     if "arms" in result:
         for arm, a in result["arms"].items():
@@ -201,6 +220,27 @@ def _adaptation_plot(result: dict, path: Path) -> bool:
         ax.plot(np.arange(curves.shape[1]), curves.mean(0), marker=".", label=arm)
     ax.set_xlabel("adaptation steps")
     ax.set_ylabel("reward per env step")
+    ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def _stages_plot(result: dict, path: Path) -> bool:
+    """Obstacle size at the mean curriculum level against env steps, per arm (soft stage dashed:
+    its sizes are the soft range's)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for k, (arm, col) in enumerate(result["columns"].items()):
+        for stage in col["stages"]:
+            if stage["curve"]:
+                steps, size = np.array(stage["curve"], float).T
+                ax.plot(steps / 1e6, size, color=f"C{k}", linestyle="--" if stage["stage"] == "soft" else "-",
+                        label=f"{arm} ({stage['stage']})")
+    ax.set_xlabel("env steps (M)")
+    ax.set_ylabel(f"training {result['size_label']}\nat the mean level")
     ax.legend(fontsize=7)
     return _save(fig, path)
 

@@ -55,6 +55,12 @@ def commits_since(commit: str, paths, path: str | Path | None = None) -> list[st
     return None if out is None else out.split()
 
 
+def file_at(rev: str, file: str, path: str | Path | None = None) -> str | None:
+    """The text of `file` (relative to the repository root) at revision `rev`; None where git
+    cannot show it."""
+    return _git(["show", f"{rev}:{file}"], path)
+
+
 def changed_files(commit: str, paths, path: str | Path | None = None) -> list[str]:
     """Which files under `paths` the commit changed, sorted; [] without git."""
     out = _git(["show", "--name-only", "--format=", commit, "--", *paths], path)

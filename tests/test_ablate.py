@@ -287,3 +287,93 @@ def test_results_page_has_the_leap_table(tmp_path):
     text = write_results_page(tmp_path / "results", tmp_path / "docs", repo=tmp_path).read_text()
     assert "| 0.50 | 25.0% | 50.0% | 50.0% | 88.3% |" in text and "baseline 0.400 m" in text
     assert (tmp_path / "docs" / "ablate_leap.png").is_file()
+
+
+def test_soft_study_gives_both_arms_the_same_budget_from_one_start(monkeypatch, tmp_path):
+    """Soft then hard vs hard only: the soft stage's checkpoint starts the hard stage, the hard-only
+    arm trains the two stages' iterations together from the same start, both swept alike in hard
+    dynamics."""
+    import eval.jump
+    from eval.ablate import soft as study
+
+    trained, swept = [], []
+
+    def fake_train(recipe, folder, init=None):
+        trained.append((recipe, folder.name, init))
+        return folder / "checkpoint"
+
+    def fake_sweep(ckpt, cfg, sizes=None):
+        swept.append((ckpt, cfg, sizes))
+        rate = {"soft_then_hard": 0.75, "hard_only": 0.25}[ckpt.split("/")[-2]]
+        return {"table": [{"size_m": s, "success_rate": rate} for s in sizes], "jump_height_m": 0.2}
+
+    monkeypatch.setattr(study, "train_arm", fake_train)
+    monkeypatch.setattr(eval.jump, "sweep", fake_sweep)
+    preset = dataclasses.replace(PRESETS["smoke"], soft_iterations=(3, 2))
+    result = study.soft(tmp_path, preset)
+    assert [name for _, name, _ in trained] == ["soft_stage", "soft_then_hard", "hard_only"]
+    (soft_r, _, start), (hard_r, _, from_soft), (only_r, _, start2) = trained
+    assert soft_r.soft and not hard_r.soft and not only_r.soft and soft_r.task == hard_r.task == only_r.task == "climb"
+    assert str(start) == str(start2) == preset.soft_init and from_soft == tmp_path / "soft_stage" / "checkpoint"
+    assert soft_r.iterations + hard_r.iterations == only_r.iterations == 5
+    assert dataclasses.replace(hard_r, iterations=0) == dataclasses.replace(only_r, iterations=0)
+    assert len({(c.condition, c.xi, c.episodes, s) for _, c, s in swept}) == 1
+    assert result["budget"]["env_steps_per_arm"] == 5 * preset.soft_nworld * only_r.unroll
+    assert result["soft_sizes_m"] == [0.1, 0.6] and result["hard_sizes_m"] == [0.05, 0.5]
+    assert result["columns"]["hard_only"]["success_rate"] == [0.25] * len(result["sizes_m"])
+
+
+def test_soft_study_curves_are_sizes_at_the_mean_level(tmp_path):
+    """A mean level of 4 of climb's 9 levels is the middle of the stage's box range."""
+    from eval.ablate.soft import _level_curve
+    from learning.recipes import Recipe
+
+    (tmp_path / "metrics.jsonl").write_text('{"env_steps": 10, "env/level_mean": 4.0}\n{"env_steps": 20, "env/level_mean": 8.0}\n')
+    assert _level_curve(tmp_path, Recipe(task="climb", soft=True), offset=5) == [(15, 0.35), (25, 0.6)]
+    assert _level_curve(tmp_path, Recipe(task="climb")) == [(10, 0.275), (20, 0.5)]
+
+
+def test_results_page_has_the_soft_table(tmp_path):
+    from eval.report import write_result
+    from eval.results_page import write_results_page
+
+    col = lambda r, stages: {"success_rate": r, "jump_height_m": 0.3, "stages": stages}  # noqa: E731
+    res = {"ablation": "soft", "skill": "climb", "init": "assets/policies/walk-pretrained", "preset": {"name": "cpu"},
+           "sizes_m": [0.2, 0.3], "size_label": "box height (m)", "figure": "jump_height_m",
+           "budget": {"env_steps_per_arm": 200, "soft_stage_env_steps": 100, "seeds_per_arm": 1, "episodes_per_size": 16},
+           "soft_sizes_m": [0.1, 0.6], "hard_sizes_m": [0.05, 0.5], "claim": "soft helps",
+           "columns": {"soft_then_hard": col([1.0, 0.5], [{"stage": "soft", "curve": [[0, 0.1], [100, 0.3]]},
+                                                          {"stage": "hard", "curve": [[100, 0.1], [200, 0.2]]}]),
+                       "hard_only": col([0.5, 0.0], [{"stage": "hard", "curve": [[0, 0.05], [200, 0.1]]}])}}
+    write_result(tmp_path / "results" / "ablate_soft.json", res, command="cli ablate soft",
+                 git={"git_commit": "abc1234def", "git_dirty": False})
+    text = write_results_page(tmp_path / "results", tmp_path / "docs", repo=tmp_path).read_text()
+    assert "| 0.30 | 50.0% | 0.0% |" in text and "soft_then_hard 0.300 m" in text and "100 of them in soft" in text
+    assert (tmp_path / "docs" / "ablate_soft.png").is_file()
+
+
+def test_the_skill_teachers_card_carries_the_soft_study(tmp_path):
+    """Only the card of the study's skill (climb-teacher for a climb study) shows its table."""
+    import json
+
+    from eval.report import write_model_card, write_result
+
+    res = {"ablation": "soft", "skill": "climb", "init": "walk", "sizes_m": [0.2], "size_label": "box height (m)",
+           "figure": "jump_height_m", "budget": {"env_steps_per_arm": 2, "soft_stage_env_steps": 1, "episodes_per_size": 4},
+           "soft_sizes_m": [0.1, 0.6], "hard_sizes_m": [0.05, 0.5], "claim": "c",
+           "columns": {"soft_then_hard": {"success_rate": [0.75], "jump_height_m": 0.2, "stages": []},
+                       "hard_only": {"success_rate": [0.0], "jump_height_m": 0.0, "stages": []}}}
+    write_result(tmp_path / "results" / "ablate_soft.json", res, command="cli ablate soft",
+                 git={"git_commit": "abc1234def", "git_dirty": False})
+    training = {"command": "cli pretrain", "iterations": 1, "env_steps": 1, "wall_time_h": 0.1, "machine": "m",
+                "final_episode_return": 1, "final_episode_length": 1, "final_level_mean": 1,
+                "network": {"actor_obs": [], "actor_hidden": [], "critic_obs": [], "critic_hidden": [], "gru_size": 0}}
+    cards = {}
+    for name in ("climb-teacher", "leap-teacher"):
+        d = tmp_path / "assets" / "policies" / name
+        d.mkdir(parents=True)
+        (d / "training.json").write_text(json.dumps(training))
+        (d / "network.json").write_text(json.dumps({"meta": {"recipe": {}}}))
+        cards[name] = write_model_card(d).read_text()
+    assert "| 0.20 | 75.0% | 0.0% |" in cards["climb-teacher"] and "cli ablate soft" in cards["climb-teacher"]
+    assert "ablate soft" not in cards["leap-teacher"]

@@ -256,3 +256,26 @@ def test_cli_report_rewrites_the_readme_and_every_model_card(tmp_path, capsys):
     report(tmp_path / "README.md", tmp_path / "results", tmp_path / "policies")
     assert (policy / "MODEL_CARD.md").read_text().startswith("# walk")
     assert json.loads(capsys.readouterr().out)["model_cards"] == [str(policy / "MODEL_CARD.md")]
+
+
+def test_cli_main_counts_only_by_the_part_a_subcommand_runs(tmp_path, monkeypatch):
+    """An edit to another subcommand's function, or to a docstring or the layout, leaves a result
+    current; an edit to the subcommand's own function or a helper it calls, or to the module's
+    top level, stales it."""
+    repo = _repo(tmp_path, monkeypatch)
+    _commit(repo, "cli/main.py", CLI)
+    _commit(repo, "eval/bench.py", "")
+    _commit(repo, "design/search.py", "")
+    _commit(repo, "eval/tables.py", "")
+    result = json.loads(write_result(tmp_path / "b.json", {"x": 1.0}, "cli bench sim", repo=repo).read_text())
+    edits = [CLI.replace("_helper()\n", "_helper()\n    x = 1\n", 1),  # search's body
+             CLI.replace("def bench(target):\n", 'def bench(target):\n    """Help text."""\n\n\n'),  # docstring, layout
+             CLI.replace("def _helper():", "def _helper():\n    y = 2")]  # a helper bench does not call
+    for text in edits:
+        _commit(repo, "cli/main.py", text)
+        assert stale_note(result, repo) is None, text
+    _commit(repo, "cli/main.py", edits[-1].replace("    run()", "    run(1)"))
+    assert "cli/main.py at" in stale_note(result, repo)
+    result = json.loads(write_result(tmp_path / "c.json", {"x": 1.0}, "cli bench sim", repo=repo).read_text())
+    _commit(repo, "cli/main.py", "import os\n" + edits[-1])  # module level: every subcommand
+    assert "cli/main.py at" in stale_note(result, repo)

@@ -61,6 +61,12 @@ class Preset:
     leap_init: str = "assets/policies/jump-pretrained"
     leap_nworld: int = 4096
     leap_iterations: int = 100  # ~10M env steps per arm: about 25 min of both cores each
+    # soft stage vs hard only (eval/ablate/soft.py): (soft, then hard) iterations against their
+    # sum in hard dynamics, both from one start
+    soft_skill: str = "climb"
+    soft_init: str = "assets/policies/walk-pretrained"
+    soft_nworld: int = 4096
+    soft_iterations: tuple[int, int] = (60, 60)  # ~5.9M env steps each: ~12 min of both cores per stage
 
     def table_sizes(self, task: str) -> tuple[float, ...]:
         from eval.jump import SWEEPS
@@ -88,7 +94,7 @@ PRESETS = {
                     search_budget=1, search_iterations=1, search_nworld=8, search_robots=4, search_episode_s=0.5,
                     grid_levels=2, codesign_tasks=("long_jump",), table_episodes=2, table_size_count=2,
                     maml_nworld=8, maml_env_steps=2 * 8 * 24, maml_meta_designs=2, maml_held_out=1, maml_adapt_steps=1,
-                    maml_eval_nworld=4, leap_nworld=16, leap_iterations=1),
+                    maml_eval_nworld=4, leap_nworld=16, leap_iterations=1, soft_nworld=16, soft_iterations=(1, 1)),
     # ~15M env steps per pre-training arm: about an hour of both cores each
     "cpu": Preset("cpu", nworld=4096, iterations=150, seeds=(0, 1), designs=100, episodes=2, layout="rough",
                   finetune_iterations=60, finetune_designs=3),
@@ -97,7 +103,7 @@ PRESETS = {
                    finetune_iterations=400, finetune_designs=3, search_budget=50, search_iterations=400,
                    search_nworld=8192, search_robots=1024, table_episodes=64, maml_nworld=4096,
                    maml_env_steps=100_000_000, maml_held_out=5, maml_eval_nworld=1024, leap_nworld=8192,
-                   leap_iterations=1000),
+                   leap_iterations=1000, soft_nworld=8192, soft_iterations=(1000, 1000)),
 }
 
 DESIGN_SEED = 2024  # the one draw of random designs every arm of every ablation is scored on
