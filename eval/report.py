@@ -29,7 +29,7 @@ ALWAYS = ("pyproject.toml", "assets/robots")
 OUTPUTS = ("--out", "--result")  # flags whose value is what the command writes, not what it reads
 # a command command_code cannot read: every code folder, the CLI and ALWAYS
 FALLBACK_PATHS = CODE_PATHS + ("cli",) + ALWAYS
-RECORDING = ("eval/report.py", "learning/run_folder.py")
+RECORDING = ("eval/report.py", "eval/results_page.py", "learning/run_folder.py")  # they write figures down, compute none
 PACKAGES = ("physics", "learning", "design", "eval", "cli")
 
 
