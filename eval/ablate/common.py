@@ -66,7 +66,7 @@ class Preset:
     soft_skill: str = "climb"
     soft_init: str = "assets/policies/walk-pretrained"
     soft_nworld: int = 4096
-    soft_iterations: tuple[int, int] = (60, 60)  # ~5.9M env steps each: ~12 min of both cores per stage
+    soft_iterations: tuple[int, int] = (80, 80)  # 7.9M env steps per stage: the cpu pre-training arms' ~15M per arm
 
     def table_sizes(self, task: str) -> tuple[float, ...]:
         from eval.jump import SWEEPS
