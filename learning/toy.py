@@ -42,11 +42,14 @@ class PointMassEnv:
         k1, k2 = jax.random.split(key)
         return jax.random.uniform(k1, (n,), minval=-1, maxval=1), jax.random.uniform(k2, (n,), minval=-1, maxval=1)
 
-    def reset(self, key, levels=None) -> ToyState:
+    def reset(self, key, levels=None, stagger=False) -> ToyState:
+        """stagger: first episodes start part-way into their horizon (physics.env.BatchedEnv.reset)."""
+        step = (jax.random.randint(jax.random.fold_in(key, 1), (self.nworld,), 0, self.horizon) if stagger
+                else jnp.zeros(self.nworld, jnp.int32))
         key, sub = jax.random.split(key)
         pos, target = self._fresh(sub, self.nworld)
         z = jnp.zeros(self.nworld)
-        return ToyState(key, pos, z, target, jnp.zeros(self.nworld, jnp.int32), z, jnp.zeros(self.nworld, bool),
+        return ToyState(key, pos, z, target, step, z, jnp.zeros(self.nworld, bool),
                         jnp.zeros(self.nworld, bool), {"track": z, "effort": z}, z, z, jnp.zeros(self.nworld, jnp.int32))
 
     @functools.partial(jax.jit, static_argnums=0)

@@ -40,7 +40,7 @@ class BatchedEnvLike(Protocol):
     obs_dims: dict
     dt: float
 
-    def reset(self, key, levels=None): ...
+    def reset(self, key, levels=None, stagger=False): ...
     def step(self, state, action): ...
     def observe(self, state) -> dict: ...
 
@@ -119,8 +119,11 @@ def collect(env: BatchedEnvLike, net: NetworkConfig, unroll: int, act, state: Tr
     return state.replace(key=key), rollout, last_value, Collector(env_state, h, prev_done), info
 
 
-def start_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, key, levels=None) -> Collector:
-    return Collector(env.reset(key, levels=levels if levels is not None and len(levels) == nworld else None),
+def start_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, key, levels=None,
+                    stagger: bool = False) -> Collector:
+    """stagger: the worlds' first episodes end at staggered times (BatchedEnv.reset)."""
+    return Collector(env.reset(key, levels=levels if levels is not None and len(levels) == nworld else None,
+                               stagger=stagger),
                      networks.initial_hidden(net, nworld), jnp.zeros(nworld, bool))
 
 
@@ -156,7 +159,7 @@ def train(
             checkpoint.added_actor_groups(policy, net, env.obs_dims)  # refuse before writing anything
             if "final_learning_rate" in policy.meta:  # continue at the rate the KL schedule had reached
                 state = state.replace(learning_rate=jnp.asarray(policy.meta["final_learning_rate"], jnp.float32))
-        collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, 0))
+        collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, 0), stagger=True)
         if init_policy is not None:
             policy = checkpoint.widen_actor(policy, net, env.obs_dims, env.observe(collector.env_state))
             params = policy.params
@@ -234,9 +237,9 @@ def collector_bytes(env: BatchedEnvLike, c: Collector) -> bytes | None:
 
 def resume_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, ckpt: Path, start_key, iteration: int,
                       levels) -> Collector:
-    """The saved collector when the checkpoint has one of this many worlds; otherwise fresh
-    episodes (with the saved curriculum levels) from a key of the iteration."""
-    fresh = start_collector(env, nworld, net, jax.random.fold_in(start_key, iteration), levels)
+    """The saved collector when the checkpoint has one of this many worlds; otherwise fresh,
+    staggered episodes (with the saved curriculum levels) from a key of the iteration."""
+    fresh = start_collector(env, nworld, net, jax.random.fold_in(start_key, iteration), levels, stagger=True)
     file = ckpt / "collector.msgpack"
     if not (hasattr(env, "restore") and file.is_file()):
         return fresh

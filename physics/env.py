@@ -119,8 +119,12 @@ class BatchedEnv:
         self._in_flight = np.zeros((cfg.nworld, self._late_steps + 2, 12), np.float32)  # oldest first
 
     # -- public API -----------------------------------------------------------------------
-    def reset(self, key, levels=None) -> EnvState:
-        """Fresh episodes in every world; `levels` (N,) restores curriculum levels (resume)."""
+    def reset(self, key, levels=None, stagger: bool = False) -> EnvState:
+        """Fresh episodes in every world; `levels` (N,) restores curriculum levels (resume).
+        stagger: each world's first episode starts a uniform number of steps in [0, max_steps)
+        into its time limit (rsl_rl's init_at_random_ep_len), so that the worlds do not all time
+        out in one iteration and no PPO batch holds one phase of the episode only; those episodes
+        are `cut` (their end moves no curriculum level)."""
         n, cfg = self.cfg.nworld, self.cfg
         key, k_level, k_xi, k_sample = jax.random.split(key, 4)
         if levels is not None:
@@ -173,7 +177,11 @@ class BatchedEnv:
             depth=DepthStream.zeros(n, cfg.depth or DepthConfig(size=(0, 0))),  # h = w = 0 without a camera
             ftg=ftg.FTGState.start(cfg.ftg, n),
         )
-        return self._reset_worlds(state, np.arange(n), k_sample, update_curriculum=False)
+        state = self._reset_worlds(state, np.arange(n), k_sample, update_curriculum=False)
+        if stagger:  # its own stream: an unstaggered reset draws what it always drew
+            step = jax.random.randint(jax.random.fold_in(key, 1), (n,), 0, self.max_steps)
+            state = state.replace(step=step, cut=step > 0)
+        return state
 
     def observe(self, state: EnvState) -> dict[str, jnp.ndarray]:
         return self._observe(state)

@@ -72,7 +72,9 @@ class EnvState:
     terms: dict  # name -> (N,) scaled reward terms of the last step
     done: jnp.ndarray  # (N,) bool
     truncated: jnp.ndarray  # (N,) bool
-    cut: jnp.ndarray  # (N,) bool, the episode was ended by a temporal-DR design change (a time-out)
+    # (N,) bool, the episode's end says nothing against its level: a temporal-DR design change
+    # ended it (a time-out), or it began part-way (a staggered first episode, BatchedEnv.reset)
+    cut: jnp.ndarray
     pushed: jnp.ndarray  # (N,) bool, pushed at this step (DR pushes)
     success_hold: jnp.ndarray  # (N,) s the success condition has held without a break
     succeeded: jnp.ndarray  # (N,) bool, this episode cleared its obstacle (latched)

@@ -130,8 +130,11 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
     fell = fell_over(cfg, frame, gravity, base_ground)
     step = state.step + 1
     total_steps = state.total_steps + 1
-    cut = temporal_cut(cfg, total_steps) & jnp.ones_like(fell)
-    timeout = (step >= max_steps) | cut  # a design change ends the episode as a time-out
+    temporal = temporal_cut(cfg, total_steps) & jnp.ones_like(fell)
+    timeout = (step >= max_steps) | temporal  # a design change ends the episode as a time-out
+    # cut holds through an episode that began part-way (a staggered first one, BatchedEnv.reset:
+    # cut from its start); a respawned one starts at step 0, where the last episode's flag ends
+    cut = (state.cut & (state.step > 0)) | temporal
     terminated = fell
     truncated = timeout & ~fell
     rel_x, feet_rel_x = base[:, 0] - state.origin[:, 0], frame.foot_pos[..., 0] - state.origin[:, 0:1]
@@ -314,7 +317,7 @@ def next_level(cfg: EnvConfig, state: EnvState, mask):
         if cur.penetration_easier is not None:
             down |= jnp.any(state.last_penetration > jnp.asarray(cur.penetration_easier), axis=1)
         down &= ~up
-    down &= ~state.cut  # an episode cut short by a design change says nothing against its level
+    down &= ~state.cut  # an episode cut short (a design change, a staggered start) says nothing against its level
     level = state.level + up.astype(jnp.int32) - down.astype(jnp.int32)
     level = jnp.clip(level, 0, cur.levels - 1)
     return jnp.where(mask, level, state.level)

@@ -114,6 +114,28 @@ def test_temporal_dr_shares_one_design_that_changes_at_an_episode_boundary():
         assert np.allclose(third, third[0]) and not np.allclose(third[0], second[0])
 
 
+def test_staggered_first_episodes_time_out_apart_as_cuts():
+    """reset(stagger=True): world i's first episode starts r_i steps into its time limit, so the
+    worlds time out apart; that episode is `cut` (no level moves on it), the next ones are whole
+    and not cut; the rest of the reset is what an unstaggered one draws."""
+    with make(DomainRandomization(mode="none"), episode_s=0.1) as env:
+        plain = env.reset(jax.random.PRNGKey(3))
+        state = env.reset(jax.random.PRNGKey(3), stagger=True)
+        r = np.asarray(state.step)
+        assert ((r >= 0) & (r < env.max_steps)).all() and len(set(r.tolist())) > 1
+        assert (np.asarray(state.cut) == (r > 0)).all() and not np.asarray(plain.cut).any()
+        np.testing.assert_array_equal(np.asarray(state.command), np.asarray(plain.command))
+        ended_at = np.full(N, -1)
+        for k in range(1, 2 * env.max_steps + 1):
+            state = env.step(state, np.zeros((N, 12)))
+            done = np.asarray(state.done)
+            first = done & (ended_at < 0)
+            assert (np.asarray(state.cut)[first] == (r > 0)[first]).all()  # the first end: cut unless it started at 0
+            assert not np.asarray(state.cut)[done & ~first].any()  # a whole episode: not cut
+            ended_at[first] = k
+        np.testing.assert_array_equal(ended_at, env.max_steps - r)
+
+
 def test_a_cut_episode_is_not_demoted():
     import jax.numpy as jnp
 
