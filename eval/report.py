@@ -97,20 +97,27 @@ def _inputs(root: Path, words: list[str]) -> set[str]:
 
 
 def _reached(tree: ast.Module, subcommand: str) -> set[str] | None:
-    """Names of cli/main.py's functions that `cli <subcommand>` runs: its function and the
-    module's functions it calls, at any depth; None where COMMANDS has no such subcommand."""
+    """Names of cli/main.py's functions that `cli <subcommand>` runs: its function, those the
+    module level uses (main(), its error handling; not COMMANDS' list of every subcommand), and
+    every module function these name (a call, a callback passed on), at any depth; None where
+    COMMANDS has no such subcommand."""
     functions = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
     entry = _commands(tree).get(subcommand)
     if entry not in functions:
         return None
-    reached, todo = set(), [entry]
+    named = lambda node: [n.id for n in ast.walk(node) if isinstance(n, ast.Name) and n.id in functions]  # noqa: E731
+    top = [n for n in tree.body if not isinstance(n, ast.FunctionDef) and not _is_commands(n)]
+    reached, todo = set(), [entry] + [name for node in top for name in named(node)]
     while todo:
         name = todo.pop()
         if name not in reached:
             reached.add(name)
-            todo += [n.func.id for n in ast.walk(functions[name])
-                     if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id in functions]
+            todo += named(functions[name])
     return reached
+
+
+def _is_commands(node) -> bool:
+    return isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "COMMANDS" for t in node.targets)
 
 
 def _main_slice(source: str | None, subcommand: str) -> str | None:
@@ -153,8 +160,7 @@ def _runs_change(commit: str, paths, command: str, repo) -> bool:
 def _commands(tree: ast.Module) -> dict[str, str]:
     """cli/main.py's COMMANDS = {"name": function, ...}."""
     for node in tree.body:
-        if (isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "COMMANDS" for t in node.targets)
-                and isinstance(node.value, ast.Dict)):
+        if _is_commands(node) and isinstance(node.value, ast.Dict):
             return {k.value: v.id for k, v in zip(node.value.keys, node.value.values)
                     if isinstance(k, ast.Constant) and isinstance(v, ast.Name)}
     return {}

@@ -143,7 +143,8 @@ def soft_table(result: dict) -> list[str]:
                         f"{_fmt(result['soft_sizes_m'][0])}-{_fmt(result['soft_sizes_m'][1])} m; hard sizes "
                         f"{_fmt(result['hard_sizes_m'][0])}-{_fmt(result['hard_sizes_m'][1])} m), one seed each; "
                         f"success in hard dynamics at the default design, {b['episodes_per_size']} episodes per size. "
-                        f"{figure.removesuffix('_m').replace('_', ' ')}: {figures}. Claim: {result['claim']}."]
+                        f"{figure.removesuffix('_m').replace('_', ' ')}: {figures}. Claim: {result['claim']}."
+                        + (f" Besides the dynamics, {result['differences']}." if result.get("differences") else "")]
 
 
 SECTIONS = {"soft": soft_table, "leap": _leap, "grid": _grid, "crural": _crural, "codesign": _codesign, "finetune": _finetune, "maml": _maml}

@@ -29,6 +29,7 @@ class ToyState:
     episode_return: jnp.ndarray
     last_return: jnp.ndarray
     last_length: jnp.ndarray
+    cut: jnp.ndarray  # the episode began part-way (a staggered start, as physics.env's)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,7 +51,8 @@ class PointMassEnv:
         pos, target = self._fresh(sub, self.nworld)
         z = jnp.zeros(self.nworld)
         return ToyState(key, pos, z, target, step, z, jnp.zeros(self.nworld, bool),
-                        jnp.zeros(self.nworld, bool), {"track": z, "effort": z}, z, z, jnp.zeros(self.nworld, jnp.int32))
+                        jnp.zeros(self.nworld, bool), {"track": z, "effort": z}, z, z, jnp.zeros(self.nworld, jnp.int32),
+                        step > 0)
 
     @functools.partial(jax.jit, static_argnums=0)
     def step(self, s: ToyState, action) -> ToyState:
@@ -78,6 +80,7 @@ class PointMassEnv:
             episode_return=jnp.where(done, 0.0, ret),
             last_return=jnp.where(done, ret, s.last_return),
             last_length=jnp.where(done, step, s.last_length),
+            cut=s.cut & (s.step > 0),  # held to the episode's end, dropped once the next one starts
         )
 
     def close(self) -> None:  # nothing to release (physics.env's BatchedEnv owns worker processes)

@@ -86,6 +86,10 @@ class Collector:
     env_state: object
     h: tuple  # ([B, H], [B, H]), zero where an episode starts
     prev_done: jnp.ndarray  # [B] the last step ended an episode
+    # [B] the world's episodes are whole ones: its staggered first one (start_collector) has
+    # ended. The training metrics count only those (a staggered episode's return is partial, its
+    # length counts the steps it skipped); None: every world (an unstaggered start)
+    settled: jnp.ndarray | None = None
 
 
 def collect(env: BatchedEnvLike, net: NetworkConfig, unroll: int, act, state: TrainState, c: Collector):
@@ -94,6 +98,7 @@ def collect(env: BatchedEnvLike, net: NetworkConfig, unroll: int, act, state: Tr
     info = per-step episode ends, summed reward terms and the time spent inside env.step."""
     steps, episode_ends, term_sums = [], [], {}
     env_state, h, prev_done, h0 = c.env_state, c.h, c.prev_done, c.h
+    settled = c.settled if c.settled is not None else jnp.ones_like(prev_done)
     key = state.key
     env_time = 0.0  # inside env.step (physics + resets): the env-only share of this iteration
     for _ in range(unroll):
@@ -107,24 +112,26 @@ def collect(env: BatchedEnvLike, net: NetworkConfig, unroll: int, act, state: Tr
         h = tuple(jnp.where(done[:, None], 0.0, x) for x in h)  # the next step starts an episode
         steps.append((actor_x, critic_x, action, log_prob, value, mean, env_state.reward, done, env_state.truncated, prev_done))
         prev_done = done
-        episode_ends.append((done, env_state.last_return, env_state.last_length,
+        episode_ends.append((done & settled, env_state.last_return, env_state.last_length,
                              getattr(env_state, "last_success", jnp.zeros_like(done)),
                              getattr(env_state, "last_penetration", jnp.zeros((done.shape[0], 2)))))
+        settled = settled | done
         for name, v in env_state.terms.items():
             term_sums[name] = term_sums.get(name, 0.0) + jnp.mean(v)
     # the bootstrap value uses the statistics the last step was normalised with, no update
     _, _, last_value, _, _, _, _ = ppo.act(net, state, env.observe(env_state), h, key)
     rollout = ppo.Rollout(*[jnp.stack(col) for col in zip(*steps)], h0=h0, log_std=state.params["params"]["log_std"])
     info = {"episode_ends": episode_ends, "term_sums": term_sums, "env_time": env_time}
-    return state.replace(key=key), rollout, last_value, Collector(env_state, h, prev_done), info
+    return state.replace(key=key), rollout, last_value, Collector(env_state, h, prev_done, settled), info
 
 
 def start_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, key, levels=None,
                     stagger: bool = False) -> Collector:
-    """stagger: the worlds' first episodes end at staggered times (BatchedEnv.reset)."""
-    return Collector(env.reset(key, levels=levels if levels is not None and len(levels) == nworld else None,
-                               stagger=stagger),
-                     networks.initial_hidden(net, nworld), jnp.zeros(nworld, bool))
+    """stagger: the worlds' first episodes end at staggered times (BatchedEnv.reset); they are
+    `cut` and left out of the training metrics (Collector.settled)."""
+    env_state = env.reset(key, levels=levels if levels is not None and len(levels) == nworld else None, stagger=stagger)
+    return Collector(env_state, networks.initial_hidden(net, nworld), jnp.zeros(nworld, bool),
+                     ~getattr(env_state, "cut", jnp.zeros(nworld, bool)) if stagger else None)
 
 
 def train(
@@ -152,7 +159,8 @@ def train(
             raise checkpoint.CheckpointError(f"nothing to resume in {run}: no checkpoint/ folder")
         state, levels = checkpoint.load_train_state(run / "checkpoint", state)
         truncate_metrics(run, int(state.iteration))
-        collector = resume_collector(env, nworld, net, run / "checkpoint", start_key, int(state.iteration), levels)
+        collector = resume_collector(env, nworld, net, run / "checkpoint", start_key, int(state.iteration), levels,
+                                     stagger=True)
     else:
         if init_policy is not None:
             policy = checkpoint.load_policy(init_policy)
@@ -232,20 +240,25 @@ def collector_bytes(env: BatchedEnvLike, c: Collector) -> bytes | None:
     """The collector as bytes, or None for an env that cannot snapshot its state."""
     if not hasattr(env, "snapshot"):
         return None
-    return serialization.to_bytes(jax.device_get({"env": env.snapshot(c.env_state), "h": c.h, "prev_done": c.prev_done}))
+    out = {"env": env.snapshot(c.env_state), "h": c.h, "prev_done": c.prev_done}
+    if c.settled is not None:
+        out["settled"] = c.settled
+    return serialization.to_bytes(jax.device_get(out))
 
 
 def resume_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, ckpt: Path, start_key, iteration: int,
-                      levels) -> Collector:
-    """The saved collector when the checkpoint has one of this many worlds; otherwise fresh,
-    staggered episodes (with the saved curriculum levels) from a key of the iteration."""
-    fresh = start_collector(env, nworld, net, jax.random.fold_in(start_key, iteration), levels, stagger=True)
+                      levels, stagger: bool = False) -> Collector:
+    """The saved collector when the checkpoint has one of this many worlds; otherwise fresh
+    episodes (with the saved curriculum levels, staggered as the run started) from a key of the
+    iteration."""
+    fresh = start_collector(env, nworld, net, jax.random.fold_in(start_key, iteration), levels, stagger=stagger)
     file = ckpt / "collector.msgpack"
     if not (hasattr(env, "restore") and file.is_file()):
         return fresh
     target = {"env": env.snapshot(fresh.env_state), "h": fresh.h, "prev_done": fresh.prev_done}
     try:  # from_bytes checks the tree, not the shapes: those are compared leaf by leaf
         stored = serialization.msgpack_restore(file.read_bytes())
+        settled = stored.pop("settled", None)  # absent: written unstaggered, or before staggering
         state = stored.get("env", {}).get("state", {})
         # written before EnvState had the camera stream or the FTG phases: the fresh ones (empty
         # without a camera, unused with joint actions) continue the episodes
@@ -254,13 +267,15 @@ def resume_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, ckpt:
                 state[name] = serialization.to_state_dict(getattr(fresh.env_state, name))
         raw = serialization.from_state_dict(target, stored)
         same = all(np.shape(a) == np.shape(b) for a, b in zip(jax.tree.leaves(raw), jax.tree.leaves(target)))
+        same &= settled is None or np.shape(settled) == (nworld,)
     except (ValueError, KeyError, TypeError):
         same = False
     if not same:
         warnings.warn(f"{file} is of another env (number of worlds, observation or state layout): "
                       "the resumed run starts fresh episodes")
         return fresh
-    return Collector(env.restore(raw["env"]), tuple(jnp.asarray(x) for x in raw["h"]), jnp.asarray(raw["prev_done"]))
+    return Collector(env.restore(raw["env"]), tuple(jnp.asarray(x) for x in raw["h"]), jnp.asarray(raw["prev_done"]),
+                     None if settled is None else jnp.asarray(settled, bool))
 
 
 def truncate_metrics(run: Path, iteration: int) -> None:

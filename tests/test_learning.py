@@ -169,9 +169,9 @@ def test_seeded_runs_reproduce(tmp_path):
     _, a = _toy_train(tmp_path, 3, seed=3, name="a")
     _, b = _toy_train(tmp_path, 3, seed=3, name="b")
     _, c = _toy_train(tmp_path, 3, seed=4, name="c")
-    key = "train/episode_return"
-    assert [h[key] for h in a] == [h[key] for h in b]
-    assert [h[key] for h in a] != [h[key] for h in c]
+    key = "train/episode_return"  # (absent from an iteration where only staggered episodes ended)
+    assert [h.get(key) for h in a] == [h.get(key) for h in b]
+    assert [h.get(key) for h in a] != [h.get(key) for h in c]
 
 
 def test_normaliser_clips_almost_nothing_after_the_first_iteration(tmp_path):
@@ -343,3 +343,26 @@ def test_update_flop_count_is_the_hand_counted_dense_layers():
     per_sample = 2 * (dense([65, 32, 16, 12]) + dense([78, 24, 1]))
     hand = per_sample * 8 * 64 * 3  # unroll x worlds x epochs
     assert 1.0 <= update_flop(cfg, dims, 64) / hand < 1.1  # the rest: activations, losses, reductions
+
+
+def test_training_staggers_the_first_episodes_and_logs_whole_ones_only():
+    """train() starts the worlds part-way into their first episodes (BatchedEnv.reset's stagger),
+    so they end apart; those partial episodes are left out of the logged return and length."""
+    from learning.train import start_collector
+
+    seen = []
+
+    class Recording(PointMassEnv):
+        def reset(self, key, levels=None, stagger=False):
+            seen.append(stagger)
+            return super().reset(key, levels, stagger)
+
+    env = Recording(nworld=64, horizon=10)
+    cfg = TrainConfig(iterations=1, network=TOY_NET, ppo=PPOConfig(unroll=10, minibatches=2, epochs=1))
+    _, history = train(env, env.nworld, cfg, None)
+    assert seen == [True]
+    c = start_collector(env, env.nworld, TOY_NET, jax.random.PRNGKey(cfg.seed + 1), stagger=True)
+    r = np.asarray(c.env_state.step)
+    assert len(set(r.tolist())) > 3 and (np.asarray(c.settled) == (r == 0)).all()
+    # in 10 steps every world ends its (staggered) first episode once; only those from step 0 are whole
+    assert history[0]["train/episode_length"] == 10.0

@@ -276,6 +276,17 @@ def test_cli_main_counts_only_by_the_part_a_subcommand_runs(tmp_path, monkeypatc
         assert stale_note(result, repo) is None, text
     _commit(repo, "cli/main.py", edits[-1].replace("    run()", "    run(1)"))
     assert "cli/main.py at" in stale_note(result, repo)
+    # main(), which the module level calls, runs under every subcommand; a helper named as a callback counts
+    base = edits[-1].replace("    run()", "    run(1)") + "\ndef main():\n    pass\n\nif __name__ == '__main__':\n    main()\n"
+    _commit(repo, "cli/main.py", base)
+    result = json.loads(write_result(tmp_path / "m.json", {"x": 1.0}, "cli bench sim", repo=repo).read_text())
+    _commit(repo, "cli/main.py", base.replace("def main():\n    pass", "def main():\n    print(1)"))
+    assert "cli/main.py at" in stale_note(result, repo)
+    base = base.replace("    run(1)", "    run(cb=_helper)")
+    _commit(repo, "cli/main.py", base)
+    result = json.loads(write_result(tmp_path / "n.json", {"x": 1.0}, "cli bench sim", repo=repo).read_text())
+    _commit(repo, "cli/main.py", base.replace("def _helper():\n    y = 2", "def _helper():\n    y = 3"))
+    assert "cli/main.py at" in stale_note(result, repo)
     result = json.loads(write_result(tmp_path / "c.json", {"x": 1.0}, "cli bench sim", repo=repo).read_text())
     _commit(repo, "cli/main.py", "import os\n" + edits[-1])  # module level: every subcommand
     assert "cli/main.py at" in stale_note(result, repo)

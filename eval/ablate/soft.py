@@ -77,4 +77,7 @@ def soft(out: Path, preset: Preset, progress=None) -> dict:
             "soft_sizes_m": list(getattr(env_config(soft_recipe).obstacles, _kinds(skill)[0].name.lower())),
             "hard_sizes_m": list(getattr(env_config(hard_only).obstacles, _kinds(skill)[0].name.lower())),
             "condition": dataclasses.asdict(CONDITION), "columns": columns,
-            "claim": "seed 001: the soft stage lets the skill be learnt where hard dynamics alone stall"}
+            "claim": "seed 001: the soft stage lets the skill be learnt where hard dynamics alone stall",
+            # what a second run from a checkpoint brings with it, beside the soft dynamics
+            "differences": "the hard stage after the soft one starts its curriculum on the easiest sizes again, at the "
+                           "soft stage's final learning rate, with a second staggered first episode per world"}
