@@ -182,6 +182,11 @@ def train(
                       **(config_record or {})}
             (run / "config.json").write_text(json.dumps(record, indent=2))
             truncate_metrics(run, 0)  # rows of an earlier start that never reached a checkpoint
+        elif (run / "config.json").is_file():  # the command and code of every later part of the run
+            record = json.loads((run / "config.json").read_text())
+            record.setdefault("resumes", []).append({"command": sys.argv, **git_state(), "machine": machine(),
+                                                     "from_iteration": int(state.iteration)})
+            (run / "config.json").write_text(json.dumps(record, indent=2))
 
     act = jax.jit(functools.partial(ppo.observe_and_act, net))
     update = jax.jit(functools.partial(ppo.update, pcfg, net))

@@ -198,6 +198,8 @@ def test_resume_continues_exactly(tmp_path):
     state, resumed = train(env, env.nworld, cfg, tmp_path / "split", resume=True)
     assert int(state.iteration) == 10
     assert [r["iteration"] for r in read_metrics(tmp_path / "split")] == list(range(1, 11))
+    resumes = json.loads((tmp_path / "split" / "config.json").read_text())["resumes"]  # the later part's provenance
+    assert [r["from_iteration"] for r in resumes] == [5] and "git_commit" in resumes[0] and resumes[0]["command"]
     timing = ("train/steps_per_s", "train/collect_steps_per_s", "train/env_steps_per_s", "train/iteration_s")
     for a, b in zip(straight, first + resumed):
         assert set(a) == set(b)

@@ -166,6 +166,12 @@ def test_model_card_shows_the_git_state_of_training_and_of_each_evaluation(tmp_p
     card = write_model_card(policy).read_text()
     assert "- command: `cli pretrain` at git abc (dirty: unknown)" in card
     assert "| git fffffff (dirty tree) |" in card
+    training = json.loads((policy / "training.json").read_text())
+    training["resumes"] = [{"command": "cli pretrain --resume runs/w --iterations 20", "git_commit": "d" * 40,
+                            "git_dirty": False, "from_iteration": 10}]
+    (policy / "training.json").write_text(json.dumps(training))
+    card = write_model_card(policy).read_text()
+    assert "- resumed from iteration 10: `cli pretrain --resume runs/w --iterations 20` at git ddddddd (clean tree)" in card
     # the physics it learnt in, from its recipe (physics.mjcf.SOLVERS)
     assert "- training simulator: MuJoCo-Warp, solver `elliptic` (CG, 4 iterations, elliptic cones, euler, 5 ms)" in card
 
