@@ -138,12 +138,16 @@ def soft_table(result: dict) -> list[str]:
         lines.append(f"| {size:.2f} | " + " | ".join(f"{100 * result['columns'][a]['success_rate'][k]:.1f}%" for a in arms) + " |")
     b = result["budget"]
     figures = ", ".join(f"{a} {_fmt(result['columns'][a][figure])} m" for a in arms)
+    # where each arm's hard-stage staircase ended: informative where the sweep's sizes all fail
+    ends = ", ".join(f"{a} {_fmt(st['curve'][-1][1])} m" for a in arms for st in result["columns"][a]["stages"]
+                     if st["stage"] == "hard" and st["curve"])
     return lines + ["", f"{result['skill']} from `{result['init']}`, {b['env_steps_per_arm']:,} env steps per arm "
                         f"(soft_then_hard: {b['soft_stage_env_steps']:,} of them in soft dynamics, sizes "
                         f"{_fmt(result['soft_sizes_m'][0])}-{_fmt(result['soft_sizes_m'][1])} m; hard sizes "
                         f"{_fmt(result['hard_sizes_m'][0])}-{_fmt(result['hard_sizes_m'][1])} m), one seed each; "
                         f"success in hard dynamics at the default design, {b['episodes_per_size']} episodes per size. "
-                        f"{figure.removesuffix('_m').replace('_', ' ')}: {figures}. Claim: {result['claim']}."
+                        f"{figure.removesuffix('_m').replace('_', ' ')}: {figures}. Training size at the mean "
+                        f"curriculum level after the whole budget (hard dynamics): {ends}. Claim: {result['claim']}."
                         + (f" Besides the dynamics, {result['differences']}." if result.get("differences") else "")]
 
 

@@ -349,6 +349,7 @@ def test_results_page_has_the_soft_table(tmp_path):
                  git={"git_commit": "abc1234def", "git_dirty": False})
     text = write_results_page(tmp_path / "results", tmp_path / "docs", repo=tmp_path).read_text()
     assert "| 0.30 | 50.0% | 0.0% |" in text and "soft_then_hard 0.300 m" in text and "100 of them in soft" in text
+    assert "(hard dynamics): soft_then_hard 0.200 m, hard_only 0.100 m" in text
     assert (tmp_path / "docs" / "ablate_soft.png").is_file()
 
 
