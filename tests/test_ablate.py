@@ -235,11 +235,10 @@ def test_an_arm_recorded_before_a_recipe_field_is_resumed(tmp_path):
         train_arm(recipe, tmp_path)
 
 
-def test_leap_study_trains_three_arms_from_one_start_and_sweeps_each_alike(monkeypatch, tmp_path):
-    """Seed 001 Table 1: baseline (1.51 m), longer range (3.51 m), longer range + lower energy;
-    the same start, budget and evaluation condition for all; the success rows in gap order."""
+def _fake_arms(monkeypatch, study, rates: dict, figure: str, below: float = 1e9):
+    """The study's training and sweeps replaced: arms are recorded (recipe, folder name, start),
+    sweeps give each arm's rate (by its folder) at sizes under `below`, 0 above."""
     import eval.jump
-    from eval.ablate import leap as study
 
     trained, swept = [], []
 
@@ -249,12 +248,21 @@ def test_leap_study_trains_three_arms_from_one_start_and_sweeps_each_alike(monke
 
     def fake_sweep(ckpt, cfg, sizes=None):
         swept.append((ckpt, cfg, sizes))
-        rate = {"baseline": 0.5, "range": 0.75, "range_energy": 1.0}[ckpt.split("/")[-2]]
-        table = [{"size_m": s, "success_rate": rate if s < 0.55 else 0.0} for s in sizes]
-        return {"table": table, "jump_distance_m": 0.5}
+        rate = rates[ckpt.split("/")[-2]]
+        return {"table": [{"size_m": s, "success_rate": rate if s < below else 0.0} for s in sizes], figure: 0.5}
 
     monkeypatch.setattr(study, "train_arm", fake_train)
     monkeypatch.setattr(eval.jump, "sweep", fake_sweep)
+    return trained, swept
+
+
+def test_leap_study_trains_three_arms_from_one_start_and_sweeps_each_alike(monkeypatch, tmp_path):
+    """Seed 001 Table 1: baseline (1.51 m), longer range (3.51 m), longer range + lower energy;
+    the same start, budget and evaluation condition for all; the success rows in gap order."""
+    from eval.ablate import leap as study
+
+    trained, swept = _fake_arms(monkeypatch, study, {"baseline": 0.5, "range": 0.75, "range_energy": 1.0},
+                                "jump_distance_m", below=0.55)
     preset = PRESETS["smoke"]
     result = study.leap(tmp_path, preset)
     assert [name for _, name, _ in trained] == ["baseline", "range", "range_energy"]
@@ -293,22 +301,9 @@ def test_soft_study_gives_both_arms_the_same_budget_from_one_start(monkeypatch, 
     """Soft then hard vs hard only: the soft stage's checkpoint starts the hard stage, the hard-only
     arm trains the two stages' iterations together from the same start, both swept alike in hard
     dynamics."""
-    import eval.jump
     from eval.ablate import soft as study
 
-    trained, swept = [], []
-
-    def fake_train(recipe, folder, init=None):
-        trained.append((recipe, folder.name, init))
-        return folder / "checkpoint"
-
-    def fake_sweep(ckpt, cfg, sizes=None):
-        swept.append((ckpt, cfg, sizes))
-        rate = {"soft_then_hard": 0.75, "hard_only": 0.25}[ckpt.split("/")[-2]]
-        return {"table": [{"size_m": s, "success_rate": rate} for s in sizes], "jump_height_m": 0.2}
-
-    monkeypatch.setattr(study, "train_arm", fake_train)
-    monkeypatch.setattr(eval.jump, "sweep", fake_sweep)
+    trained, swept = _fake_arms(monkeypatch, study, {"soft_then_hard": 0.75, "hard_only": 0.25}, "jump_height_m")
     preset = dataclasses.replace(PRESETS["smoke"], soft_iterations=(3, 2))
     result = study.soft(tmp_path, preset)
     assert [name for _, name, _ in trained] == ["soft_stage", "soft_then_hard", "hard_only"]
