@@ -283,6 +283,7 @@ class Skill:
     # (runs/crawl-soft099, session 14)
     hard_all_levels: bool = False
     terminations: Terminations = PARKOUR_TERMINATIONS
+    entropy: float | None = None  # PPO's entropy coefficient; None: PPOConfig's (rsl_rl's 0.01)
 
 
 def _cmd(lo, hi) -> CommandRanges:
@@ -303,18 +304,26 @@ SKILLS = {
     # crawl and tilt are slow (from 0.3 m/s): no run-up, the obstacle 1.0-1.5 m out, and episodes
     # long enough for the slowest command to pass the bar / the 1.5 m walls with the hold to spare
     # (8 s from 2.5 m out left half the worlds no way to succeed: runs/crawl-soft099, session 14)
+    # crawl and tilt: the reference's entropy coefficient 0. Crawl promotes below 3x the
+    # reference's (10, 1500): its normaliser sums the bar depths of every row from the track's
+    # border to the robot, 2-10x the passed length, so its thresholds were that much looser
+    # than they read; with the honest normaliser the soft crawl oscillated across (10, 1500) at
+    # level 4-5 (0.335-0.31 m: depth 5-380, volume 1.3k-23k per m; runs/crawl-soft-stair)
     "crawl": Skill(_cmd(0.3, 0.8), ObstacleRanges(bar=(0.45, 0.22)), ObstacleRanges(bar=(0.45, 0.22)),
                    rewards=dataclasses.replace(SKILL_REWARDS, energy=-1e-2), penetration=-6e-2,
-                   penetration_harder=(10.0, 1500.0), penetration_easier=(400.0, 10000.0),
-                   episode_s=10.0, obstacle_start=(1.0, 1.5), hard_all_levels=True, terminations=SQUEEZE_TERMINATIONS),
+                   penetration_harder=(30.0, 4500.0), penetration_easier=(400.0, 10000.0),
+                   episode_s=10.0, obstacle_start=(1.0, 1.5), hard_all_levels=True, terminations=SQUEEZE_TERMINATIONS,
+                   entropy=0.0),
     "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(slit=(0.40, 0.26)), ObstacleRanges(slit=(0.40, 0.26)),
                   rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=8e-3), penetration=-2e-3, penetration_harder=(100.0, 4000.0),
                   penetration_easier=(300.0, 10000.0), episode_s=13.0, obstacle_start=(1.0, 1.5),
-                  hard_all_levels=True, terminations=SQUEEZE_TERMINATIONS),
+                  hard_all_levels=True, terminations=SQUEEZE_TERMINATIONS, entropy=0.0),
     # run (seed 001: trained directly on hard dynamics): forward at 0.8-1.5 m/s over the rough
     # layout's terrains under the success staircase (physics.episode.ran_the_course), 6 s so
     # that 1.5 m/s stays on the 9 m of heightfield ahead (RUN_HFIELD_AHEAD)
-    "run": Skill(_cmd(0.8, 1.5), ObstacleRanges(), ObstacleRanges(), soft_stage=False, episode_s=6.0),
+    # running falls like walking (base contact, tilt): a robot down on rough ground has not survived
+    "run": Skill(_cmd(0.8, 1.5), ObstacleRanges(), ObstacleRanges(), soft_stage=False, episode_s=6.0,
+                 terminations=Terminations()),
 }
 SOFT_SKILLS = tuple(k for k, v in SKILLS.items() if v.soft_stage)
 RUN_HFIELD_AHEAD = 4.0  # m: `run` spawns 1 m inside the near edge of its 10 m heightfield
@@ -364,8 +373,7 @@ def env_config(r: Recipe) -> EnvConfig:
         obstacle_start=start,
         commands=commands,
         rewards=rewards,
-        # running falls like walking (base contact, tilt): a robot down on rough ground has not survived
-        terminations=(Terminations() if r.task in ("walk", "run") else
+        terminations=(Terminations() if r.task == "walk" else
                       SKILLS[r.task].terminations if r.task in SKILLS else PARKOUR_TERMINATIONS),
         dr=DomainRandomization(mode=r.dr, fixed_xi=tuple(r.xi), fixed_genes=r.genes),
         curriculum=curriculum,
@@ -466,7 +474,8 @@ def train_config(r: Recipe) -> TrainConfig:
         checkpoint_every=r.checkpoint_every,
         seed=r.seed,
         init_std=r.init_std,
-        ppo=PPOConfig(gamma=r.gamma, unroll=r.unroll),
+        ppo=PPOConfig(gamma=r.gamma, unroll=r.unroll,
+                      **({"entropy_coef": SKILLS[r.task].entropy} if r.task in SKILLS and SKILLS[r.task].entropy is not None else {})),
         network=net,
     )
 

@@ -212,6 +212,7 @@ def test_parkour_terminations_allow_what_climbing_needs():
     crawl = env_config(Recipe(task="crawl"))
     assert jump.terminations == PARKOUR_TERMINATIONS and env_config(Recipe(task="climb")).terminations == PARKOUR_TERMINATIONS
     assert env_config(Recipe(task="tilt", soft=True)).terminations == crawl.terminations
+    assert env_config(Recipe(task="run")).terminations == walk.terminations  # a robot down on rough ground fell
     cases = {  # (base z, roll, base contact): (walk fell, parkour fell, crawl fell)
         (0.3, 0.0, False): (False, False, False),
         (0.3, 0.0, True): (True, False, True),  # base on a box edge / against the bar
@@ -229,7 +230,7 @@ def test_parkour_terminations_allow_what_climbing_needs():
 
 
 def test_recipes_pick_task_rewards_and_layout():
-    from learning.recipes import Recipe, env_config
+    from learning.recipes import Recipe, env_config, train_config
 
     walk, jump = env_config(Recipe(task="walk")), env_config(Recipe(task="long_jump"))
     assert walk.rewards.tracking_lin_vel > 0 and walk.rewards.tracking_goal_vel == 0
@@ -237,6 +238,9 @@ def test_recipes_pick_task_rewards_and_layout():
     assert jump.scene.layout == "parkour" and jump.commands.vx[0] > 0
     with pytest.raises(KeyError, match="known tasks"):
         env_config(Recipe(task="moonwalk"))
+    # the reference trains crawl and tilt without an entropy bonus, the other skills with rsl_rl's
+    entropy = {t: train_config(Recipe(task=t)).ppo.entropy_coef for t in ("walk", "climb", "crawl", "tilt")}
+    assert entropy == {"walk": 0.01, "climb": 0.01, "crawl": 0.0, "tilt": 0.0}
 
 
 def test_obstacle_curriculum_is_a_staircase_on_success():
