@@ -23,14 +23,15 @@ from learning.ppo import PPOConfig
 from learning.train import TrainConfig, to_jsonable
 from physics.depth import DepthConfig
 from physics.env_config import (ACTION_DIMS, PARKOUR_TERMINATIONS, SQUEEZE_TERMINATIONS, TASK_OBSTACLES, CommandRanges,
-                                CurriculumConfig, DomainRandomization, EnvConfig, Terminations, ground_levels, task_layout)
+                                CurriculumConfig, DomainRandomization, EnvConfig, KindCondition, Terminations, ground_levels,
+                                task_layout)
 from physics.mjcf import DEFAULT_SOLVER, SOLVERS
 from physics.modular import ModularConfig, default_genes, validate_genes
 from physics.rewards import REWARD_SETS, RewardScales
 from physics.robot import DesignError, validate_xi
 from physics.scene import SceneConfig
 from physics.sim import ScanConfig
-from physics.terrain import ObstacleRanges
+from physics.terrain import RANGE_FIELDS, ObstacleRanges
 
 
 # seed 000 fine-tunes each design for ~400 PPO iterations: `cli finetune`'s default (the search's
@@ -326,6 +327,23 @@ SKILLS = {
                  terminations=Terminations()),
 }
 SOFT_SKILLS = tuple(k for k, v in SKILLS.items() if v.soft_stage)
+TRACK_EPISODE_S = 8.0  # an obstacle track's episode where its skill sets none
+TRACK_START = EnvConfig.obstacle_start  # and its run-up
+
+
+def parkour_track() -> tuple[ObstacleRanges, tuple[KindCondition, ...]]:
+    """Seed 001's distillation track: each world meets its obstacle kind at its skill's hard-stage
+    sizes, commands, obstacle start, episode length and terminations (the conditions its teacher
+    was trained on; `run` is the flat ground)."""
+    sizes, conditions = {}, []
+    for name, skill in SKILLS.items():
+        for kind in TASK_OBSTACLES[name]:
+            if kind in RANGE_FIELDS:
+                field = RANGE_FIELDS[kind]
+                sizes[field] = getattr(skill.obstacles, field)
+            conditions.append(KindCondition(kind=int(kind), vx=skill.commands.vx, start=skill.obstacle_start or TRACK_START,
+                                            episode_s=skill.episode_s or TRACK_EPISODE_S, terminations=skill.terminations))
+    return ObstacleRanges(**sizes), tuple(conditions)
 RUN_HFIELD_AHEAD = 4.0  # m: `run` spawns 1 m inside the near edge of its 10 m heightfield
 
 
@@ -338,7 +356,7 @@ def env_config(r: Recipe) -> EnvConfig:
     rewards = RewardScales() if r.task == "walk" else PARKOUR_REWARDS
     obstacles = ObstacleRanges()
     scene = SceneConfig(layout=r.layout, soft=r.soft)
-    start = EnvConfig.obstacle_start  # the track's run-up
+    start = TRACK_START
     if r.task in SKILLS:
         skill = SKILLS[r.task]
         commands, rewards = skill.commands, skill.rewards
@@ -356,6 +374,9 @@ def env_config(r: Recipe) -> EnvConfig:
             scene = dataclasses.replace(scene, hfield_ahead=RUN_HFIELD_AHEAD)
         if skill.obstacle_start is not None:
             start = skill.obstacle_start
+    kinds = ()
+    if r.task == "parkour":  # seed 001's distillation track: every kind on its skill's conditions
+        obstacles, kinds = parkour_track()
     if r.reward != "task":
         rewards = REWARD_SETS[r.reward]
     if r.energy is not None:
@@ -369,7 +390,9 @@ def env_config(r: Recipe) -> EnvConfig:
         robot=r.robot,
         scene=scene,
         nworld=r.nworld,
-        episode_s=r.episode_s or (SKILLS[r.task].episode_s if r.task in SKILLS else None) or (20.0 if r.task == "walk" else 8.0),
+        episode_s=(r.episode_s or (SKILLS[r.task].episode_s if r.task in SKILLS else None)
+                   or max((c.episode_s for c in kinds), default=None) or (20.0 if r.task == "walk" else TRACK_EPISODE_S)),
+        kind_conditions=kinds,
         obstacle_start=start,
         commands=commands,
         rewards=rewards,

@@ -80,7 +80,10 @@ class BatchedEnv:
         self.action_scale = robot.action_scale
         self.joint_low, self.joint_high = idx.joint_lower.astype(np.float32), idx.joint_upper.astype(np.float32)
         self.dt = cfg.options.timestep * cfg.substeps
-        self.max_steps = int(round(cfg.episode_s / self.dt))
+        self.max_steps = int(round(cfg.episode_s / self.dt))  # the longest episode (kind_conditions: of any kind)
+        if any(c.episode_s > cfg.episode_s for c in cfg.kind_conditions):
+            raise ValueError(f"episode_s {cfg.episode_s} s is shorter than a kind's episode: "
+                             f"{[c.episode_s for c in cfg.kind_conditions]}")
         self.action_dim = cfg.action_dim
         self.obs_dims = {
             "proprio": proprio_dim(cfg),
@@ -179,7 +182,8 @@ class BatchedEnv:
         )
         state = self._reset_worlds(state, np.arange(n), k_sample, update_curriculum=False)
         if stagger:  # its own stream: an unstaggered reset draws what it always drew
-            step = jax.random.randint(jax.random.fold_in(key, 1), (n,), 0, self.max_steps)
+            limit = episode.kind_steps(cfg, self.dt)[state.obstacle] if cfg.kind_conditions else self.max_steps
+            step = jax.random.randint(jax.random.fold_in(key, 1), (n,), 0, limit)
             state = state.replace(step=step, cut=step > 0)
         return state
 

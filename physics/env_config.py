@@ -106,6 +106,19 @@ SQUEEZE_TERMINATIONS = dataclasses.replace(PARKOUR_TERMINATIONS, base_contact=Tr
 
 
 @dataclasses.dataclass(frozen=True)
+class KindCondition:
+    """What a world whose obstacle is `kind` runs under on a mixed track (seed 001's
+    distillation track: each world meets its obstacle on the conditions its skill teacher was
+    trained on, learning.recipes.parkour_track)."""
+
+    kind: int  # physics.terrain.Obstacle
+    vx: tuple[float, float]  # m/s, the forward command's range
+    start: tuple[float, float]  # m from the spawn to the obstacle
+    episode_s: float
+    terminations: Terminations
+
+
+@dataclasses.dataclass(frozen=True)
 class CurriculumConfig:
     """Per-world difficulty levels. Walking (legged_gym): promote a world that went far, demote
     one that did not. Obstacle tasks: promote a world that succeeded (physics.episode.
@@ -187,6 +200,10 @@ class EnvConfig:
     # seed 003's modular legs (physics.modular): designs are genes (6N,) instead of xi (4,), and
     # EnvState.xi holds them (physics.world.design_dim); None: leg scales xi
     modular: ModularConfig | None = None
+    # per obstacle kind, its command range, obstacle start, episode length and terminations in
+    # place of commands.vx / obstacle_start / episode_s / terminations (a kind not listed keeps
+    # those); episode_s must then be the longest of them (BatchedEnv.max_steps). (): one set for all
+    kind_conditions: tuple[KindCondition, ...] = ()
 
     @property
     def action_dim(self) -> int:

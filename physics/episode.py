@@ -91,9 +91,16 @@ def temporal_cut(cfg: EnvConfig, total_steps) -> jnp.ndarray:
     return total_steps % cfg.dr.temporal_period == 0
 
 
-def fell_over(cfg: EnvConfig, frame: Frame, gravity, base_ground) -> jnp.ndarray:
-    """(N,) bool: the episode ends in a fall under cfg.terminations."""
-    term = cfg.terminations
+def fell_over(cfg: EnvConfig, frame: Frame, gravity, base_ground, obstacle) -> jnp.ndarray:
+    """(N,) bool: the episode ends in a fall under cfg.terminations, or under the terminations of
+    the world's obstacle kind (obstacle (N,) int) where cfg.kind_conditions lists it."""
+    fell = _fell(cfg.terminations, frame, gravity, base_ground)
+    for c in cfg.kind_conditions:
+        fell = jnp.where(obstacle == int(c.kind), _fell(c.terminations, frame, gravity, base_ground), fell)
+    return fell
+
+
+def _fell(term, frame: Frame, gravity, base_ground) -> jnp.ndarray:
     base = frame.qpos[:, 0:3]
     fell = base[:, 2] < term.pit_z  # into a pit
     if term.max_tilt_deg is not None:
@@ -127,7 +134,9 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
     # ground under the robot: the lowest of the four feet's ground heights, so a box ahead or
     # a foot already on a platform never counts as the base being low
     base_ground = ground.min(axis=1)
-    fell = fell_over(cfg, frame, gravity, base_ground)
+    fell = fell_over(cfg, frame, gravity, base_ground, state.obstacle)
+    if cfg.kind_conditions:  # each world's own time limit (a mixed track)
+        max_steps = kind_steps(cfg, dt)[state.obstacle]
     step = state.step + 1
     total_steps = state.total_steps + 1
     temporal = temporal_cut(cfg, total_steps) & jnp.ones_like(fell)
@@ -234,6 +243,21 @@ def _uniform(key, shape, lo_hi):
     return jax.random.uniform(key, shape, minval=lo_hi[0], maxval=lo_hi[1])
 
 
+def kind_steps(cfg: EnvConfig, dt: float) -> jnp.ndarray:
+    """(len(Obstacle),) int: a world's episode length in policy steps by its obstacle kind."""
+    steps = [int(round(cfg.episode_s / dt))] * len(Obstacle)
+    for c in cfg.kind_conditions:
+        steps[int(c.kind)] = int(round(c.episode_s / dt))
+    return jnp.asarray(steps, jnp.int32)
+
+
+def _by_kind(key, obstacle, default: tuple[float, float], ranges: dict) -> jnp.ndarray:
+    """(N,) uniform draws, each from its world's kind's range in `ranges` ({kind: (lo, hi)}) or
+    from `default`: the same draws as _uniform(key, (N,), default) where no kind is listed."""
+    lo, hi = (jnp.asarray([ranges.get(k, default)[i] for k in range(len(Obstacle))], jnp.float32) for i in (0, 1))
+    return jax.random.uniform(key, obstacle.shape, minval=lo[obstacle], maxval=hi[obstacle])
+
+
 def shared_design(cfg: EnvConfig, st: Statics, key) -> jnp.ndarray:
     """(D,) a design for every world at once (temporal DR): xi ~ U(xi_low, xi_high)^4, or modular
     genes uniform within their bounds."""
@@ -280,7 +304,7 @@ def sample(cfg: EnvConfig, st: Statics, key, n: int, level, shared_xi):
     if cfg.terrain_levels:  # the terrains side by side (an evaluation table of `run`)
         level = jnp.asarray(cfg.terrain_levels, jnp.int32)[jnp.arange(n) % len(cfg.terrain_levels)]
     difficulty = level / (levels - 1)
-    start = _uniform(ks[2], (n,), cfg.obstacle_start)
+    start = _by_kind(ks[2], obstacle, cfg.obstacle_start, {int(c.kind): c.start for c in cfg.kind_conditions})
     if cfg.scene.layout == "rough":
         rough = jnp.where(level > 0, jnp.minimum(level - 1, len(cfg.scene.heightfields) - 1), -1)
     else:
@@ -289,7 +313,8 @@ def sample(cfg: EnvConfig, st: Statics, key, n: int, level, shared_xi):
     added_mass = _uniform(ks[4], (n,), dr.added_mass) if dr.added_mass else jnp.zeros(n)
     com = _uniform(ks[5], (n, 3), (-dr.com_offset, dr.com_offset)) if dr.com_offset else jnp.zeros((n, 3))
     c = cfg.commands
-    command = jnp.stack([_uniform(ks[6], (n,), c.vx), _uniform(ks[7], (n,), c.vy), _uniform(ks[8], (n,), c.yaw)], 1)
+    vx = _by_kind(ks[6], obstacle, c.vx, {int(k.kind): k.vx for k in cfg.kind_conditions})
+    command = jnp.stack([vx, _uniform(ks[7], (n,), c.vy), _uniform(ks[8], (n,), c.yaw)], 1)
     parkour = cfg.task != "walk"
     if parkour:
         command = command.at[:, 1:].set(0.0)

@@ -41,19 +41,17 @@ class ObstacleRanges:
         return ObstacleRanges(**{f.name: (size, size) for f in dataclasses.fields(self)})
 
 
+# the ObstacleRanges field of each sized obstacle kind (FLAT has none)
+RANGE_FIELDS = {Obstacle.GAP: "gap", Obstacle.BOX: "box", Obstacle.BAR: "bar", Obstacle.SLIT: "slit", Obstacle.STAIRS: "stairs"}
+
+
 def obstacle_size(kind: np.ndarray, difficulty: np.ndarray, ranges: ObstacleRanges = ObstacleRanges()) -> np.ndarray:
     """Obstacle size in metres for each world, shape like `kind`; 0 for FLAT."""
     kind = np.asarray(kind)
     d = np.clip(np.asarray(difficulty, dtype=float), 0.0, 1.0)
-    table = {
-        Obstacle.GAP: ranges.gap,
-        Obstacle.BOX: ranges.box,
-        Obstacle.BAR: ranges.bar,
-        Obstacle.SLIT: ranges.slit,
-        Obstacle.STAIRS: ranges.stairs,
-    }
     size = np.zeros(np.broadcast(kind, d).shape)
-    for k, (lo, hi) in table.items():
+    for k, name in RANGE_FIELDS.items():
+        lo, hi = getattr(ranges, name)
         size = np.where(kind == k, lo + (hi - lo) * d, size)
     return size
 

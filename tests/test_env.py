@@ -200,6 +200,7 @@ def test_parkour_terminations_allow_what_climbing_needs():
     from physics.env_config import PARKOUR_TERMINATIONS
     from physics.env_state import Frame, base_kinematics
     from physics.episode import fell_over
+    from physics.terrain import Obstacle
 
     def frame(z, tilt, base_contact):
         q = jnp.array([[0.0, 0.0, z, np.cos(tilt / 2), np.sin(tilt / 2), 0.0, 0.0]])
@@ -220,13 +221,60 @@ def test_parkour_terminations_allow_what_climbing_needs():
         (0.3, 1.6, False): (True, True, True),
         (-0.3, 0.0, False): (True, True, True),  # into the pit
     }
+    # the distillation track: each world's obstacle kind ends its episode as its skill would
+    track = env_config(Recipe(task="parkour"))
+    on = {"walk": (track, Obstacle.FLAT), "jump": (track, Obstacle.GAP), "crawl": (track, Obstacle.BAR)}
     for (z, tilt, contact), expected in cases.items():
         f, gravity = frame(z, tilt, contact)
-        got = tuple(bool(fell_over(cfg, f, gravity, jnp.zeros(1))[0]) for cfg in (walk, jump, crawl))
+        no_kind = jnp.zeros(1, jnp.int32)
+        got = tuple(bool(fell_over(cfg, f, gravity, jnp.zeros(1), no_kind)[0]) for cfg in (walk, jump, crawl))
         assert got == expected, ((z, tilt, contact), got)
+        got = tuple(bool(fell_over(cfg, f, gravity, jnp.zeros(1), jnp.full(1, int(kind)))[0]) for cfg, kind in on.values())
+        assert got == expected, ((z, tilt, contact), "track", got)
     low = dataclasses.replace(walk.terminations, min_base_height=0.5)
     f, gravity = frame(0.3, 0.0, False)
-    assert bool(fell_over(dataclasses.replace(walk, terminations=low), f, gravity, jnp.zeros(1))[0])
+    assert bool(fell_over(dataclasses.replace(walk, terminations=low), f, gravity, jnp.zeros(1), jnp.zeros(1, jnp.int32))[0])
+
+
+def test_distillation_track_gives_each_kind_its_skills_conditions():
+    """On `parkour` a world's command, obstacle start, time limit and size range are those of the
+    skill whose obstacle it has (its teacher's training conditions); a task of one kind draws what
+    it drew before the kinds had conditions."""
+    import jax.numpy as jnp
+
+    from learning.recipes import SKILLS, Recipe, env_config
+    from physics import episode
+    from physics.env_config import TASK_OBSTACLES
+    from physics.env_state import Statics
+    from physics.penetration import BodyPoints
+    from physics.terrain import Obstacle
+
+    zeros = jnp.zeros(12)
+    st = Statics(zeros, zeros.astype(int), zeros.astype(int), jnp.zeros(4), BodyPoints.none())
+    track = env_config(Recipe(task="parkour"))
+    n = 4000
+    new = episode.sample(track, st, jax.random.PRNGKey(0), n, jnp.zeros(n, jnp.int32), jnp.ones(4))
+    steps = np.asarray(episode.kind_steps(track, 0.02))
+    assert track.episode_s == 13.0 and steps[Obstacle.SLIT] == 650 and steps[Obstacle.FLAT] == 300
+    kinds = np.asarray(new["obstacle"])
+    for name, skill in SKILLS.items():
+        (kind,) = TASK_OBSTACLES[name]
+        mine = kinds == kind
+        assert mine.sum() > n / 10, name  # every kind is on the track
+        vx, start = np.asarray(new["command"])[mine, 0], np.asarray(new["start"])[mine]
+        lo, hi = skill.commands.vx
+        assert lo <= vx.min() and vx.max() <= hi and vx.max() - vx.min() > 0.9 * (hi - lo), name
+        lo, hi = skill.obstacle_start or track.obstacle_start
+        assert lo <= start.min() and start.max() <= hi, name
+        assert steps[kind] == round((skill.episode_s or 8.0) / 0.02), name
+    assert track.obstacles.bar == SKILLS["crawl"].obstacles.bar and track.obstacles.gap == SKILLS["leap"].obstacles.gap
+    # a one-kind task is untouched: the same draws as a plain uniform of its ranges
+    leap = env_config(Recipe(task="leap"))
+    assert leap.kind_conditions == ()
+    one = episode.sample(leap, st, jax.random.PRNGKey(0), 64, jnp.zeros(64, jnp.int32), jnp.ones(4))
+    keys = jax.random.split(jax.random.PRNGKey(0), 12)
+    np.testing.assert_array_equal(one["start"], jax.random.uniform(keys[2], (64,), minval=1.5, maxval=2.5))
+    np.testing.assert_array_equal(one["command"][:, 0], jax.random.uniform(keys[6], (64,), minval=1.0, maxval=1.5))
 
 
 def test_recipes_pick_task_rewards_and_layout():
