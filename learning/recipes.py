@@ -31,7 +31,7 @@ from physics.rewards import REWARD_SETS, RewardScales
 from physics.robot import DesignError, validate_xi
 from physics.scene import SceneConfig
 from physics.sim import ScanConfig
-from physics.terrain import RANGE_FIELDS, ObstacleRanges
+from physics.terrain import RANGE_FIELDS, Obstacle, ObstacleRanges
 
 
 # seed 000 fine-tunes each design for ~400 PPO iterations: `cli finetune`'s default (the search's
@@ -377,6 +377,8 @@ def env_config(r: Recipe) -> EnvConfig:
     kinds = ()
     if r.task == "parkour":  # seed 001's distillation track: every kind on its skill's conditions
         obstacles, kinds = parkour_track()
+        if r.episode_s:  # a stated episode length is every kind's
+            kinds = tuple(dataclasses.replace(k, episode_s=r.episode_s) for k in kinds)
     if r.reward != "task":
         rewards = REWARD_SETS[r.reward]
     if r.energy is not None:
@@ -456,13 +458,16 @@ def condition_env(recipe: Recipe, condition: EvalCondition, design, nworld: int)
     if c.command_vx is not None:
         commands = CommandRanges(vx=(float(c.command_vx),) * 2, vy=(0.0, 0.0), yaw=(0.0, 0.0))
     start = env.obstacle_start if c.obstacle_start is None else tuple(float(v) for v in c.obstacle_start)
+    # a mixed track's kinds keep their skills' command and start unless the condition sets them
+    kinds = tuple(dataclasses.replace(k, vx=commands.vx if c.command_vx is not None else k.vx,
+                                      start=start if c.obstacle_start is not None else k.start) for k in env.kind_conditions)
     scene = env.scene
     if c.terrain_noise_m:
         if scene.layout != "parkour":
             raise ConditionError(f"terrain noise is a shift of the parkour layout's floor, not of {scene.layout!r}")
         scene = dataclasses.replace(scene, floor_noise=float(c.terrain_noise_m))
     return dataclasses.replace(env, dr=dr, commands=commands, obstacle_start=start, engine=c.engine,
-                               action_latency_s=float(c.latency_s), scene=scene)
+                               action_latency_s=float(c.latency_s), scene=scene, kind_conditions=kinds)
 
 
 def stated_condition(recipe: Recipe, condition: EvalCondition) -> dict:
@@ -477,7 +482,10 @@ def stated_condition(recipe: Recipe, condition: EvalCondition) -> dict:
                                    obstacle_start=tuple(float(v) for v in env.obstacle_start))
     commands = {k: [float(v) for v in getattr(env.commands, k)] for k in ("vx", "vy", "yaw")}
     solver = {} if recipe.solver == DEFAULT_SOLVER else {"solver": recipe.solver}
-    return {**resolved.to_dict(), "commands": commands, **solver}
+    # a mixed track: what each obstacle kind ran under (the fields above are those of no kind)
+    kinds = {"kinds": {Obstacle(k.kind).name.lower(): {"vx": list(k.vx), "obstacle_start": list(k.start),
+                                                       "episode_s": k.episode_s} for k in env.kind_conditions}}
+    return {**resolved.to_dict(), "commands": commands, **solver, **(kinds if env.kind_conditions else {})}
 
 
 def train_config(r: Recipe) -> TrainConfig:

@@ -240,9 +240,12 @@ def test_distillation_track_gives_each_kind_its_skills_conditions():
     """On `parkour` a world's command, obstacle start, time limit and size range are those of the
     skill whose obstacle it has (its teacher's training conditions); a task of one kind draws what
     it drew before the kinds had conditions."""
+    import functools
+
     import jax.numpy as jnp
 
-    from learning.recipes import SKILLS, Recipe, env_config
+    from learning.conditions import EvalCondition
+    from learning.recipes import SKILLS, Recipe, condition_env, env_config, stated_condition
     from physics import episode
     from physics.env_config import TASK_OBSTACLES
     from physics.env_state import Statics
@@ -268,10 +271,19 @@ def test_distillation_track_gives_each_kind_its_skills_conditions():
         assert lo <= start.min() and start.max() <= hi, name
         assert steps[kind] == round((skill.episode_s or 8.0) / 0.02), name
     assert track.obstacles.bar == SKILLS["crawl"].obstacles.bar and track.obstacles.gap == SKILLS["leap"].obstacles.gap
-    # a one-kind task is untouched: the same draws as a plain uniform of its ranges
+    # an evaluation condition that sets the command, start or length sets it for every kind
+    recipe = Recipe(task="parkour")
+    set_all = condition_env(recipe, EvalCondition(command_vx=0.5, obstacle_start=(2.0, 2.0), episode_s=9.0), np.ones(4), 8)
+    assert {(k.vx, k.start, k.episode_s) for k in set_all.kind_conditions} == {((0.5, 0.5), (2.0, 2.0), 9.0)}
+    left = condition_env(recipe, EvalCondition(command_vx=None), np.ones(4), 8)
+    assert left.kind_conditions == track.kind_conditions
+    stated = stated_condition(recipe, EvalCondition(command_vx=None))
+    assert stated["kinds"]["bar"] == {"vx": [0.3, 0.8], "obstacle_start": [1.0, 1.5], "episode_s": 10.0}
+    # a one-kind task is untouched: the same draws as a plain uniform of its ranges, jitted too
     leap = env_config(Recipe(task="leap"))
-    assert leap.kind_conditions == ()
-    one = episode.sample(leap, st, jax.random.PRNGKey(0), 64, jnp.zeros(64, jnp.int32), jnp.ones(4))
+    assert leap.kind_conditions == () and "kinds" not in stated_condition(Recipe(task="leap"), EvalCondition())
+    sample = jax.jit(functools.partial(episode.sample, leap, st), static_argnums=(1,))  # as BatchedEnv runs it
+    one = sample(jax.random.PRNGKey(0), 64, jnp.zeros(64, jnp.int32), jnp.ones(4))
     keys = jax.random.split(jax.random.PRNGKey(0), 12)
     np.testing.assert_array_equal(one["start"], jax.random.uniform(keys[2], (64,), minval=1.5, maxval=2.5))
     np.testing.assert_array_equal(one["command"][:, 0], jax.random.uniform(keys[6], (64,), minval=1.0, maxval=1.5))
