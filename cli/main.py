@@ -632,7 +632,8 @@ def evaluate(
 
 
 def ablate(
-    name: Annotated[Literal["dr", "gamma", "finetune", "grid", "crural", "codesign", "maml", "leap", "soft"], tyro.conf.Positional],
+    name: Annotated[Literal["dr", "gamma", "finetune", "grid", "crural", "codesign", "maml", "leap", "soft", "optimizers"],
+                    tyro.conf.Positional],
     out: Path | None = None,
     preset: Literal["smoke", "cpu", "full"] = "cpu",
     result: Path | None = None,
@@ -651,7 +652,9 @@ def ablate(
             after 0, 1, 5, 20 adaptation steps at held-out designs), leap (seed 001 Table 1: the
             leap skill from one start with perception 1.51 m, 3.51 m, 3.51 m + a lower energy
             weight, success per gap 0.4-0.7 m), soft (seed 001's two stages: a skill trained soft then
-            hard vs hard only from one start with the same env steps, success per size in hard dynamics).
+            hard vs hard only from one start with the same env steps, success per size in hard dynamics),
+            optimizers (GA vs BO vs random over xi: `cli search` with each, the same task, fitness and
+            number of designs per seed; the best fitness after each evaluation, Welch p vs BO).
         out: the ablation's folder (one run folder per arm and seed); default runs/ablate/NAME-PRESET.
         preset: budget: smoke (seconds, for tests), cpu (this 2-core machine), full (the paper's, a GPU).
         result: the result JSON; default results/ablate_NAME.json (smoke: OUT/result-NAME.json).

@@ -22,6 +22,7 @@ TITLES = {
     "maml": "MAML meta-policy vs naive multi-task vs specialists (seed 002 Fig. 6)",
     "leap": "Leap: perception range and energy weight (seed 001 Table 1)",
     "soft": "Soft stage then hard vs hard dynamics only (seed 001's two stages)",
+    "optimizers": "GA vs BO vs random search over xi, the same evaluations (seeds 000 and 003)",
 }
 
 
@@ -151,7 +152,21 @@ def soft_table(result: dict) -> list[str]:
                         + (f" Besides the dynamics, {result['differences']}." if result.get("differences") else "")]
 
 
-SECTIONS = {"soft": soft_table, "leap": _leap, "grid": _grid, "crural": _crural, "codesign": _codesign, "finetune": _finetune, "maml": _maml}
+def _optimizers(result: dict) -> list[str]:
+    search = result["search"]
+    lines = [f"Task `{result['task']}` from `{search['checkpoint']}`: each design fine-tuned {search['finetune_iterations']} "
+             f"iterations and scored on {search['eval_robots']} robots (`cli search`'s fitness); the best fitness each "
+             "search found, the default design (evaluated by every search) not counted.", "",
+             "| optimiser | best fitness, mean ± std over seeds | per seed | Welch p vs bo | default design |",
+             "|---|---|---|---|---|"]
+    for opt, a in result["optimizers"].items():
+        per_seed = ", ".join(_fmt(r["best_fitness"]) for r in a["runs"])
+        default = ", ".join(_fmt(r["default_fitness"]) for r in a["runs"])
+        lines.append(f"| {opt} | {_fmt(a['mean'])} ± {_fmt(a['std'])} | {per_seed} | {_fmt(a['welch_p_vs_bo'])} | {default} |")
+    return lines + ["", f"Paper: {result['paper']['claim']}."]
+
+
+SECTIONS = {"optimizers": _optimizers, "soft": soft_table, "leap": _leap, "grid": _grid, "crural": _crural, "codesign": _codesign, "finetune": _finetune, "maml": _maml}
 
 
 def _plot(name: str, result: dict, path: Path) -> bool:
@@ -173,6 +188,8 @@ def _plot(name: str, result: dict, path: Path) -> bool:
         return _adaptation_plot(result, path)
     if name == "soft":
         return _stages_plot(result, path)
+    if name == "optimizers":
+        return _convergence_plot(result, path)
     series = {}
     if "arms" in result:
         for arm, a in result["arms"].items():
@@ -225,6 +242,30 @@ def _adaptation_plot(result: dict, path: Path) -> bool:
         ax.plot(np.arange(curves.shape[1]), curves.mean(0), marker=".", label=arm)
     ax.set_xlabel("adaptation steps")
     ax.set_ylabel("reward per env step")
+    ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def _convergence_plot(result: dict, path: Path) -> bool:
+    """Best fitness so far against evaluations, per optimiser (mean over seeds, band = range)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for opt, a in result["optimizers"].items():
+        curves = [r["best_so_far"] for r in a["runs"] if r["best_so_far"]]
+        if not curves:
+            continue
+        n = min(len(c) for c in curves)
+        values = np.array([c[:n] for c in curves])
+        x = np.arange(1, n + 1)
+        ax.plot(x, values.mean(0), marker=".", label=opt)
+        if len(curves) > 1:
+            ax.fill_between(x, values.min(0), values.max(0), alpha=0.2)
+    ax.set_xlabel("designs evaluated")
+    ax.set_ylabel("best fitness so far")
     ax.legend(fontsize=7)
     return _save(fig, path)
 

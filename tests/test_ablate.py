@@ -373,3 +373,42 @@ def test_the_skill_teachers_card_carries_the_soft_study(tmp_path):
         cards[name] = write_model_card(d).read_text()
     assert "| 0.20 | 75.0% | 0.0% |" in cards["climb-teacher"] and "cli ablate soft" in cards["climb-teacher"]
     assert "ablate soft" not in cards["leap-teacher"]
+
+
+def test_optimizer_comparison_gives_each_optimiser_the_same_searches_and_resumes(monkeypatch, tmp_path):
+    """GA, BO and random each search the same task for the same designs per seed; the curves are
+    the best fitness so far; a killed search evaluates only what it had not; the page has the table."""
+    from design import record
+    from design import run as design_run
+    from eval.ablate.optimizers import OPTIMIZERS, optimizers
+    from eval.results_page import write_results_page
+
+    monkeypatch.setattr(design_run, "finetune_fitness", _fake_fitness)
+    preset = dataclasses.replace(PRESETS["smoke"], search_budget=4)
+    res = optimizers(tmp_path, preset)
+    assert tuple(res["optimizers"]) == OPTIMIZERS and res["task"] == preset.optimizer_task
+    for opt, arm in res["optimizers"].items():
+        assert [r["seed"] for r in arm["runs"]] == list(preset.optimizer_seeds)
+        for r in arm["runs"]:
+            entries = record.load(tmp_path / f"{opt}-seed{r['seed']}" / "record.jsonl")
+            searched = [e["fitness"] for e in entries if e.get("role", "search") == "search"]
+            assert len(searched) == 4 and r["best_so_far"] == pytest.approx(np.maximum.accumulate(searched), abs=1e-4)
+            assert r["best_fitness"] == pytest.approx(max(searched), abs=1e-4) and r["default_fitness"] == 0.0
+        best = [r["best_fitness"] for r in arm["runs"]]
+        assert arm["mean"] == pytest.approx(np.mean(best), abs=1e-4) and arm["std"] == pytest.approx(np.std(best, ddof=1), abs=1e-4)
+    assert res["optimizers"]["bo"]["welch_p_vs_bo"] is None and res["budget"]["seeds_per_optimizer"] == 2
+    # one search killed after its second design: the rerun evaluates its other two only
+    path = tmp_path / "ga-seed1" / "record.jsonl"
+    path.write_text("\n".join(path.read_text().splitlines()[:3]) + "\n")  # the default and 2 designs
+    calls = []
+    monkeypatch.setattr(design_run, "finetune_fitness", lambda c, xi, d: calls.append(xi) or _fake_fitness(c, xi, d))
+    again = optimizers(tmp_path, preset)
+    assert len(calls) == 2 and again["optimizers"] == res["optimizers"]
+    json.dumps(res)
+    results = tmp_path / "results"
+    results.mkdir()
+    (results / "ablate_optimizers.json").write_text(json.dumps(
+        {"command": "cli ablate optimizers --preset smoke", "git_commit": "abc1234", "git_dirty": False, "machine": "m",
+         "result": res}))
+    text = write_results_page(results, tmp_path / "docs").read_text()
+    assert "| ga |" in text and "Welch p vs bo" in text and (tmp_path / "docs" / "ablate_optimizers.png").is_file()

@@ -68,6 +68,11 @@ class Preset:
     soft_nworld: int = 4096
     soft_iterations: tuple[int, int] = (80, 80)  # 7.9M env steps per stage: the cpu pre-training arms' ~15M per arm
 
+    # GA vs BO vs random over xi (eval/ablate/optimizers.py): the codesign searches' budget and
+    # fitness, for one task, per optimiser and seed
+    optimizer_task: str = "long_jump"  # the main job's
+    optimizer_seeds: tuple[int, ...] = (0, 1)
+
     def table_sizes(self, task: str) -> tuple[float, ...]:
         from eval.jump import SWEEPS
 
@@ -94,7 +99,8 @@ PRESETS = {
                     search_budget=1, search_iterations=1, search_nworld=8, search_robots=4, search_episode_s=0.5,
                     grid_levels=2, codesign_tasks=("long_jump",), table_episodes=2, table_size_count=2,
                     maml_nworld=8, maml_env_steps=2 * 8 * 24, maml_meta_designs=2, maml_held_out=1, maml_adapt_steps=1,
-                    maml_eval_nworld=4, leap_nworld=16, leap_iterations=1, soft_nworld=16, soft_iterations=(1, 1)),
+                    maml_eval_nworld=4, leap_nworld=16, leap_iterations=1, soft_nworld=16, soft_iterations=(1, 1),
+                    optimizer_seeds=(0, 1)),
     # ~15M env steps per pre-training arm: about an hour of both cores each
     "cpu": Preset("cpu", nworld=4096, iterations=150, seeds=(0, 1), designs=100, episodes=2, layout="rough",
                   finetune_iterations=60, finetune_designs=3),
