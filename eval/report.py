@@ -345,7 +345,8 @@ def run_training(checkpoint: Path) -> dict:
         # a resumed run: each later part's command and code
         "resumes": [{"command": " ".join(["cli", *r.get("command", [])[1:]]), "git_commit": r.get("git_commit"),
                      "git_dirty": r.get("git_dirty"), "from_iteration": r.get("from_iteration"),
-                     **({"note": r["note"]} if r.get("note") else {})}
+                     **({"note": r["note"]} if r.get("note") else {}),
+                     **({"train_changes": r["train_changes"]} if r.get("train_changes") else {})}
                     for r in config.get("resumes", []) if r.get("from_iteration", 0) < iteration],
         **({"distilled_from": distilled} if distilled else {}),
         "rewards": {k: v for k, v in config.get("env", {}).get("rewards", {}).items() if v},
@@ -482,7 +483,9 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         "",
         f"- command: `{training['command']}` at {provenance(training)}",
         *(f"- resumed from iteration {r['from_iteration']}: `{r['command']}` at {provenance(r)}"
-          + (f" ({r['note']})" if r.get("note") else "") for r in training.get("resumes", [])),
+          + (f" ({r['note']})" if r.get("note") else "")
+          + ("; trained on with " + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in r["train_changes"].items())
+             if r.get("train_changes") else "") for r in training.get("resumes", [])),
         (f"- DAgger iterations: {training['iterations']}, env steps: {training['env_steps']:,}, distilled from "
          + ", ".join(f"`{t}`" for t in training["distilled_from"]) if training.get("distilled_from") else
          f"- PPO iterations: {training['iterations']}, env steps: {training['env_steps']:,}"),

@@ -36,6 +36,9 @@ class PPOConfig:
     epochs: int = 5
     minibatches: int = 4
     unroll: int = 24  # steps per world per iteration
+    # the action std is held at or above this after every optimiser step (Robot Parkour Learning's
+    # clip_min_std, 0.2 for its skills, with entropy_coef 0); None: no floor (rsl_rl)
+    min_std: float | None = None
 
 
 NORMALIZE_CLIP = 5.0  # sigma
@@ -258,6 +261,9 @@ def update(cfg: PPOConfig, net: NetworkConfig, state: TrainState, rollout: Rollo
         opt_state[1].hyperparams["learning_rate"] = lr
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
+        if cfg.min_std is not None:
+            log_std = jnp.maximum(params["params"]["log_std"], jnp.log(cfg.min_std))
+            params = {**params, "params": {**params["params"], "log_std": log_std}}
         return (params, opt_state, lr), metrics
 
     def epoch(carry, key):

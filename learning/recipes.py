@@ -284,7 +284,10 @@ class Skill:
     # (runs/crawl-soft099, session 14)
     hard_all_levels: bool = False
     terminations: Terminations = PARKOUR_TERMINATIONS
-    entropy: float | None = None  # PPO's entropy coefficient; None: PPOConfig's (rsl_rl's 0.01)
+    # PPO's entropy coefficient and action-std floor: the reference's skill PPO (a1_*_config:
+    # entropy_coef 0, clip_min_std 0.2, every obstacle skill); None: PPOConfig's (rsl_rl's 0.01, none)
+    entropy: float | None = 0.0
+    min_std: float | None = 0.2
 
 
 def _cmd(lo, hi) -> CommandRanges:
@@ -300,12 +303,14 @@ SKILLS = {
     # success in 40 iterations (runs/climb-hard099, session 9); 0.05 m steps make the first levels
     "climb": Skill(_cmd(0.8, 1.5), ObstacleRanges(box=(0.05, 0.5)), ObstacleRanges(box=(0.1, 0.6)),
                    penetration_harder=(1000.0, 8000.0), penetration_easier=(1600.0, 12000.0), soft_platform=0.15),
-    "leap": Skill(_cmd(1.0, 1.5), ObstacleRanges(gap=(0.2, 0.8)), ObstacleRanges(gap=(0.2, 0.8)),
+    # leap to 1.0 m as the reference's later a1_leap_config (an earlier one: 0.8 m): seed 000's
+    # 0.87 m jump distance is not reachable on a staircase that stops at 0.8 m
+    "leap": Skill(_cmd(1.0, 1.5), ObstacleRanges(gap=(0.2, 1.0)), ObstacleRanges(gap=(0.2, 1.0)),
                   rewards=dataclasses.replace(SKILL_REWARDS, collision=-0.5)),
     # crawl and tilt are slow (from 0.3 m/s): no run-up, the obstacle 1.0-1.5 m out, and episodes
     # long enough for the slowest command to pass the bar / the 1.5 m walls with the hold to spare
     # (8 s from 2.5 m out left half the worlds no way to succeed: runs/crawl-soft099, session 14)
-    # crawl and tilt: the reference's entropy coefficient 0. Crawl promotes below 3x the
+    # Crawl promotes below 3x the
     # reference's (10, 1500): its normaliser sums the bar depths of every row from the track's
     # border to the robot, 2-10x the passed length, so its thresholds were that much looser
     # than they read; with the honest normaliser the soft crawl oscillated across (10, 1500) at
@@ -313,18 +318,18 @@ SKILLS = {
     "crawl": Skill(_cmd(0.3, 0.8), ObstacleRanges(bar=(0.45, 0.22)), ObstacleRanges(bar=(0.45, 0.22)),
                    rewards=dataclasses.replace(SKILL_REWARDS, energy=-1e-2), penetration=-6e-2,
                    penetration_harder=(30.0, 4500.0), penetration_easier=(400.0, 10000.0),
-                   episode_s=10.0, obstacle_start=(1.0, 1.5), hard_all_levels=True, terminations=SQUEEZE_TERMINATIONS,
-                   entropy=0.0),
+                   episode_s=10.0, obstacle_start=(1.0, 1.5), hard_all_levels=True, terminations=SQUEEZE_TERMINATIONS),
     "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(slit=(0.40, 0.26)), ObstacleRanges(slit=(0.40, 0.26)),
                   rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=8e-3), penetration=-2e-3, penetration_harder=(100.0, 4000.0),
                   penetration_easier=(300.0, 10000.0), episode_s=13.0, obstacle_start=(1.0, 1.5),
-                  hard_all_levels=True, terminations=SQUEEZE_TERMINATIONS, entropy=0.0),
+                  hard_all_levels=True, terminations=SQUEEZE_TERMINATIONS),
     # run (seed 001: trained directly on hard dynamics): forward at 0.8-1.5 m/s over the rough
     # layout's terrains under the success staircase (physics.episode.ran_the_course), 6 s so
     # that 1.5 m/s stays on the 9 m of heightfield ahead (RUN_HFIELD_AHEAD)
-    # running falls like walking (base contact, tilt): a robot down on rough ground has not survived
+    # running falls like walking (base contact, tilt): a robot down on rough ground has not survived;
+    # it learns with the walking PPO (the reference's run is its walking base policy's config)
     "run": Skill(_cmd(0.8, 1.5), ObstacleRanges(), ObstacleRanges(), soft_stage=False, episode_s=6.0,
-                 terminations=Terminations()),
+                 terminations=Terminations(), entropy=None, min_std=None),
 }
 SOFT_SKILLS = tuple(k for k, v in SKILLS.items() if v.soft_stage)
 TRACK_EPISODE_S = 8.0  # an obstacle track's episode where its skill sets none
@@ -488,6 +493,14 @@ def stated_condition(recipe: Recipe, condition: EvalCondition) -> dict:
     return {**resolved.to_dict(), "commands": commands, **solver, **(kinds if env.kind_conditions else {})}
 
 
+def skill_ppo(task: str) -> dict:
+    """The PPOConfig fields a skill sets (its entropy coefficient and std floor); {} for the others."""
+    skill = SKILLS.get(task)
+    if skill is None:
+        return {}
+    return {k: v for k, v in (("entropy_coef", skill.entropy), ("min_std", skill.min_std)) if v is not None}
+
+
 def train_config(r: Recipe) -> TrainConfig:
     gru = r.network == "gru"
     # skill teachers (seed 001) read the privileged obstacle and physics groups too
@@ -505,8 +518,7 @@ def train_config(r: Recipe) -> TrainConfig:
         checkpoint_every=r.checkpoint_every,
         seed=r.seed,
         init_std=r.init_std,
-        ppo=PPOConfig(gamma=r.gamma, unroll=r.unroll,
-                      **({"entropy_coef": SKILLS[r.task].entropy} if r.task in SKILLS and SKILLS[r.task].entropy is not None else {})),
+        ppo=PPOConfig(gamma=r.gamma, unroll=r.unroll, **skill_ppo(r.task)),
         network=net,
     )
 

@@ -134,6 +134,21 @@ def start_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, key, l
                      ~getattr(env_state, "cut", jnp.zeros(nworld, bool)) if stagger else None)
 
 
+def config_changes(old: dict, new: dict, prefix: str = "") -> dict:
+    """{dotted key: [old, new]} of the training settings that differ, the iteration target aside
+    (a resume states its own)."""
+    changes = {}
+    for key in sorted(set(old) | set(new)):
+        name, a, b = prefix + key, old.get(key), new.get(key)
+        if name == "iterations":
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):
+            changes.update(config_changes(a, b, name + "."))
+        elif a != b:
+            changes[name] = [a, b]
+    return changes
+
+
 def train(
     env: BatchedEnvLike,
     nworld: int,
@@ -184,8 +199,11 @@ def train(
             truncate_metrics(run, 0)  # rows of an earlier start that never reached a checkpoint
         elif (run / "config.json").is_file():  # the command and code of every later part of the run
             record = json.loads((run / "config.json").read_text())
-            record.setdefault("resumes", []).append({"command": sys.argv, **git_state(), "machine": machine(),
-                                                     "from_iteration": int(state.iteration)})
+            entry = {"command": sys.argv, **git_state(), "machine": machine(), "from_iteration": int(state.iteration)}
+            changed = config_changes(record.get("train", {}), json.loads(json.dumps(to_jsonable(cfg))))
+            if changed:  # what the code of this part trains with that the first part did not
+                entry["train_changes"] = changed
+            record.setdefault("resumes", []).append(entry)
             (run / "config.json").write_text(json.dumps(record, indent=2))
 
     act = jax.jit(functools.partial(ppo.observe_and_act, net))

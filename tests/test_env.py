@@ -298,9 +298,12 @@ def test_recipes_pick_task_rewards_and_layout():
     assert jump.scene.layout == "parkour" and jump.commands.vx[0] > 0
     with pytest.raises(KeyError, match="known tasks"):
         env_config(Recipe(task="moonwalk"))
-    # the reference trains crawl and tilt without an entropy bonus, the other skills with rsl_rl's
-    entropy = {t: train_config(Recipe(task=t)).ppo.entropy_coef for t in ("walk", "climb", "crawl", "tilt")}
-    assert entropy == {"walk": 0.01, "climb": 0.01, "crawl": 0.0, "tilt": 0.0}
+    # the reference trains every obstacle skill without an entropy bonus and with the std held at
+    # >= 0.2; walking, running and the jump tasks keep rsl_rl's
+    ppo = {t: train_config(Recipe(task=t)).ppo for t in ("walk", "run", "long_jump", "climb", "leap", "crawl", "tilt")}
+    assert {t: (p.entropy_coef, p.min_std) for t, p in ppo.items()} == {
+        "walk": (0.01, None), "run": (0.01, None), "long_jump": (0.01, None),
+        "climb": (0.0, 0.2), "leap": (0.0, 0.2), "crawl": (0.0, 0.2), "tilt": (0.0, 0.2)}
 
 
 def test_obstacle_curriculum_is_a_staircase_on_success():

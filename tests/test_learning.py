@@ -165,6 +165,16 @@ def test_learning_on_the_toy_task(tmp_path):
     assert last > 38, f"return went {first:.1f} -> {last:.1f}"
 
 
+def test_the_std_floor_holds_the_action_noise(tmp_path):
+    """min_std (Robot Parkour Learning's clip_min_std) keeps the action std at or above it through
+    every update; without it the same run's std falls below (so the floor is what holds it)."""
+    _, free = _toy_train(tmp_path, 8, name="free", entropy_coef=0.0)
+    _, held = _toy_train(tmp_path, 8, name="held", entropy_coef=0.0, min_std=0.99)
+    assert min(h["train/action_std"] for h in free) < 0.98
+    stds = [h["train/action_std"] for h in held]
+    assert min(stds) == pytest.approx(0.99, abs=1e-5) and all(v >= 0.99 - 1e-5 for v in stds)
+
+
 def test_seeded_runs_reproduce(tmp_path):
     _, a = _toy_train(tmp_path, 3, seed=3, name="a")
     _, b = _toy_train(tmp_path, 3, seed=3, name="b")
@@ -200,6 +210,7 @@ def test_resume_continues_exactly(tmp_path):
     assert [r["iteration"] for r in read_metrics(tmp_path / "split")] == list(range(1, 11))
     resumes = json.loads((tmp_path / "split" / "config.json").read_text())["resumes"]  # the later part's provenance
     assert [r["from_iteration"] for r in resumes] == [5] and "git_commit" in resumes[0] and resumes[0]["command"]
+    assert "train_changes" not in resumes[0]  # the same settings (the iteration target aside)
     timing = ("train/steps_per_s", "train/collect_steps_per_s", "train/env_steps_per_s", "train/iteration_s")
     for a, b in zip(straight, first + resumed):
         assert set(a) == set(b)
@@ -209,6 +220,17 @@ def test_resume_continues_exactly(tmp_path):
     end_split = checkpoint.load_policy(tmp_path / "split" / "checkpoint")
     for a, b in zip(jax.tree.leaves(end_straight.params), jax.tree.leaves(end_split.params)):
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=RESUME_TOL, atol=RESUME_TOL)
+
+
+def test_a_resume_under_other_settings_records_them(tmp_path):
+    """A run resumed by code that trains it otherwise (here: a std floor) says so in its config."""
+    _toy_train(tmp_path, 5, name="run")
+    env = PointMassEnv()
+    cfg = TrainConfig(iterations=6, checkpoint_every=5, network=TOY_NET,
+                      ppo=PPOConfig(unroll=50, gamma=0.98, minibatches=2, epochs=5, learning_rate=3e-3, min_std=0.5))
+    train(env, env.nworld, cfg, tmp_path / "run", resume=True)
+    (resume,) = json.loads((tmp_path / "run" / "config.json").read_text())["resumes"]
+    assert resume["train_changes"] == {"ppo.min_std": [None, 0.5]}
 
 
 def test_checkpoint_is_never_missing_and_a_fresh_start_drops_stale_rows(tmp_path):
