@@ -384,7 +384,7 @@ def test_optimizer_comparison_gives_each_optimiser_the_same_searches_and_resumes
     from eval.results_page import write_results_page
 
     monkeypatch.setattr(design_run, "finetune_fitness", _fake_fitness)
-    preset = dataclasses.replace(PRESETS["smoke"], search_budget=4)
+    preset = dataclasses.replace(PRESETS["smoke"], search_budget=10)  # past the GA's first generation of 8
     res = optimizers(tmp_path, preset)
     assert tuple(res["optimizers"]) == OPTIMIZERS and res["task"] == preset.optimizer_task
     for opt, arm in res["optimizers"].items():
@@ -392,18 +392,22 @@ def test_optimizer_comparison_gives_each_optimiser_the_same_searches_and_resumes
         for r in arm["runs"]:
             entries = record.load(tmp_path / f"{opt}-seed{r['seed']}" / "record.jsonl")
             searched = [e["fitness"] for e in entries if e.get("role", "search") == "search"]
-            assert len(searched) == 4 and r["best_so_far"] == pytest.approx(np.maximum.accumulate(searched), abs=1e-4)
+            assert len(searched) == 10 and r["best_so_far"] == pytest.approx(np.maximum.accumulate(searched), abs=1e-4)
             assert r["best_fitness"] == pytest.approx(max(searched), abs=1e-4) and r["default_fitness"] == 0.0
         best = [r["best_fitness"] for r in arm["runs"]]
         assert arm["mean"] == pytest.approx(np.mean(best), abs=1e-4) and arm["std"] == pytest.approx(np.std(best, ddof=1), abs=1e-4)
     assert res["optimizers"]["bo"]["welch_p_vs_bo"] is None and res["budget"]["seeds_per_optimizer"] == 2
-    # one search killed after its second design: the rerun evaluates its other two only
+    # the GA's first generation shares the random search's draws (one seed); its second is bred
+    ga, rand = (record.load(tmp_path / f"{o}-seed0" / "record.jsonl") for o in ("ga", "random"))
+    xi = {o: [e["xi"] for e in entries if e.get("role", "search") == "search"] for o, entries in (("ga", ga), ("random", rand))}
+    assert xi["ga"][0] == xi["random"][0] and xi["ga"][8:] != xi["random"][8:]
+    # one search killed in its second generation: the rerun evaluates its last one only
     path = tmp_path / "ga-seed1" / "record.jsonl"
-    path.write_text("\n".join(path.read_text().splitlines()[:3]) + "\n")  # the default and 2 designs
+    path.write_text("\n".join(path.read_text().splitlines()[:10]) + "\n")  # the default and 9 designs
     calls = []
     monkeypatch.setattr(design_run, "finetune_fitness", lambda c, xi, d: calls.append(xi) or _fake_fitness(c, xi, d))
     again = optimizers(tmp_path, preset)
-    assert len(calls) == 2 and again["optimizers"] == res["optimizers"]
+    assert len(calls) == 1 and again["optimizers"] == res["optimizers"]
     json.dumps(res)
     results = tmp_path / "results"
     results.mkdir()
