@@ -19,18 +19,12 @@ import numpy as np
 
 from design import record
 from design.run import run_search
+from design.search import summarize
 from eval.ablate.codesign import _search_block, search_config
 from eval.ablate.common import Preset, welch_p
 
 OPTIMIZERS = ("bo", "ga", "random")
 REFERENCE = "bo"  # seed 000's optimiser: every other one is tested against it
-
-
-def best_so_far(entries: list[dict]) -> list[float]:
-    """(n,) the best fitness after each of a search's n evaluations, in the order it asked for them
-    (the default design, evaluated outside the search, not counted)."""
-    searched = sorted((e for e in entries if e.get("role", "search") == "search"), key=lambda e: e["index"])
-    return [float(v) for v in np.maximum.accumulate([e["fitness"] for e in searched])] if searched else []
 
 
 def optimizers(out: Path, preset: Preset, progress=None) -> dict:
@@ -48,7 +42,8 @@ def optimizers(out: Path, preset: Preset, progress=None) -> dict:
             runs.append({"seed": seed, "folder": str(cfg.out), "best_xi": final["best_xi"],
                          "best_fitness": round(float(final["best_fitness"]), 4),
                          "default_fitness": round(float(final["default_fitness"]), 4),
-                         "best_so_far": [round(v, 4) for v in best_so_far(entries)]})
+                         # the best fitness after each evaluation, the default design not counted
+                         "best_so_far": [round(float(v), 4) for v in summarize(entries)["best_so_far"]]})
         best = np.array([r["best_fitness"] for r in runs])
         arms[opt] = {"runs": runs, "mean": round(float(best.mean()), 4),
                      "std": round(float(best.std(ddof=1)), 4) if len(best) > 1 else None}
