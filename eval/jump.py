@@ -21,6 +21,7 @@ from physics.env import BatchedEnv
 from physics.robot import validate_xi
 
 GAP_WIDTHS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+LEAP_GAPS = GAP_WIDTHS + (1.0,)  # the leap skill trains to 1.0 m (learning.recipes.SKILLS)
 BOX_HEIGHTS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
 BAR_CLEARANCES = (0.45, 0.4, 0.35, 0.3, 0.26, 0.22)  # lower is harder
 SLIT_WIDTHS = (0.4, 0.36, 0.32, 0.3, 0.28, 0.26)  # narrower is harder
@@ -60,7 +61,7 @@ def all_up_to(sizes, passed):
 
 SWEEPS = {
     "long_jump": Sweep(GAP_WIDTHS, "gap width (m)", "jump_distance_m"),
-    "leap": Sweep(GAP_WIDTHS, "gap width (m)", "jump_distance_m"),
+    "leap": Sweep(LEAP_GAPS, "gap width (m)", "jump_distance_m"),
     "high_jump": Sweep(BOX_HEIGHTS, "box height (m)", "jump_height_m"),
     "climb": Sweep(BOX_HEIGHTS, "box height (m)", "jump_height_m"),
     "crawl": Sweep(BAR_CLEARANCES, "bar clearance (m)", "min_clearance_m", smallest, None),

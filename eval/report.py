@@ -292,6 +292,11 @@ def update_readme(readme: str | Path, results: str | Path, repo: str | Path | No
     return changed
 
 
+def _changes(resume: dict) -> dict:
+    """What a resumed part trained with otherwise ("train_changes": the first records' name, 7dc38b7)."""
+    return resume.get("changes") or resume.get("train_changes") or {}
+
+
 def ship_policy(run_dir: str | Path, dest: str | Path, checkpoint_name: str = "checkpoint") -> Path:
     """Copies a run's policy (network.json + policy.msgpack, not the optimiser state) into
     `dest` and writes its model card from the run's config and metrics."""
@@ -346,7 +351,7 @@ def run_training(checkpoint: Path) -> dict:
         "resumes": [{"command": " ".join(["cli", *r.get("command", [])[1:]]), "git_commit": r.get("git_commit"),
                      "git_dirty": r.get("git_dirty"), "from_iteration": r.get("from_iteration"),
                      **({"note": r["note"]} if r.get("note") else {}),
-                     **({"train_changes": r["train_changes"]} if r.get("train_changes") else {})}
+                     **({"changes": _changes(r)} if _changes(r) else {})}
                     for r in config.get("resumes", []) if r.get("from_iteration", 0) < iteration],
         **({"distilled_from": distilled} if distilled else {}),
         "rewards": {k: v for k, v in config.get("env", {}).get("rewards", {}).items() if v},
@@ -484,8 +489,8 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         f"- command: `{training['command']}` at {provenance(training)}",
         *(f"- resumed from iteration {r['from_iteration']}: `{r['command']}` at {provenance(r)}"
           + (f" ({r['note']})" if r.get("note") else "")
-          + ("; trained on with " + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in r["train_changes"].items())
-             if r.get("train_changes") else "") for r in training.get("resumes", [])),
+          + ("; trained on with " + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in _changes(r).items())
+             if _changes(r) else "") for r in training.get("resumes", [])),
         (f"- DAgger iterations: {training['iterations']}, env steps: {training['env_steps']:,}, distilled from "
          + ", ".join(f"`{t}`" for t in training["distilled_from"]) if training.get("distilled_from") else
          f"- PPO iterations: {training['iterations']}, env steps: {training['env_steps']:,}"),

@@ -186,7 +186,7 @@ def meta_update(pcfg, mcfg: MetaConfig, net, state: TrainState, inner: Rollout, 
         lr = jnp.where(k > 0, ppo.adapt_learning_rate(pcfg, lr, metrics["loss/kl"]), lr)
         opt_state[1].hyperparams["learning_rate"] = lr
         updates, opt_state = optimizer.update(grads, opt_state, params)
-        return (optax.apply_updates(params, updates), opt_state, lr), metrics
+        return (ppo.floor_std(pcfg, optax.apply_updates(params, updates)), opt_state, lr), metrics
 
     (params, opt_state, lr), metrics = jax.lax.scan(epoch, (state.params, state.opt_state, state.learning_rate),
                                                     jnp.arange(mcfg.epochs))

@@ -229,6 +229,15 @@ def clip_fraction(x: jnp.ndarray, limit: float = NORMALIZE_CLIP) -> jnp.ndarray:
     return jnp.max(jnp.mean(jnp.abs(x.reshape(-1, x.shape[-1])) >= limit * (1 - 1e-6), axis=0))
 
 
+def floor_std(cfg: PPOConfig, params):
+    """params with the action std raised to cfg.min_std where it is below (log space); as they
+    are without a floor."""
+    if cfg.min_std is None:
+        return params
+    log_std = jnp.maximum(params["params"]["log_std"], jnp.log(cfg.min_std))
+    return {**params, "params": {**params["params"], "log_std": log_std}}
+
+
 def update(cfg: PPOConfig, net: NetworkConfig, state: TrainState, rollout: Rollout, last_value):
     """Epochs x minibatches of PPO over whole sequences (minibatches split the worlds)."""
     model = ActorCritic(net)
@@ -260,10 +269,7 @@ def update(cfg: PPOConfig, net: NetworkConfig, state: TrainState, rollout: Rollo
         lr = adapt_learning_rate(cfg, lr, metrics["loss/kl"])
         opt_state[1].hyperparams["learning_rate"] = lr
         updates, opt_state = optimizer.update(grads, opt_state, params)
-        params = optax.apply_updates(params, updates)
-        if cfg.min_std is not None:
-            log_std = jnp.maximum(params["params"]["log_std"], jnp.log(cfg.min_std))
-            params = {**params, "params": {**params["params"], "log_std": log_std}}
+        params = floor_std(cfg, optax.apply_updates(params, updates))
         return (params, opt_state, lr), metrics
 
     def epoch(carry, key):

@@ -134,13 +134,17 @@ def start_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, key, l
                      ~getattr(env_state, "cut", jnp.zeros(nworld, bool)) if stagger else None)
 
 
+# what a resume may set without training otherwise: its iteration target and checkpoint cadence
+BOOKKEEPING = ("train.iterations", "train.checkpoint_every", "train.keep_every")
+
+
 def config_changes(old: dict, new: dict, prefix: str = "") -> dict:
-    """{dotted key: [old, new]} of the training settings that differ, the iteration target aside
-    (a resume states its own)."""
+    """{dotted key: [old, new]} of the settings that differ, bookkeeping aside; a group that one
+    side does not record at all (a config from before it was recorded) is not compared."""
     changes = {}
-    for key in sorted(set(old) | set(new)):
+    for key in sorted(set(old) & set(new) if not prefix else set(old) | set(new)):
         name, a, b = prefix + key, old.get(key), new.get(key)
-        if name == "iterations":
+        if name in BOOKKEEPING:
             continue
         if isinstance(a, dict) and isinstance(b, dict):
             changes.update(config_changes(a, b, name + "."))
@@ -190,6 +194,9 @@ def train(
                 log_std = jnp.full_like(params["params"]["log_std"], jnp.log(cfg.init_std))
                 params = {**params, "params": {**params["params"], "log_std": log_std}}
             state = state.replace(params=params, actor_stats=policy.actor_stats, critic_stats=policy.critic_stats)
+    # a start (or a run resumed by code with a floor) below the std floor starts at it: the first
+    # update would otherwise jump it there and its KL throttle the learning rate for the iteration
+    state = state.replace(params=ppo.floor_std(pcfg, state.params))
     if run is not None:
         run.mkdir(parents=True, exist_ok=True)
         if not resume:
@@ -200,9 +207,15 @@ def train(
         elif (run / "config.json").is_file():  # the command and code of every later part of the run
             record = json.loads((run / "config.json").read_text())
             entry = {"command": sys.argv, **git_state(), "machine": machine(), "from_iteration": int(state.iteration)}
-            changed = config_changes(record.get("train", {}), json.loads(json.dumps(to_jsonable(cfg))))
-            if changed:  # what the code of this part trains with that the first part did not
-                entry["train_changes"] = changed
+            # the training and env settings this part runs with, against the part before it
+            settings = json.loads(json.dumps({"train": to_jsonable(cfg),
+                                              **({"env": config_record["env"]} if config_record and "env" in config_record else {})}))
+            before = next((r["settings"] for r in reversed(record.get("resumes", [])) if "settings" in r),
+                          {k: record[k] for k in ("train", "env") if k in record})
+            changed = config_changes(before, settings)
+            if changed:  # what the code of this part trains with that the part before did not
+                entry["changes"] = changed
+            entry["settings"] = settings
             record.setdefault("resumes", []).append(entry)
             (run / "config.json").write_text(json.dumps(record, indent=2))
 

@@ -248,7 +248,7 @@ def obstacle_group(goal_base, kind, size, to_obstacle, perception_m: float | Non
     to_obstacle = jnp.where(kind == int(Obstacle.FLAT), 0.0, to_obstacle)
     what = jnp.concatenate([jax.nn.one_hot(kind, len(Obstacle)), size[:, None], to_obstacle[:, None] / 5.0], axis=1)
     # the waypoint of flat ground is out of reach (100 m); seen no further than an obstacle
-    # task's ever is at its spawn (<= 2.5 + 0.8 + 8 m), so both read on one scale
+    # task's ever is at its spawn (<= 2.5 + 1.0 + 8 m), so both read on one scale
     far = jnp.linalg.norm(goal_base, axis=1, keepdims=True)
     goal_base = goal_base * jnp.minimum(1.0, GOAL_SEEN_M / jnp.maximum(far, 1e-6))
     return jnp.concatenate([goal_base / 5.0, what * known[:, None]], axis=1)

@@ -416,3 +416,10 @@ def test_optimizer_comparison_gives_each_optimiser_the_same_searches_and_resumes
          "result": res}))
     text = write_results_page(results, tmp_path / "docs").read_text()
     assert "| ga |" in text and "Welch p vs bo" in text and (tmp_path / "docs" / "ablate_optimizers.png").is_file()
+
+
+def test_welch_p_is_none_without_a_test():
+    from eval.ablate.common import welch_p
+
+    assert welch_p([1.0], [1.0, 2.0]) is None and welch_p([1.0, 1.0], [1.0, 1.0]) is None  # too few / no spread
+    assert 0.0 < welch_p([1.0, 2.0, 3.0], [4.0, 5.0, 6.5]) < 0.05

@@ -167,12 +167,16 @@ def test_learning_on_the_toy_task(tmp_path):
 
 def test_the_std_floor_holds_the_action_noise(tmp_path):
     """min_std (Robot Parkour Learning's clip_min_std) keeps the action std at or above it through
-    every update; without it the same run's std falls below (so the floor is what holds it)."""
+    every update; without it the same run's std falls below (so the floor is what holds it); a
+    run whose start is below the floor starts at it (no first-update jump for the KL to punish)."""
     _, free = _toy_train(tmp_path, 8, name="free", entropy_coef=0.0)
     _, held = _toy_train(tmp_path, 8, name="held", entropy_coef=0.0, min_std=0.99)
     assert min(h["train/action_std"] for h in free) < 0.98
     stds = [h["train/action_std"] for h in held]
     assert min(stds) == pytest.approx(0.99, abs=1e-5) and all(v >= 0.99 - 1e-5 for v in stds)
+    # the net starts at std 1; a jump to 3 in the first update would be a KL of ~0.65 per step
+    _, low = _toy_train(tmp_path, 1, name="low", entropy_coef=0.0, min_std=3.0)
+    assert low[0]["train/action_std"] >= 3.0 - 1e-4 and low[0]["loss/kl"] < 0.2
 
 
 def test_seeded_runs_reproduce(tmp_path):
@@ -210,7 +214,7 @@ def test_resume_continues_exactly(tmp_path):
     assert [r["iteration"] for r in read_metrics(tmp_path / "split")] == list(range(1, 11))
     resumes = json.loads((tmp_path / "split" / "config.json").read_text())["resumes"]  # the later part's provenance
     assert [r["from_iteration"] for r in resumes] == [5] and "git_commit" in resumes[0] and resumes[0]["command"]
-    assert "train_changes" not in resumes[0]  # the same settings (the iteration target aside)
+    assert "changes" not in resumes[0]  # the same settings (the iteration target aside)
     timing = ("train/steps_per_s", "train/collect_steps_per_s", "train/env_steps_per_s", "train/iteration_s")
     for a, b in zip(straight, first + resumed):
         assert set(a) == set(b)
@@ -228,9 +232,16 @@ def test_a_resume_under_other_settings_records_them(tmp_path):
     env = PointMassEnv()
     cfg = TrainConfig(iterations=6, checkpoint_every=5, network=TOY_NET,
                       ppo=PPOConfig(unroll=50, gamma=0.98, minibatches=2, epochs=5, learning_rate=3e-3, min_std=0.5))
-    train(env, env.nworld, cfg, tmp_path / "run", resume=True)
+    train(env, env.nworld, cfg, tmp_path / "run", resume=True, config_record={"env": {"obstacle": [0.2, 1.0]}})
     (resume,) = json.loads((tmp_path / "run" / "config.json").read_text())["resumes"]
-    assert resume["train_changes"] == {"ppo.min_std": [None, 0.5]}
+    # the first part recorded no env settings: only the training settings compare
+    assert resume["changes"] == {"train.ppo.min_std": [None, 0.5]}
+    # a second resume compares with the part before it, and its env with that part's; its
+    # cadence is bookkeeping
+    train(env, env.nworld, dataclasses.replace(cfg, iterations=7, checkpoint_every=1), tmp_path / "run", resume=True,
+          config_record={"env": {"obstacle": [0.2, 0.8]}})
+    second = json.loads((tmp_path / "run" / "config.json").read_text())["resumes"][1]
+    assert second["changes"] == {"env.obstacle": [[0.2, 1.0], [0.2, 0.8]]}
 
 
 def test_checkpoint_is_never_missing_and_a_fresh_start_drops_stale_rows(tmp_path):

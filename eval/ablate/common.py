@@ -198,7 +198,8 @@ def welch_p(a, b) -> float | None:
 
     if len(a) < 2 or len(b) < 2:
         return None
-    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    p = float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    return None if np.isnan(p) else p  # both without spread: no test (NaN is not JSON)
 
 
 def paired_p(a, b) -> float | None:
