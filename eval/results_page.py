@@ -127,8 +127,19 @@ def _leap(result: dict) -> list[str]:
     return lines + ["", f"Jump distance (largest gap with success >= 50 %): {distances}. Default design, "
                         f"{cond['command_vx']} m/s, {result['budget']['episodes_per_gap']} episodes per gap; arms: "
                         + "; ".join(f"{arm} {result['columns'][arm]['recipe']}" for arm in arms) + ". "
-                        f"The height scan keeps its 12 rows ahead, so a longer range also spaces them wider "
-                        f"({spacing}): range and resolution change together."]
+                        + _leap_scan(result, spacing)]
+
+
+def _leap_scan(result: dict, spacing: str) -> str:
+    """What the arms' height scans were: a result without `scan_rows` was measured when the
+    scan kept its 12 rows at any reach (before learning.recipes.scan_config)."""
+    columns = result["columns"]
+    if any("scan_rows" not in c for c in columns.values()):
+        return (f"The height scan keeps its 12 rows ahead, so a longer range also spaces them wider "
+                f"({spacing}): range and resolution change together.")
+    rows = ", ".join(f"{arm} {c['scan_rows']} rows to {_fmt(c['scan_reach_m'])} m" for arm, c in columns.items())
+    return (f"The height scan keeps its row spacing ({spacing}) and adds rows ahead ({rows}); each arm starts "
+            f"from the same policy, its new inputs at zero weight, so it first acts exactly as that start.")
 
 
 def soft_table(result: dict) -> list[str]:

@@ -190,10 +190,28 @@ def policy_as_state(policy: Policy) -> TrainState:
     )
 
 
-def check_inputs(policy: Policy, obs_dims: dict) -> None:
-    """The env provides every observation group the policy reads, with the same sizes."""
+# Groups that may grow at their end with their old entries keeping their meaning, so that a
+# policy can start a run that reads the longer group (zero weights on the new entries): the height
+# scan's points run row by row from behind the base forward, so a longer reach at the same row
+# spacing (learning.recipes.scan_config) appends its new rows after the old ones.
+EXTENDABLE_GROUPS = ("height_scan",)
+
+
+def grown_groups(policy: Policy, obs_dims: dict) -> dict[str, tuple[int, int]]:
+    """{group: (the policy's size, obs_dims' size)} for the groups of EXTENDABLE_GROUPS the policy
+    reads that obs_dims holds longer."""
+    names = set(policy.network.actor_obs) | set(policy.network.critic_obs)
+    return {n: (policy.obs_dims[n], obs_dims[n]) for n in sorted(names)
+            if n in EXTENDABLE_GROUPS and n in policy.obs_dims and isinstance(obs_dims.get(n), int)
+            and obs_dims[n] > policy.obs_dims[n]}
+
+
+def check_inputs(policy: Policy, obs_dims: dict, extendable: bool = False) -> None:
+    """The env provides every observation group the policy reads, with the same sizes (with
+    `extendable`, a group of EXTENDABLE_GROUPS may be longer: a start that widens the policy)."""
+    grown = grown_groups(policy, obs_dims) if extendable else {}
     wrong = {n: (policy.obs_dims.get(n), obs_dims.get(n)) for n in set(policy.network.actor_obs) | set(policy.network.critic_obs)
-             if policy.obs_dims.get(n) != obs_dims.get(n)}
+             if policy.obs_dims.get(n) != obs_dims.get(n) and n not in grown}
     if wrong:
         detail = ", ".join(f"{n}: {a} -> {b}" for n, (a, b) in sorted(wrong.items()))
         raise CheckpointError(f"the checkpoint's observation groups differ from this env's ({detail})")
@@ -201,12 +219,13 @@ def check_inputs(policy: Policy, obs_dims: dict) -> None:
 
 def added_actor_groups(policy: Policy, net: NetworkConfig, obs_dims: dict) -> tuple[str, ...]:
     """Groups `net`'s actor reads beyond the policy's (appended after them); raises unless the
-    policy can start a run of `net`: same architecture otherwise, same input sizes."""
+    policy can start a run of `net`: same architecture otherwise, same input sizes (or longer
+    ones of EXTENDABLE_GROUPS)."""
     old = policy.network
     extra = net.actor_obs[len(old.actor_obs):]
     if net.actor_obs[: len(old.actor_obs)] != old.actor_obs or dataclasses.replace(net, actor_obs=old.actor_obs) != old:
         raise CheckpointError(f"the starting policy was trained with network {old}; this run has {net}")
-    check_inputs(policy, obs_dims)
+    check_inputs(policy, obs_dims, extendable=True)
     if networks.image_groups(extra):
         raise CheckpointError(f"a policy cannot start reading images {networks.image_groups(extra)}: "
                               "distil a student instead (cli distill)")
@@ -216,21 +235,48 @@ def added_actor_groups(policy: Policy, net: NetworkConfig, obs_dims: dict) -> tu
     return extra
 
 
-def widen_actor(policy: Policy, net: NetworkConfig, obs_dims: dict, first_obs: dict) -> Policy:
-    """The policy as the start of a run whose actor reads more groups (e.g. "design"): zero
-    first-layer weights for the new inputs, so it acts exactly as before until it learns to
-    use them, and their normaliser statistics from `first_obs` (N, ...) groups."""
+def widen(policy: Policy, net: NetworkConfig, obs_dims: dict, first_obs: dict) -> Policy:
+    """The policy as the start of a run that reads more: actor groups appended (e.g. "design")
+    and groups of EXTENDABLE_GROUPS grown at their end (e.g. a longer height scan), in actor and
+    critic. The new inputs get zero weights in the first layer (the MLP's, or the GRU's input
+    kernels), so the policy acts and values exactly as before until it learns to use them, and
+    normaliser statistics from `first_obs` (N, ...) groups."""
     extra = added_actor_groups(policy, net, obs_dims)
-    if not extra:
+    grown = grown_groups(policy, obs_dims)
+    if not extra and not grown:
         return policy
-    new_x = networks.concat_groups(first_obs, extra)
-    new_x = new_x.reshape(-1, new_x.shape[-1])
-    first = policy.params["params"]["actor"]["Dense_0"]
-    kernel = jnp.concatenate([first["kernel"], jnp.zeros((new_x.shape[-1], first["kernel"].shape[1]))], axis=0)
     params = jax.tree_util.tree_map(lambda x: x, policy.params)  # a copy to edit
-    params["params"]["actor"]["Dense_0"] = {**first, "kernel": kernel}
-    stats = policy.actor_stats
-    actor_stats = RunningStats(jnp.concatenate([stats.mean, new_x.mean(0)]),
-                               jnp.concatenate([stats.var, jnp.maximum(new_x.var(0), 1e-6)]), stats.count)
-    dims = {**policy.obs_dims, **{n: obs_dims[n] for n in extra}}
-    return policy.replace(network=net, obs_dims=dims, params=params, actor_stats=actor_stats)
+    stats = {"actor": policy.actor_stats, "critic": policy.critic_stats}
+    for side, names in (("actor", policy.network.actor_obs), ("critic", policy.network.critic_obs)):
+        names = networks.vector_groups(names)  # images come last: the vector offsets hold
+        ends = np.cumsum([policy.obs_dims[n] for n in names])
+        for name, end in reversed(list(zip(names, ends))):  # the last first: earlier offsets hold
+            if name in grown:
+                old_n, new_n = grown[name]
+                x = jnp.reshape(first_obs[name][..., old_n:new_n], (-1, new_n - old_n))
+                params, stats[side] = _insert_inputs(params, stats[side], side, net.gru_size, int(end), x)
+    if extra:
+        x = networks.concat_groups(first_obs, extra)
+        x = x.reshape(-1, x.shape[-1])
+        params, stats["actor"] = _insert_inputs(params, stats["actor"], "actor", net.gru_size, int(stats["actor"].mean.shape[0]), x)
+    dims = {**policy.obs_dims, **{n: obs_dims[n] for n in (*extra, *grown)}}
+    return policy.replace(network=net, obs_dims=dims, params=params, actor_stats=stats["actor"], critic_stats=stats["critic"])
+
+
+def _insert_inputs(params, stats: RunningStats, side: str, gru_size: int, at: int, x):
+    """Zero first-layer rows for new input entries at vector offset `at` of `side`'s input, and
+    their normaliser statistics from samples x [N, n]."""
+    n = x.shape[-1]
+    inner = params["params"]
+    if gru_size:  # the GRU reads the input: its three input kernels
+        cell = inner[f"{side}_rnn"]["Scan_ResetGRU_0"]["GRUCell_0"]
+        layers = [(cell, k) for k in ("ir", "iz", "in")]
+    else:
+        layers = [(inner[side], "Dense_0")]
+    for owner, name in layers:
+        kernel = owner[name]["kernel"]
+        owner[name] = {**owner[name], "kernel": jnp.concatenate([kernel[:at], jnp.zeros((n, kernel.shape[1]), kernel.dtype),
+                                                                  kernel[at:]], axis=0)}
+    stats = RunningStats(jnp.concatenate([stats.mean[:at], x.mean(0), stats.mean[at:]]),
+                         jnp.concatenate([stats.var[:at], jnp.maximum(x.var(0), 1e-6), stats.var[at:]]), stats.count)
+    return params, stats

@@ -352,6 +352,22 @@ def parkour_track() -> tuple[ObstacleRanges, tuple[KindCondition, ...]]:
 RUN_HFIELD_AHEAD = 4.0  # m: `run` spawns 1 m inside the near edge of its 10 m heightfield
 
 
+def scan_config(reach: float) -> ScanConfig:
+    """The height scan reaching `reach` m ahead at the default grid's row spacing (0.15 m): the
+    default's rows, then rows ahead up to the last at or before `reach` (fewer rows for a shorter
+    reach). Only the number of rows changes, so a policy trained on the default scan starts a
+    longer-range run acting exactly as before (learning.checkpoint.widen), and a longer reach is
+    not a coarser scan (seed 001's leap study compares reach, not resolution)."""
+    base = ScanConfig()
+    if reach == base.x_max:
+        return base
+    spacing = (base.x_max - base.x_min) / (base.nx - 1)
+    rows = int(np.floor((reach - base.x_min) / spacing + 1e-6)) + 1
+    if rows < 2:
+        raise ValueError(f"a height scan reaching {reach} m has no row ahead of the base's {base.x_min} m")
+    return dataclasses.replace(base, x_max=base.x_min + (rows - 1) * spacing, nx=rows)
+
+
 def env_config(r: Recipe) -> EnvConfig:
     r = r.validate()
     # the rough layout (walk, run): flat + 4 heightfields; obstacles: gaps 0.1-0.8 m in 8.75 cm steps
@@ -410,7 +426,7 @@ def env_config(r: Recipe) -> EnvConfig:
         difficulty=1.0 if r.hardest else None,
         obstacles=obstacles if r.obstacle_size is None else obstacles.fixed(r.obstacle_size),
         terrain_levels=() if r.terrain is None else ground_levels(scene, r.terrain),
-        scan=ScanConfig(x_max=r.scan_forward if r.perception_m is None else r.perception_m),
+        scan=scan_config(r.scan_forward if r.perception_m is None else r.perception_m),
         device=r.device,
         nshards=r.nshards,
         seed=r.seed,

@@ -188,7 +188,7 @@ def train(
                 state = state.replace(learning_rate=jnp.asarray(policy.meta["final_learning_rate"], jnp.float32))
         collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, 0), stagger=True)
         if init_policy is not None:
-            policy = checkpoint.widen_actor(policy, net, env.obs_dims, env.observe(collector.env_state))
+            policy = checkpoint.widen(policy, net, env.obs_dims, env.observe(collector.env_state))
             params = policy.params
             if cfg.init_std is not None:
                 log_std = jnp.full_like(params["params"]["log_std"], jnp.log(cfg.init_std))

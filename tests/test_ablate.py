@@ -272,7 +272,9 @@ def test_leap_study_trains_three_arms_from_one_start_and_sweeps_each_alike(monke
     assert [r.termination for r in recipes] == [None, None, study.FALL_PENALTY] and study.FALL_PENALTY < 0
     assert len({dataclasses.replace(r, perception_m=None, energy=None, termination=None) for r in recipes}) == 1
     assert recipes[0].task == "leap"
-    assert [c["scan_spacing_m"] for c in result["columns"].values()] == [round(1.96 / 11, 4)] + [round(3.96 / 11, 4)] * 2
+    # a longer reach is more rows at the start's 0.15 m spacing, not a coarser scan
+    assert [c["scan_spacing_m"] for c in result["columns"].values()] == [0.15] * 3
+    assert [(c["scan_rows"], c["scan_reach_m"]) for c in result["columns"].values()] == [(14, 1.5), (27, 3.45), (27, 3.45)]
     assert {str(i) for _, _, i in trained} == {preset.leap_init}
     assert len({(c.condition, c.xi, c.episodes, s) for _, c, s in swept}) == 1 and swept[0][1].condition.command_vx == 1.25
     assert result["gaps_m"] == [0.4, 0.5][: preset.table_size_count]

@@ -401,3 +401,55 @@ def test_training_staggers_the_first_episodes_and_logs_whole_ones_only():
     assert len(set(r.tolist())) > 3 and (np.asarray(c.settled) == (r == 0)).all()
     # in 10 steps every world ends its (staggered) first episode once; only those from step 0 are whole
     assert history[0]["train/episode_length"] == 10.0
+
+
+@pytest.mark.parametrize("gru", [0, 8])
+def test_a_longer_height_scan_widens_actor_and_critic_without_changing_them(gru):
+    """A policy started on a longer scan (rows appended ahead: learning.recipes.scan_config)
+    acts and values exactly as before, through an MLP or a GRU first layer; the new entries'
+    normalisers come from the first observation; a group that shrank, or one not extendable
+    that grew, is refused."""
+    net = NetworkConfig(actor_obs=("proprio", "height_scan", "obstacle"), critic_obs=("proprio", "height_scan", "privileged"),
+                        actor_hidden=(16,), critic_hidden=(16,), gru_size=gru, action_dim=3)
+    dims = {"proprio": 5, "height_scan": 6, "obstacle": 2, "privileged": 3}
+    state = ppo.init_state(PPOConfig(), net, dims, jax.random.PRNGKey(0))
+    rng = np.random.default_rng(0)
+    # stats that are not the identity, so a misplaced statistic would show
+    stats = {side: ppo.RunningStats(jnp.asarray(rng.normal(size=n), jnp.float32), jnp.asarray(rng.uniform(0.5, 2, n), jnp.float32),
+                                    jnp.asarray(10.0)) for side, n in (("actor", 13), ("critic", 14))}
+    old = checkpoint.Policy(network=net, obs_dims=dims, meta={}, params=state.params, actor_stats=stats["actor"],
+                            critic_stats=stats["critic"])
+    obs = {k: jnp.asarray(rng.normal(size=(7, n)), jnp.float32) for k, n in {**dims, "height_scan": 10}.items()}
+    wide = checkpoint.widen(old, net, {**dims, "height_scan": 10}, obs)
+    assert wide.obs_dims["height_scan"] == 10 and wide.actor_stats.mean.shape == (17,) and wide.critic_stats.mean.shape == (18,)
+    np.testing.assert_allclose(np.asarray(wide.actor_stats.mean[11:15]), np.asarray(obs["height_scan"][:, 6:].mean(0)), rtol=1e-5)
+    np.testing.assert_array_equal(np.asarray(wide.critic_stats.mean[15:]), np.asarray(stats["critic"].mean[11:]))  # privileged
+    h = networks.initial_hidden(net, 7)
+    key = jax.random.PRNGKey(1)
+    before = ppo.act(net, checkpoint.policy_as_state(old), {**obs, "height_scan": obs["height_scan"][:, :6]}, h, key, True)
+    after = ppo.act(net, checkpoint.policy_as_state(wide), obs, h, key, True)
+    for i in (2, 3):  # value, mean action
+        np.testing.assert_allclose(np.asarray(after[i]), np.asarray(before[i]), atol=1e-6)
+    with pytest.raises(checkpoint.CheckpointError, match="height_scan: 6 -> 4"):
+        checkpoint.widen(old, net, {**dims, "height_scan": 4}, obs)
+    with pytest.raises(checkpoint.CheckpointError, match="privileged: 3 -> 4"):
+        checkpoint.widen(old, net, {**dims, "privileged": 4}, obs)
+
+
+def test_a_longer_scan_reach_adds_rows_at_the_same_spacing():
+    """scan_config: the default reach is the default scan exactly; 3.51 m keeps the default's 12
+    rows (the same points) and adds 15 ahead, the last at or before the reach; 1.51 m two."""
+    from learning.recipes import Recipe, env_config, scan_config
+    from physics.sim import ScanConfig
+
+    assert scan_config(1.2) == ScanConfig()
+    base = ScanConfig().points()
+    for reach, rows, last in ((3.51, 27, 3.45), (1.51, 14, 1.5), (0.9, 10, 0.9)):
+        scan = scan_config(reach)
+        assert scan.nx == rows and scan.x_max == pytest.approx(last) and scan.x_max <= reach + 1e-9
+        points = scan.points()
+        np.testing.assert_allclose(points[: min(len(points), len(base))], base[: min(len(points), len(base))], atol=1e-12)
+        assert np.allclose(np.diff(np.unique(points[:, 0])), 0.15)
+    assert env_config(Recipe(task="leap", perception_m=3.51)).scan.nx == 27
+    with pytest.raises(ValueError, match="no row ahead"):
+        scan_config(-0.4)

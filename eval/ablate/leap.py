@@ -55,9 +55,11 @@ def leap(out: Path, preset: Preset, progress=None) -> dict:
                         "jump_distance_m": table["jump_distance_m"], "table": table["table"],
                         # the training success rate: the arms' returns differ by their energy terms
                         "curve": curve(folder, "env/success_rate"),
-                        # the scan keeps its 12 rows: a longer reach spaces them wider (a confound
-                        # of range and resolution, stated with the result)
-                        "scan_spacing_m": round((scan.x_max - scan.x_min) / (scan.nx - 1), 4)}
+                        # the scan keeps the start's row spacing and adds rows ahead
+                        # (learning.recipes.scan_config): a longer reach, not a coarser scan, and
+                        # every arm starts acting as its start (learning.checkpoint.widen)
+                        "scan_spacing_m": round((scan.x_max - scan.x_min) / (scan.nx - 1), 4),
+                        "scan_rows": scan.nx, "scan_reach_m": round(scan.x_max, 4)}
     gaps = list(LEAP_GAPS[: preset.table_size_count])
     return {"ablation": "leap", "preset": dataclasses.asdict(preset), "init": str(init), "gaps_m": gaps,
             "budget": {"env_steps_per_arm": preset.leap_nworld * preset.leap_iterations * recipe.unroll, "seeds_per_arm": 1,
