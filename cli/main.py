@@ -266,6 +266,7 @@ def pretrain(
     init_std: float | None = None,
     perception: float | None = None,
     energy: float | None = None,
+    curriculum_start: Literal["easiest", "all"] | None = None,
     robot: str = "lite3",
     algo: Literal["ppo", "maml"] = "ppo",
     meta_designs: int = 8,
@@ -304,6 +305,10 @@ def pretrain(
         perception: m, how far ahead the obstacle observation and the height scan reach (seed
             001's leap study: 1.51 vs 3.51); default: the scan's 1.2 m, the obstacle always known.
         energy: the energy penalty's scale (seed 001 lowers it for long leaps); default the task's.
+        curriculum_start: where the worlds' levels start: easiest (levels 0-2) | all (spread over
+            every level: continuing a policy that passes most sizes, which a staircase from the
+            bottom climbs one level per episode); default the task's (skills: easiest, crawl and
+            tilt's hard stage all).
         robot: a built-in robot (lite3, anymal_like) or a robot file my_robot.toml
             (physics/robots/robot_file.py); the checkpoint records it, so eval, finetune and
             search of this policy use the same robot (a file: at the same path).
@@ -344,7 +349,7 @@ def pretrain(
     recipe = Recipe(task=task, layout=layout, nworld=nworld, iterations=iterations, dr=dr, gamma=gamma,
                     network=network, gru_size=gru_size, soft=soft, actor_design=actor_design, seed=seed,
                     checkpoint_every=checkpoint_every, device=device, init_std=init_std, perception_m=perception,
-                    energy=energy, robot=robot, algo=algo, meta_designs=meta_designs, inner_lr=inner_lr,
+                    energy=energy, curriculum_start=curriculum_start, robot=robot, algo=algo, meta_designs=meta_designs, inner_lr=inner_lr,
                     first_order=first_order, reward=reward, action_space=action_space,
                     modular_segments=modular_segments, modular_thigh=modular_thigh, solver=solver)
     _robot(robot)  # a bad robot file fails here, naming the key

@@ -82,6 +82,10 @@ class Recipe:
     init_std: float | None = None  # started from another policy: its action noise restarts at this std
     vision: bool = False  # seed 001's student: the actor sees proprioception and the depth camera only
     perception_m: float | None = None  # seed 001's leap study: obstacle group and scan reach (m); None: scan_forward
+    # where the worlds' curriculum levels start: "easiest" (levels 0-2; walking: 0), "all" (spread
+    # over every level: a fine-tune of a policy that passes most sizes already, which a staircase
+    # from the bottom climbs one level per episode); None: the task's rule. Recorded before: None
+    curriculum_start: str | None = None
     energy: float | None = None  # the energy penalty's scale (seed 001's leap study lowers it); None: the task's
     # the fall penalty's scale (per step it happens, x dt once; seed 001's leap study raises it);
     # None: the task's. Recorded before this field: None
@@ -132,6 +136,8 @@ class Recipe:
         elif self.genes is not None:
             raise DesignError("genes are the design of a modular-leg recipe (modular_segments); this recipe's "
                               "design is the leg scales xi")
+        if self.curriculum_start not in (None, *CURRICULUM_STARTS):
+            raise ValueError(f"unknown curriculum start {self.curriculum_start!r}; known: {list(CURRICULUM_STARTS)}")
         if self.solver not in SOLVERS:
             raise ValueError(f"unknown solver {self.solver!r}; known: {sorted(SOLVERS)}")
         if self.reward != "task" and self.reward not in REWARD_SETS:
@@ -349,6 +355,7 @@ def parkour_track() -> tuple[ObstacleRanges, tuple[KindCondition, ...]]:
             conditions.append(KindCondition(kind=int(kind), vx=skill.commands.vx, start=skill.obstacle_start or TRACK_START,
                                             episode_s=skill.episode_s or TRACK_EPISODE_S, terminations=skill.terminations))
     return ObstacleRanges(**sizes), tuple(conditions)
+CURRICULUM_STARTS = ("easiest", "all")  # Recipe.curriculum_start
 RUN_HFIELD_AHEAD = 4.0  # m: `run` spawns 1 m inside the near edge of its 10 m heightfield
 
 
@@ -395,6 +402,9 @@ def env_config(r: Recipe) -> EnvConfig:
             scene = dataclasses.replace(scene, hfield_ahead=RUN_HFIELD_AHEAD)
         if skill.obstacle_start is not None:
             start = skill.obstacle_start
+    if r.curriculum_start is not None:
+        curriculum = dataclasses.replace(curriculum, init_max_level=levels - 1 if r.curriculum_start == "all"
+                                         else 0 if r.task == "walk" else 2)
     kinds = ()
     if r.task == "parkour":  # seed 001's distillation track: every kind on its skill's conditions
         obstacles, kinds = parkour_track()

@@ -453,3 +453,16 @@ def test_a_longer_scan_reach_adds_rows_at_the_same_spacing():
     assert env_config(Recipe(task="leap", perception_m=3.51)).scan.nx == 27
     with pytest.raises(ValueError, match="no row ahead"):
         scan_config(-0.4)
+
+
+def test_curriculum_start_overrides_the_task_rule():
+    """--curriculum-start: all spreads a skill's worlds over every level (a fine-tune of a
+    policy that passes most sizes), easiest starts them at 0-2 (walking 0); default the task's."""
+    from learning.recipes import Recipe, env_config
+
+    start = lambda **kw: env_config(Recipe(**kw)).curriculum.init_max_level  # noqa: E731
+    assert start(task="leap") == 2 and start(task="leap", curriculum_start="all") == 8
+    assert start(task="crawl") == 8 and start(task="crawl", curriculum_start="easiest") == 2
+    assert start(task="walk") == 0 and start(task="walk", curriculum_start="all") == 4
+    with pytest.raises(ValueError, match="unknown curriculum start 'top'"):
+        Recipe(task="leap", curriculum_start="top").validate()
