@@ -303,9 +303,10 @@ def pretrain(
         init_std: with --init, restart the policy's action noise at this std (a new skill needs
             exploration that a converged walker's ~0.2 no longer gives); default: the policy's own.
         perception: m, how far ahead the obstacle observation and the height scan reach (seed
-            001's leap study: 1.51 vs 3.51); default: the scan's 1.2 m, the obstacle always known.
+            001's leap study: 1.51 vs 3.51; the scan's rows at its 0.15 m spacing, the last at or
+            before the reach); default: the scan's 1.2 m, the obstacle always known.
         energy: the energy penalty's scale (seed 001 lowers it for long leaps); default the task's.
-        curriculum_start: where the worlds' levels start: easiest (levels 0-2) | all (spread over
+        curriculum_start: where the worlds' levels start: easiest (levels 0-2; walking 0) | all (spread over
             every level: continuing a policy that passes most sizes, which a staircase from the
             bottom climbs one level per episode); default the task's (skills: easiest, crawl and
             tilt's hard stage all).
@@ -710,7 +711,9 @@ def export_policy(checkpoint: Path, onnx: Path = Path("policy.onnx")) -> None:
         "targets": "q* = default_pose + action_scale * clip(action, -action_clip, action_clip), PD at the robot's gains",
         "proprio": "ang_vel_base * 0.25 (3), gravity_base (3), q - default (12), qd * 0.05 (12), last action (12), "
                    "command * (2, 2, 0.25) (3)",
-        "height_scan": "clip(base_z - 0.3 - terrain_z, -1, 1) at the ScanConfig points (base yaw frame)",
+        "height_scan": "clip(base_z - 0.3 - terrain_z, -1, 1) at the scan points (base yaw frame), row by row from "
+                       "the back (x_min to x_max), y from -y_half to y_half fastest",
+        "height_scan_grid": dataclasses.asdict(env.scan),
     }
     try:
         model, side = export_actor(policy, onnx, sidecar)

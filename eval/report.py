@@ -293,8 +293,11 @@ def update_readme(readme: str | Path, results: str | Path, repo: str | Path | No
 
 
 def _changes(resume: dict) -> dict:
-    """What a resumed part trained with otherwise ("train_changes": the first records' name, 7dc38b7)."""
-    return resume.get("changes") or resume.get("train_changes") or {}
+    """What a resumed part trained with otherwise, by dotted key ("train_changes": the first
+    records' name, 7dc38b7, of the training settings only: keyed as "changes" keys them)."""
+    if "changes" in resume:
+        return resume["changes"]
+    return {f"train.{k}": v for k, v in resume.get("train_changes", {}).items()}
 
 
 def ship_policy(run_dir: str | Path, dest: str | Path, checkpoint_name: str = "checkpoint") -> Path:

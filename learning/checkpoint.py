@@ -147,10 +147,14 @@ def load_policy(path: str | Path) -> Policy:
     return Policy(net, dims, header["meta"], restored["params"], restored["actor_stats"], restored["critic_stats"])
 
 
-def load_train_state(path: str | Path, template: TrainState) -> tuple[TrainState, np.ndarray]:
-    """Full training state for resuming, and the saved curriculum levels."""
+def load_train_state(path: str | Path, template: TrainState, obs_dims: dict | None = None) -> tuple[TrainState, np.ndarray]:
+    """Full training state for resuming, and the saved curriculum levels; with `obs_dims` (the
+    env's), a checkpoint whose observation groups differ is refused here (check_inputs), not
+    as a shape error deep in the first update."""
     path = Path(path)
     policy = load_policy(path)
+    if obs_dims is not None:
+        check_inputs(policy, obs_dims)
     train_template = {
         "opt_state": template.opt_state,
         "learning_rate": template.learning_rate,
@@ -254,7 +258,12 @@ def widen(policy: Policy, net: NetworkConfig, obs_dims: dict, first_obs: dict) -
             if name in grown:
                 old_n, new_n = grown[name]
                 x = jnp.reshape(first_obs[name][..., old_n:new_n], (-1, new_n - old_n))
-                params, stats[side] = _insert_inputs(params, stats[side], side, net.gru_size, int(end), x)
+                # the new entries' spread at the first observation is no guide (the scan ahead of a
+                # spawn is flat ground) and the inherited count keeps the running update from
+                # correcting it, so their variance is at least the old entries' median: a 1e-6
+                # variance would put every later change of them at the normaliser's clip
+                floor = float(jnp.median(stats[side].var[int(end) - old_n:int(end)]))
+                params, stats[side] = _insert_inputs(params, stats[side], side, net.gru_size, int(end), x, floor)
     if extra:
         x = networks.concat_groups(first_obs, extra)
         x = x.reshape(-1, x.shape[-1])
@@ -263,9 +272,9 @@ def widen(policy: Policy, net: NetworkConfig, obs_dims: dict, first_obs: dict) -
     return policy.replace(network=net, obs_dims=dims, params=params, actor_stats=stats["actor"], critic_stats=stats["critic"])
 
 
-def _insert_inputs(params, stats: RunningStats, side: str, gru_size: int, at: int, x):
+def _insert_inputs(params, stats: RunningStats, side: str, gru_size: int, at: int, x, var_floor: float = 1e-6):
     """Zero first-layer rows for new input entries at vector offset `at` of `side`'s input, and
-    their normaliser statistics from samples x [N, n]."""
+    their normaliser statistics from samples x [N, n] (the variance at least var_floor)."""
     n = x.shape[-1]
     inner = params["params"]
     if gru_size:  # the GRU reads the input: its three input kernels
@@ -278,5 +287,5 @@ def _insert_inputs(params, stats: RunningStats, side: str, gru_size: int, at: in
         owner[name] = {**owner[name], "kernel": jnp.concatenate([kernel[:at], jnp.zeros((n, kernel.shape[1]), kernel.dtype),
                                                                   kernel[at:]], axis=0)}
     stats = RunningStats(jnp.concatenate([stats.mean[:at], x.mean(0), stats.mean[at:]]),
-                         jnp.concatenate([stats.var[:at], jnp.maximum(x.var(0), 1e-6), stats.var[at:]]), stats.count)
+                         jnp.concatenate([stats.var[:at], jnp.maximum(x.var(0), var_floor), stats.var[at:]]), stats.count)
     return params, stats

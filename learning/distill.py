@@ -184,7 +184,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     if resume:
         if not (run / "checkpoint").is_dir():
             raise checkpoint.CheckpointError(f"nothing to resume in {run}: no checkpoint/ folder")
-        state, levels = checkpoint.load_train_state(run / "checkpoint", state)
+        state, levels = checkpoint.load_train_state(run / "checkpoint", state, env.obs_dims)
         truncate_metrics(run, int(state.iteration))
         collector = resume_collector(env, nworld, net, run / "checkpoint", start_key, int(state.iteration), levels)
         extra = run / "checkpoint" / "distill.msgpack"

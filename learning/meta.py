@@ -229,7 +229,7 @@ def train_meta(
         if resume:
             if run is None or not (run / "checkpoint").is_dir():
                 raise checkpoint.CheckpointError(f"nothing to resume in {run}: no checkpoint/ folder")
-            state, levels = checkpoint.load_train_state(run / "checkpoint", state)
+            state, levels = checkpoint.load_train_state(run / "checkpoint", state, env.obs_dims)
             truncate_metrics(run, int(state.iteration))
         elif run is not None:
             run.mkdir(parents=True, exist_ok=True)

@@ -81,11 +81,18 @@ class Recipe:
     nshards: int | None = None
     init_std: float | None = None  # started from another policy: its action noise restarts at this std
     vision: bool = False  # seed 001's student: the actor sees proprioception and the depth camera only
-    perception_m: float | None = None  # seed 001's leap study: obstacle group and scan reach (m); None: scan_forward
+    # seed 001's leap study: how far ahead the obstacle group shows the obstacle and the scan reaches
+    # (its last row at or before it: scan_grid) (m); None: scan_forward
+    perception_m: float | None = None
     # where the worlds' curriculum levels start: "easiest" (levels 0-2; walking: 0), "all" (spread
     # over every level: a fine-tune of a policy that passes most sizes already, which a staircase
     # from the bottom climbs one level per episode); None: the task's rule. Recorded before: None
     curriculum_start: str | None = None
+    # the height scan at another reach (perception_m, scan_forward): "spacing" keeps the default's
+    # row spacing and changes the number of rows (scan_config); "rows12" spreads the default's 12
+    # rows over the reach, as every recipe did before 7d199e5 (a record of then with another reach
+    # reads as "rows12": `_recorded`)
+    scan_grid: str = "spacing"
     energy: float | None = None  # the energy penalty's scale (seed 001's leap study lowers it); None: the task's
     # the fall penalty's scale (per step it happens, x dt once; seed 001's leap study raises it);
     # None: the task's. Recorded before this field: None
@@ -138,6 +145,8 @@ class Recipe:
                               "design is the leg scales xi")
         if self.curriculum_start not in (None, *CURRICULUM_STARTS):
             raise ValueError(f"unknown curriculum start {self.curriculum_start!r}; known: {list(CURRICULUM_STARTS)}")
+        if self.scan_grid not in SCAN_GRIDS:
+            raise ValueError(f"unknown scan grid {self.scan_grid!r}; known: {list(SCAN_GRIDS)}")
         if self.solver not in SOLVERS:
             raise ValueError(f"unknown solver {self.solver!r}; known: {sorted(SOLVERS)}")
         if self.reward != "task" and self.reward not in REWARD_SETS:
@@ -168,7 +177,7 @@ class Recipe:
         JSON lists become tuples again; keys this version does not know (a recipe written by
         another version) are dropped, and fields it lacks take their defaults."""
         known = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items() if k in known})
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in _recorded(stored).items() if k in known})
 
 
 def modular_config(r: Recipe) -> ModularConfig | None:
@@ -226,9 +235,22 @@ def _robot(r: Recipe):
 
 def with_defaults(stored: dict) -> dict:
     """A recorded recipe (`to_jsonable(recipe)`, as in a config.json) with the fields it lacks set to
-    Recipe()'s defaults: a record written before a field existed reads as that field's default (as
-    in Recipe.from_record), so comparing it with a recipe of today sees no change there."""
-    return {**to_jsonable(Recipe()), **stored}
+    Recipe()'s defaults: a record written before a field existed reads as that field's default, or
+    as what it meant then (`_recorded`; as in Recipe.from_record), so comparing it with a recipe of
+    today sees a change only where there is one."""
+    return {**to_jsonable(Recipe()), **_recorded(stored)}
+
+
+SCAN_GRIDS = ("spacing", "rows12")  # Recipe.scan_grid
+
+
+def _recorded(stored: dict) -> dict:
+    """A recipe record with the fields whose absence meant something other than today's default:
+    a scan at another reach recorded before `scan_grid` had 12 rows spread over it."""
+    reach = stored.get("perception_m") or stored.get("scan_forward", Recipe.scan_forward)
+    if "scan_grid" not in stored and reach != Recipe.scan_forward:
+        return {**stored, "scan_grid": "rows12"}
+    return stored
 
 
 # Obstacle tasks (seed 000 / Extreme Parkour): track the waypoint beyond the obstacle at the
@@ -355,6 +377,8 @@ def parkour_track() -> tuple[ObstacleRanges, tuple[KindCondition, ...]]:
             conditions.append(KindCondition(kind=int(kind), vx=skill.commands.vx, start=skill.obstacle_start or TRACK_START,
                                             episode_s=skill.episode_s or TRACK_EPISODE_S, terminations=skill.terminations))
     return ObstacleRanges(**sizes), tuple(conditions)
+
+
 CURRICULUM_STARTS = ("easiest", "all")  # Recipe.curriculum_start
 RUN_HFIELD_AHEAD = 4.0  # m: `run` spawns 1 m inside the near edge of its 10 m heightfield
 
@@ -416,6 +440,7 @@ def env_config(r: Recipe) -> EnvConfig:
         rewards = dataclasses.replace(rewards, energy=r.energy)
     if r.termination is not None:
         rewards = dataclasses.replace(rewards, termination=r.termination)
+    reach = r.scan_forward if r.perception_m is None else r.perception_m
     return EnvConfig(
         depth=DepthConfig() if r.vision else None,
         perception_m=r.perception_m,
@@ -436,7 +461,7 @@ def env_config(r: Recipe) -> EnvConfig:
         difficulty=1.0 if r.hardest else None,
         obstacles=obstacles if r.obstacle_size is None else obstacles.fixed(r.obstacle_size),
         terrain_levels=() if r.terrain is None else ground_levels(scene, r.terrain),
-        scan=scan_config(r.scan_forward if r.perception_m is None else r.perception_m),
+        scan=(scan_config(reach) if r.scan_grid == "spacing" else ScanConfig(x_max=reach)),
         device=r.device,
         nshards=r.nshards,
         seed=r.seed,

@@ -139,10 +139,11 @@ BOOKKEEPING = ("train.iterations", "train.checkpoint_every", "train.keep_every")
 
 
 def config_changes(old: dict, new: dict, prefix: str = "") -> dict:
-    """{dotted key: [old, new]} of the settings that differ, bookkeeping aside; a group that one
-    side does not record at all (a config from before it was recorded) is not compared."""
+    """{dotted key: [old, new]} of the settings that differ, bookkeeping aside; a setting or group
+    that one side does not record at all (a config from before it existed) is not compared: its
+    absence says nothing about the value it had."""
     changes = {}
-    for key in sorted(set(old) & set(new) if not prefix else set(old) | set(new)):
+    for key in sorted(set(old) & set(new)):
         name, a, b = prefix + key, old.get(key), new.get(key)
         if name in BOOKKEEPING:
             continue
@@ -176,7 +177,7 @@ def train(
     if resume:
         if run is None or not (run / "checkpoint").is_dir():
             raise checkpoint.CheckpointError(f"nothing to resume in {run}: no checkpoint/ folder")
-        state, levels = checkpoint.load_train_state(run / "checkpoint", state)
+        state, levels = checkpoint.load_train_state(run / "checkpoint", state, env.obs_dims)
         truncate_metrics(run, int(state.iteration))
         collector = resume_collector(env, nworld, net, run / "checkpoint", start_key, int(state.iteration), levels,
                                      stagger=True)

@@ -193,7 +193,7 @@ class EnvConfig:
     # group (N, h * w), physics.depth's pipeline, rendered every depth.period_s
     depth: DepthConfig | None = None
     # m: the obstacle group shows the obstacle only within this distance of its near edge (seed
-    # 001's leap study: 1.51 vs 3.51 m, with the height scan reaching as far); None: always
+    # 001's leap study: 1.51 vs 3.51 m, the height scan's rows reaching to the last at or before it); None: always
     perception_m: float | None = None
     action_space: str = "joint"  # a key of ACTION_DIMS
     ftg: FTGConfig = FTGConfig()  # action_space "ftg": the generator's constants

@@ -104,7 +104,7 @@ class ScanConfig:
     """Height-scan grid in the base's yaw frame (Extreme Parkour: 12 x 11 dots, x -0.45..1.2 m)."""
 
     x_min: float = -0.45
-    x_max: float = 1.2  # forward range; the parkour study compares 1.51 and 3.51 m
+    x_max: float = 1.2  # forward range (a longer reach at this row spacing: learning.recipes.scan_config)
     nx: int = 12
     y_half: float = 0.75
     ny: int = 11

@@ -406,11 +406,13 @@ def test_training_staggers_the_first_episodes_and_logs_whole_ones_only():
 @pytest.mark.parametrize("gru", [0, 8])
 def test_a_longer_height_scan_widens_actor_and_critic_without_changing_them(gru):
     """A policy started on a longer scan (rows appended ahead: learning.recipes.scan_config)
-    acts and values exactly as before, through an MLP or a GRU first layer; the new entries'
-    normalisers come from the first observation; a group that shrank, or one not extendable
-    that grew, is refused."""
+    whose actor also reads a new group (the leap study's start: both at once) acts and values
+    exactly as before, through an MLP or a GRU first layer; the new entries' normalisers come
+    from the first observation, the new scan rows' variance at least the old rows' median; a
+    group that shrank, or one not extendable that grew, is refused."""
     net = NetworkConfig(actor_obs=("proprio", "height_scan", "obstacle"), critic_obs=("proprio", "height_scan", "privileged"),
                         actor_hidden=(16,), critic_hidden=(16,), gru_size=gru, action_dim=3)
+    new_net = dataclasses.replace(net, actor_obs=(*net.actor_obs, "design"))
     dims = {"proprio": 5, "height_scan": 6, "obstacle": 2, "privileged": 3}
     state = ppo.init_state(PPOConfig(), net, dims, jax.random.PRNGKey(0))
     rng = np.random.default_rng(0)
@@ -419,16 +421,23 @@ def test_a_longer_height_scan_widens_actor_and_critic_without_changing_them(gru)
                                     jnp.asarray(10.0)) for side, n in (("actor", 13), ("critic", 14))}
     old = checkpoint.Policy(network=net, obs_dims=dims, meta={}, params=state.params, actor_stats=stats["actor"],
                             critic_stats=stats["critic"])
-    obs = {k: jnp.asarray(rng.normal(size=(7, n)), jnp.float32) for k, n in {**dims, "height_scan": 10}.items()}
-    wide = checkpoint.widen(old, net, {**dims, "height_scan": 10}, obs)
-    assert wide.obs_dims["height_scan"] == 10 and wide.actor_stats.mean.shape == (17,) and wide.critic_stats.mean.shape == (18,)
-    np.testing.assert_allclose(np.asarray(wide.actor_stats.mean[11:15]), np.asarray(obs["height_scan"][:, 6:].mean(0)), rtol=1e-5)
+    new_dims = {**dims, "height_scan": 10, "design": 2}
+    obs = {k: jnp.asarray(rng.normal(size=(7, n)), jnp.float32) for k, n in new_dims.items()}
+    obs["height_scan"] = obs["height_scan"].at[:, 6:].set(0.25)  # flat ground ahead at the first observation
+    wide = checkpoint.widen(old, new_net, new_dims, obs)
+    assert wide.obs_dims["height_scan"] == 10 and wide.actor_stats.mean.shape == (19,) and wide.critic_stats.mean.shape == (18,)
+    np.testing.assert_allclose(np.asarray(wide.actor_stats.mean[11:15]), 0.25, rtol=1e-6)
+    floor = float(np.median(np.asarray(stats["actor"].var[5:11])))
+    np.testing.assert_allclose(np.asarray(wide.actor_stats.var[11:15]), floor, rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(wide.actor_stats.mean[15:17]), np.asarray(stats["actor"].mean[11:]))  # obstacle
+    np.testing.assert_allclose(np.asarray(wide.actor_stats.mean[17:]), np.asarray(obs["design"].mean(0)), rtol=1e-5)
     np.testing.assert_array_equal(np.asarray(wide.critic_stats.mean[15:]), np.asarray(stats["critic"].mean[11:]))  # privileged
     h = networks.initial_hidden(net, 7)
     key = jax.random.PRNGKey(1)
     before = ppo.act(net, checkpoint.policy_as_state(old), {**obs, "height_scan": obs["height_scan"][:, :6]}, h, key, True)
-    after = ppo.act(net, checkpoint.policy_as_state(wide), obs, h, key, True)
-    for i in (2, 3):  # value, mean action
+    moved = {**obs, "height_scan": jnp.concatenate([obs["height_scan"][:, :6], obs["height_scan"][:, 6:] + 0.3], 1)}
+    after = ppo.act(new_net, checkpoint.policy_as_state(wide), moved, h, key, True)
+    for i in (2, 3):  # value, mean action: the new rows (here changed since) and the design read at zero weight
         np.testing.assert_allclose(np.asarray(after[i]), np.asarray(before[i]), atol=1e-6)
     with pytest.raises(checkpoint.CheckpointError, match="height_scan: 6 -> 4"):
         checkpoint.widen(old, net, {**dims, "height_scan": 4}, obs)
@@ -451,6 +460,16 @@ def test_a_longer_scan_reach_adds_rows_at_the_same_spacing():
         np.testing.assert_allclose(points[: min(len(points), len(base))], base[: min(len(points), len(base))], atol=1e-12)
         assert np.allclose(np.diff(np.unique(points[:, 0])), 0.15)
     assert env_config(Recipe(task="leap", perception_m=3.51)).scan.nx == 27
+    # a run recorded before scan_grid at another reach rebuilds its own scan: 12 rows over 3.51 m
+    from learning.recipes import with_defaults
+    from learning.train import to_jsonable
+
+    old = Recipe.from_record({"task": "leap", "perception_m": 3.51})
+    assert old.scan_grid == "rows12" and env_config(old).scan == ScanConfig(x_max=3.51)
+    assert with_defaults({"task": "leap", "perception_m": 3.51})["scan_grid"] == "rows12"
+    # ... while one at the default reach reads as today's (no change to resume or compare)
+    assert Recipe.from_record({"task": "leap"}) == Recipe(task="leap")
+    assert with_defaults({"task": "leap"}) == to_jsonable(Recipe(task="leap"))
     with pytest.raises(ValueError, match="no row ahead"):
         scan_config(-0.4)
 

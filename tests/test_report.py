@@ -178,7 +178,7 @@ def test_model_card_shows_the_git_state_of_training_and_of_each_evaluation(tmp_p
     card = write_model_card(policy).read_text()
     assert "- resumed from iteration 10: `cli pretrain --resume runs/w --iterations 20` at git ddddddd (clean tree)\n" in card
     assert ("- resumed from iteration 20: `cli pretrain --resume runs/w --iterations 30` at git eeeeeee (clean tree); "
-            "trained on with ppo.entropy_coef 0.01 -> 0.0, ppo.min_std None -> 0.2") in card
+            "trained on with train.ppo.entropy_coef 0.01 -> 0.0, train.ppo.min_std None -> 0.2") in card
     assert "at git aaaaaaa (clean tree); trained on with env.obstacles.gap [0.2, 0.8] -> [0.2, 1.0]" in card
     # the physics it learnt in, from its recipe (physics.mjcf.SOLVERS)
     assert "- training simulator: MuJoCo-Warp, solver `elliptic` (CG, 4 iterations, elliptic cones, euler, 5 ms)" in card

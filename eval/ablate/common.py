@@ -193,7 +193,8 @@ def summary(per_design: np.ndarray) -> dict:
 
 
 def welch_p(a, b) -> float | None:
-    """Two-sided Welch t-test p-value of a vs b (None with fewer than 2 values each)."""
+    """Two-sided Welch t-test p-value of a vs b (None with fewer than 2 values each, or when
+    neither sample has any spread)."""
     from scipy import stats
 
     if len(a) < 2 or len(b) < 2:
@@ -209,7 +210,8 @@ def paired_p(a, b) -> float | None:
 
     if len(a) < 2 or len(a) != len(b):
         return None
-    return float(stats.ttest_rel(a, b).pvalue)
+    p = float(stats.ttest_rel(a, b).pvalue)
+    return None if np.isnan(p) else p  # differences without spread: no test (NaN is not JSON)
 
 
 def curve(folder: Path, key: str = "train/episode_return") -> list[tuple[int, float]]:

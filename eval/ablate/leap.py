@@ -15,7 +15,7 @@ from learning.checkpoint import load_meta
 from learning.conditions import EvalCondition
 from learning.recipes import PARKOUR_REWARDS, SKILLS, Recipe, env_config
 
-LEAP_GAPS = (0.4, 0.5, 0.6, 0.7)  # m, the paper's rows
+STUDY_GAPS = (0.4, 0.5, 0.6, 0.7)  # m, the paper's rows
 # the paper lowers the energy weight and raises the penalty for failing the leap (values
 # unstated): a tenth of the skill's energy weight, and the obstacle tasks' fall penalty (the
 # skill reward has none: a fall only forfeits the alive bonus)
@@ -49,7 +49,7 @@ def leap(out: Path, preset: Preset, progress=None) -> dict:
                         solver=base.solver, **fields)
         ckpt = train_arm(recipe, folder, init=init)
         table = sweep(str(ckpt), EvalConfig(task="leap", episodes=preset.table_episodes, condition=CONDITION),
-                      sizes=LEAP_GAPS[: preset.table_size_count])
+                      sizes=STUDY_GAPS[: preset.table_size_count])
         scan = env_config(recipe).scan
         columns[arm] = {"recipe": fields, "success_rate": [r["success_rate"] for r in table["table"]],
                         "jump_distance_m": table["jump_distance_m"], "table": table["table"],
@@ -60,7 +60,7 @@ def leap(out: Path, preset: Preset, progress=None) -> dict:
                         # every arm starts acting as its start (learning.checkpoint.widen)
                         "scan_spacing_m": round((scan.x_max - scan.x_min) / (scan.nx - 1), 4),
                         "scan_rows": scan.nx, "scan_reach_m": round(scan.x_max, 4)}
-    gaps = list(LEAP_GAPS[: preset.table_size_count])
+    gaps = list(STUDY_GAPS[: preset.table_size_count])
     return {"ablation": "leap", "preset": dataclasses.asdict(preset), "init": str(init), "gaps_m": gaps,
             "budget": {"env_steps_per_arm": preset.leap_nworld * preset.leap_iterations * recipe.unroll, "seeds_per_arm": 1,
                        "episodes_per_gap": preset.table_episodes, "start": str(init)},
