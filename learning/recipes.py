@@ -293,6 +293,9 @@ class Skill:
     obstacles: ObstacleRanges  # hard stage
     soft_obstacles: ObstacleRanges
     rewards: RewardScales = SKILL_REWARDS
+    # the soft stage's reward scales where they differ from the hard stage's `rewards` (the
+    # penetration terms apart: `penetration`); None: `rewards`
+    soft_rewards: RewardScales | None = None
     penetration: float = -1e-2  # both penetration terms, soft stage only
     # the episode's (depth, volume) sums per metre of obstacle passed: promote only below both,
     # demote above either (physics.episode.next_level)
@@ -347,8 +350,15 @@ SKILLS = {
                    rewards=dataclasses.replace(SKILL_REWARDS, energy=-1e-2), penetration=-6e-2,
                    penetration_harder=(30.0, 4500.0), penetration_easier=(400.0, 10000.0),
                    episode_s=10.0, obstacle_start=(1.0, 1.5), hard_all_levels=True, terminations=SQUEEZE_TERMINATIONS),
+    # tilt's soft stage pays the roll in the slit 90x the hard stage's 8e-3, on half the alive
+    # bonus, as the reference's first tilt teacher (a1_tilt_config's load_run chain: Aug08
+    # "rAlive1_pPenV5e-3_pPenD5e-3_rTilt7e-1", virtual terrain; its 8e-3 runs fine-tune from it):
+    # at 8e-3 (0.003/s for a 20 deg roll beside alive's 2/s) a soft stage learnt no roll in 70
+    # iterations (runs/tilt-soft4, session 19)
     "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(slit=(0.40, 0.26)), ObstacleRanges(slit=(0.40, 0.26)),
-                  rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=8e-3), penetration=-2e-3, penetration_harder=(100.0, 4000.0),
+                  rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=8e-3),
+                  soft_rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=0.7, alive=1.0),
+                  penetration=-5e-3, penetration_harder=(100.0, 4000.0),
                   penetration_easier=(300.0, 10000.0), episode_s=13.0, obstacle_start=(1.0, 1.5),
                   hard_all_levels=True, terminations=SQUEEZE_TERMINATIONS),
     # run (seed 001: trained directly on hard dynamics): forward at 0.8-1.5 m/s over the rough
@@ -417,7 +427,7 @@ def env_config(r: Recipe) -> EnvConfig:
         # it cannot pass learns to stop in front of it, and an 8 s episode moves a world one level
         curriculum = dataclasses.replace(curriculum, init_max_level=levels - 1 if skill.hard_all_levels and not r.soft else 2)
         if r.soft:
-            rewards = dataclasses.replace(rewards, penetrate_depth=skill.penetration, penetrate_volume=skill.penetration)
+            rewards = dataclasses.replace(skill.soft_rewards or rewards, penetrate_depth=skill.penetration, penetrate_volume=skill.penetration)
             curriculum = dataclasses.replace(curriculum, penetration_harder=skill.penetration_harder,
                                              penetration_easier=skill.penetration_easier)
             if skill.soft_platform is not None:

@@ -196,3 +196,19 @@ def test_soft_climb_env_prices_the_box_and_its_curriculum_reads_penetration():
                     done = state.replace(succeeded=jnp.full(2, succeeded), level=jnp.full(2, 4),
                                          last_penetration=jnp.tile(jnp.asarray(pen, jnp.float32), (2, 1)))
                     np.testing.assert_array_equal(env._next_level(done, jnp.ones(2, bool)), [level] * 2, str((succeeded, pen)))
+
+
+def test_a_skill_soft_stage_takes_its_own_reward_scales_and_the_hard_stage_its_skill_ones():
+    """Tilt's soft stage pays the roll in the slit at 0.7 on an alive bonus of 1 (the reference's
+    first tilt teacher) with both penetration terms at the skill's scale; its hard stage pays the
+    roll at 8e-3 on alive 2 and prices no penetration; a skill without soft scales (climb) keeps
+    its hard rewards in the soft stage, penetration apart."""
+    from learning.recipes import SKILLS, Recipe, env_config
+
+    soft, hard = (env_config(Recipe(task="tilt", soft=s)).rewards for s in (True, False))
+    assert (soft.tilt_roll, soft.alive, hard.tilt_roll, hard.alive) == (0.7, 1.0, 8e-3, 2.0)
+    assert soft.penetrate_depth == soft.penetrate_volume == SKILLS["tilt"].penetration < 0
+    assert hard.penetrate_depth == hard.penetrate_volume == 0.0 and not hard.penetration()
+    climb_soft, climb_hard = (env_config(Recipe(task="climb", soft=s)).rewards for s in (True, False))
+    assert climb_soft.alive == climb_hard.alive and climb_soft.energy == climb_hard.energy
+    assert climb_soft.penetrate_depth == SKILLS["climb"].penetration and climb_hard.penetrate_depth == 0.0
