@@ -338,6 +338,7 @@ def pretrain(
             training simulator keep the policy's.
         device: Warp device.
     """
+    from eval.report import init_chain
     from learning.checkpoint import load_meta, load_policy
     from learning.recipes import DEFAULT_SOLVER, Recipe
 
@@ -372,7 +373,9 @@ def pretrain(
         raise UserError(f"{out} already holds a run; pass --resume {out} or another --out")
     if init is not None:
         load_policy(init)  # a missing or corrupt checkpoint fails before any world is built
-    _run_training(recipe, out, False, init, "pretrain")
+    # the starting policy's chain as it is now: a later ship reads this, not whatever --init's
+    # path holds by then (a policy re-shipped under the same name, another working directory)
+    _run_training(recipe, out, False, init, "pretrain", record={"init": init_chain(["--init", str(init)])} if init else None)
 
 
 def distill(

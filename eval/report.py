@@ -349,7 +349,8 @@ def run_training(checkpoint: Path) -> dict:
         "final_episode_length": rows[-1].get("train/episode_length"),
         "final_level_mean": rows[-1].get("env/level_mean"),
         "network": header["network"],
-        "init": _init_of(config.get("command", [])),
+        # recorded when the run started (cli pretrain); runs from before the record: its --init now
+        "init": config["init"] if "init" in config else init_chain(config.get("command", [])),
         # a resumed run: each later part's command and code
         "resumes": [{"command": " ".join(["cli", *r.get("command", [])[1:]]), "git_commit": r.get("git_commit"),
                      "git_dirty": r.get("git_dirty"), "from_iteration": r.get("from_iteration"),
@@ -384,7 +385,7 @@ def _meets_walk_target(r: dict) -> bool:
             and r["forward_velocity_mps"] >= WALK_TARGET["velocity_fraction"] * r["command_velocity_mps"])
 
 
-def _init_of(argv: list[str]) -> dict | None:
+def init_chain(argv: list[str]) -> dict | None:
     """The policy a run started from (`--init P`), with the training that produced it, its own
     starting policies included (walk -> jump -> climb counts all three)."""
     if "--init" not in argv:

@@ -4,7 +4,7 @@ import json
 import subprocess
 from pathlib import Path
 
-from eval.report import ALWAYS, _init_of, command_code, render, stale_note, update_readme, write_model_card, write_result
+from eval.report import ALWAYS, init_chain, command_code, render, stale_note, update_readme, write_model_card, write_result
 
 
 def test_readme_block_is_rewritten_from_its_result_file(tmp_path):
@@ -36,10 +36,10 @@ def _policy(path, env_steps, hours, init=None, solver="cg4"):
 
 def test_the_starting_policy_counts_its_own_chain(tmp_path):
     walk = _policy(tmp_path / "walk", 100, 1.0)
-    jump = _policy(tmp_path / "jump", 40, 0.5, init=_init_of(["cli", "pretrain", "--init", str(walk)]))
-    assert _init_of(["cli", "pretrain", "--init", str(jump)]) == {"policy": str(jump), "command": "cli pretrain",
+    jump = _policy(tmp_path / "jump", 40, 0.5, init=init_chain(["cli", "pretrain", "--init", str(walk)]))
+    assert init_chain(["cli", "pretrain", "--init", str(jump)]) == {"policy": str(jump), "command": "cli pretrain",
                                                                  "env_steps": 140, "wall_time_h": 1.5}
-    assert _init_of(["cli", "pretrain"]) is None
+    assert init_chain(["cli", "pretrain"]) is None
 
 
 def test_a_run_checkpoint_as_starting_policy_counts_up_to_its_iteration(tmp_path):
@@ -56,9 +56,35 @@ def test_a_run_checkpoint_as_starting_policy_counts_up_to_its_iteration(tmp_path
     (run / "checkpoint" / "network.json").write_text(json.dumps({"network": {}, "meta": {}}))
     state = {"iteration": 2, "learning_rate": 1e-3}
     (run / "checkpoint" / "train_state.msgpack").write_bytes(serialization.msgpack_serialize(state))
-    init = _init_of(["cli", "pretrain", "--init", str(run / "checkpoint")])
+    init = init_chain(["cli", "pretrain", "--init", str(run / "checkpoint")])
     assert init == {"policy": str(run / "checkpoint"), "command": f"cli pretrain --init {walk}",
                     "env_steps": 120, "wall_time_h": 1.2}
+
+
+def test_a_ship_reads_the_chain_recorded_when_the_run_started(tmp_path):
+    """A run records its starting policy's chain at its start (cli pretrain's config "init"):
+    the policy re-shipped under the same name by then, the run's card still names what it started
+    from; a run from before the record reads its --init as it is now."""
+    from flax import serialization
+
+    from eval.report import run_training
+
+    old = _policy(tmp_path / "climb", 100, 1.0)
+    run = tmp_path / "runs" / "climb-more"
+    (run / "checkpoint").mkdir(parents=True)
+    config = {"command": [".venv/bin/cli", "pretrain", "--init", str(old)], "init": init_chain(["--init", str(old)])}
+    (run / "config.json").write_text(json.dumps(config))
+    (run / "metrics.jsonl").write_text(json.dumps({"iteration": 1, "env_steps": 10, "train/iteration_s": 36.0}) + "\n")
+    (run / "checkpoint" / "network.json").write_text(json.dumps({"network": {}, "meta": {}}))
+    (run / "checkpoint" / "train_state.msgpack").write_bytes(
+        serialization.msgpack_serialize({"iteration": 1, "learning_rate": 1e-3}))
+    training = json.loads((old / "training.json").read_text())
+    (old / "training.json").write_text(json.dumps({**training, "env_steps": 999, "command": "cli pretrain --re-shipped"}))
+    assert run_training(run / "checkpoint")["init"] == {"policy": str(old), "command": "cli pretrain", "env_steps": 100,
+                                                        "wall_time_h": 1.0}
+    del config["init"]
+    (run / "config.json").write_text(json.dumps(config))
+    assert run_training(run / "checkpoint")["init"]["env_steps"] == 999
 
 
 def test_model_card_lists_the_sweep_and_the_paper_figure(tmp_path):
