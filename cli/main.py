@@ -418,6 +418,7 @@ def distill(
         resume: continue this run folder from its latest checkpoint (its own config).
         device: Warp device.
     """
+    from eval.report import init_chain
     from learning.checkpoint import load_policy
     from learning.distill import DistillConfig, distill as run_distill
     from learning.recipes import Recipe, env_config, train_config
@@ -455,8 +456,11 @@ def distill(
                             teacher_decay=teacher_decay, learning_rate=learning_rate, network=train_config(recipe).network)
     with BatchedEnv(env_config(recipe)) as env:
         try:
+            # each teacher's chain as it is now (cli pretrain's "init"): a teacher re-shipped under
+            # its name by this student leaves the student's card naming what it learnt from
+            chains = {"teacher_chains": [init_chain(["--init", str(t)]) for t in teachers]} if resume is None else {}
             state = run_distill(env, recipe.nworld, cfg, teachers, out, resume=resume is not None,
-                                config_record={"recipe": to_jsonable(recipe)}, meta={"recipe": to_jsonable(recipe)},
+                                config_record={"recipe": to_jsonable(recipe), **chains}, meta={"recipe": to_jsonable(recipe)},
                                 progress=lambda it, row: print(json.dumps({k: row[k] for k in row if not k.startswith("loss")}),
                                                                flush=True))
         except ValueError as err:  # teachers that do not cover the task's obstacles

@@ -357,7 +357,10 @@ def run_training(checkpoint: Path) -> dict:
                      **({"note": r["note"]} if r.get("note") else {}),
                      **({"changes": _changes(r)} if _changes(r) else {})}
                     for r in config.get("resumes", []) if r.get("from_iteration", 0) < iteration],
-        **({"distilled_from": distilled} if distilled else {}),
+        **({"distilled_from": distilled,
+            # the teachers' own training (recorded at the start; older runs: their paths now)
+            "teacher_chains": config.get("teacher_chains") or [init_chain(["--init", t]) for t in distilled]}
+           if distilled else {}),
         "rewards": {k: v for k, v in config.get("env", {}).get("rewards", {}).items() if v},
         "final_learning_rate": float(state["learning_rate"]),
     }
@@ -406,6 +409,14 @@ def init_chain(argv: list[str]) -> dict | None:
         info.update(env_steps=prior["env_steps"] + before.get("env_steps", 0),
                     wall_time_h=_hours(prior["wall_time_h"] + before.get("wall_time_h", 0.0)))
     return info
+
+
+def _teacher_line(path: str, chain: dict | None) -> str:
+    """A distillation's teacher on its card: its path and, where known, the training behind it."""
+    if not chain or "env_steps" not in chain:
+        return f"`{path}`"
+    return (f"`{path}` ({chain['env_steps']:,} env steps, {chain['wall_time_h']} h of its own training"
+            + (f"; made by `{chain['command']}`)" if chain.get("command") else ")"))
 
 
 def _hours(h: float) -> float:
@@ -496,7 +507,9 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
           + ("; trained on with " + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in _changes(r).items())
              if _changes(r) else "") for r in training.get("resumes", [])),
         (f"- DAgger iterations: {training['iterations']}, env steps: {training['env_steps']:,}, distilled from "
-         + ", ".join(f"`{t}`" for t in training["distilled_from"]) if training.get("distilled_from") else
+         + ", ".join(_teacher_line(t, c) for t, c in zip(training["distilled_from"], training.get("teacher_chains")
+                                                         or [None] * len(training["distilled_from"])))
+         if training.get("distilled_from") else
          f"- PPO iterations: {training['iterations']}, env steps: {training['env_steps']:,}"),
         f"- wall time: {training['wall_time_h']} h of training iterations on {training['machine']} (CPU, no GPU)",
     ]

@@ -116,4 +116,8 @@ def test_a_distillation_ships_with_its_teachers_on_the_card(teacher, tmp_path):
     dest = ship_policy(tmp_path / "d", tmp_path / "shipped" / "student")
     training = json.loads((dest / "training.json").read_text())
     assert training["distilled_from"] == [str(teacher)] and training["iterations"] == 2 and training["wall_time_h"] > 0
-    assert "DAgger iterations: 2" in (dest / "MODEL_CARD.md").read_text()
+    # the teacher's own training rides along (a run folder's checkpoint: its 40 iterations)
+    chain = training["teacher_chains"][0]
+    assert chain["policy"] == str(teacher) and chain["env_steps"] == read_metrics(teacher.parent)[-1]["env_steps"] > 0
+    card = (dest / "MODEL_CARD.md").read_text()
+    assert "DAgger iterations: 2" in card and f"`{teacher}` ({chain['env_steps']:,} env steps" in card
