@@ -355,7 +355,11 @@ SKILLS = {
     # "rAlive1_pPenV5e-3_pPenD5e-3_rTilt7e-1", virtual terrain; its 8e-3 runs fine-tune from it):
     # at 8e-3 (0.003/s for a 20 deg roll beside alive's 2/s) a soft stage learnt no roll in 70
     # iterations (runs/tilt-soft4, session 19)
-    "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(slit=(0.40, 0.26)), ObstacleRanges(slit=(0.40, 0.26)),
+    # slits from 0.48 m, not the reference's 0.40: Lite3's legs stand 0.35 m wide (sample points
+    # at |y| <= 0.176 m at rest), A1's ~0.30, so 0.40 m left a walking Lite3 2.5 cm a side and
+    # the soft stage sat at the easiest size paying ~60k penetration volume per metre (runs/
+    # tilt-soft5, session 20); 0.48 m gives the reference's ~5 cm
+    "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(slit=(0.48, 0.26)), ObstacleRanges(slit=(0.48, 0.26)),
                   rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=8e-3),
                   soft_rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=0.7, alive=1.0),
                   penetration=-5e-3, penetration_harder=(100.0, 4000.0),

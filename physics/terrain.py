@@ -27,13 +27,13 @@ class Obstacle(enum.IntEnum):
 @dataclasses.dataclass(frozen=True)
 class ObstacleRanges:
     """size = low + (high - low) * d. Defaults: Extreme Parkour gap 0.1 + 0.7 d, box 0.1 + 0.5 d,
-    Robot Parkour Learning crawl 0.25-0.5 m (lower is harder) and tilt 0.24-0.32 m, for Lite3's
-    0.184 m-wide trunk the slit runs 0.40 -> 0.26 m."""
+    Robot Parkour Learning crawl 0.25-0.5 m (lower is harder) and tilt 0.24-0.40 m; Lite3's legs
+    stand 0.35 m wide (A1's ~0.30), so its slit runs 0.48 -> 0.26 m."""
 
     gap: tuple[float, float] = (0.1, 0.8)
     box: tuple[float, float] = (0.1, 0.6)
     bar: tuple[float, float] = (0.45, 0.22)  # clearance under the bar
-    slit: tuple[float, float] = (0.40, 0.26)
+    slit: tuple[float, float] = (0.48, 0.26)
     stairs: tuple[float, float] = (0.03, 0.15)  # step rise
 
     def fixed(self, size: float) -> "ObstacleRanges":
