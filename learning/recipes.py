@@ -346,7 +346,7 @@ SKILLS = {
     # border to the robot, 2-10x the passed length, so its thresholds were that much looser
     # than they read; with the honest normaliser the soft crawl oscillated across (10, 1500) at
     # level 4-5 (0.335-0.31 m: depth 5-380, volume 1.3k-23k per m; runs/crawl-soft-stair)
-    "crawl": Skill(_cmd(0.3, 0.8), ObstacleRanges(bar=(0.45, 0.22)), ObstacleRanges(bar=(0.45, 0.22)),
+    "crawl": Skill(_cmd(0.3, 0.8), ObstacleRanges(), ObstacleRanges(),
                    rewards=dataclasses.replace(SKILL_REWARDS, energy=-1e-2), penetration=-6e-2,
                    penetration_harder=(30.0, 4500.0), penetration_easier=(400.0, 10000.0),
                    episode_s=10.0, obstacle_start=(1.0, 1.5), hard_all_levels=True, terminations=SQUEEZE_TERMINATIONS),
@@ -359,9 +359,12 @@ SKILLS = {
     # at |y| <= 0.176 m at rest), A1's ~0.30, so 0.40 m left a walking Lite3 2.5 cm a side and
     # the soft stage sat at the easiest size paying ~60k penetration volume per metre (runs/
     # tilt-soft5, session 20); 0.48 m gives the reference's ~5 cm
-    "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(slit=(0.48, 0.26)), ObstacleRanges(slit=(0.48, 0.26)),
+    # the soft stage also holds the centre line as the Aug08 run ("pPosY0.50_pYaw0.50"), which
+    # the track group makes observable (a 0.48 m slit leaves Lite3 ~6 cm a side; without it the
+    # robots drifted 7-18 cm off the line inside: runs/tilt-soft6, tilt-soft7, session 20)
+    "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(), ObstacleRanges(),
                   rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=8e-3),
-                  soft_rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=0.7, alive=1.0),
+                  soft_rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=0.7, alive=1.0, lin_pos_y=-0.5, yaw_abs=-0.5),
                   penetration=-5e-3, penetration_harder=(100.0, 4000.0),
                   penetration_easier=(300.0, 10000.0), episode_s=13.0, obstacle_start=(1.0, 1.5),
                   hard_all_levels=True, terminations=SQUEEZE_TERMINATIONS),
@@ -568,8 +571,9 @@ def skill_ppo(task: str) -> dict:
 
 def train_config(r: Recipe) -> TrainConfig:
     gru = r.network == "gru"
-    # skill teachers (seed 001) read the privileged obstacle and physics groups too
-    teacher = ("obstacle", "explicit_privileged", "privileged") if r.task in SKILLS else ()
+    # skill teachers (seed 001) read the privileged obstacle and physics groups too, and where
+    # they are on the track (appended last: policies shipped before it start runs that read it)
+    teacher = ("obstacle", "explicit_privileged", "privileged", "track") if r.task in SKILLS else ()
     net = NetworkConfig(gru_size=r.gru_size if gru else 0, actor_hidden=(128, 64) if gru else (256, 128, 64),
                         actor_obs=("proprio", "height_scan") + teacher + (("design",) if r.actor_design else ()))
     if r.vision:  # Robot Parkour Learning's student: CNN latent + proprioception -> GRU -> [512, 256, 128]

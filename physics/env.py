@@ -93,6 +93,7 @@ class BatchedEnv:
             "history": proprio_dim(cfg) * cfg.history,
             "design": self.design_dim,
             "obstacle": 2 + len(Obstacle) + 2,
+            "track": 2,
         }
         if cfg.action_space == "ftg":
             self.obs_dims["ftg"] = ftg.OBS_DIM

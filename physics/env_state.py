@@ -233,7 +233,20 @@ def observe(cfg: EnvConfig, st: Statics, state: EnvState) -> dict[str, jnp.ndarr
         "design": design_observation(st, state.xi),  # the design: known to the controller of a built robot
         # Teacher inputs of the parkour study: goal, obstacle type, size, distance to it.
         "obstacle": obstacle_group(goal_base, state.obstacle, state.size, to_obstacle, cfg.perception_m),
+        "track": track_group(frame.qpos[:, 1] - state.origin[:, 1], yaw),
     }
+
+
+TRACK_SEEN_M = 1.0  # m: the track group's lateral offset is clipped to this
+
+
+def track_group(lateral, yaw) -> jnp.ndarray:
+    """(N, 2): where the robot is on its track - the base's offset from the centre line (m, world
+    +y; the obstacles are centred on it: a slit's walls stand at +-size/2) and its yaw (rad).
+    Robot Parkour Learning's teachers read both (side-wall distances and base pose); without
+    them the offset is not observable (the goal vector mixes it with the yaw) and no reward can
+    keep a robot centred in a slit."""
+    return jnp.stack([jnp.clip(lateral, -TRACK_SEEN_M, TRACK_SEEN_M), yaw], axis=1)
 
 
 GOAL_SEEN_M = 12.0  # m: the obstacle group's goal vector is clipped to this length

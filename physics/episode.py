@@ -196,6 +196,8 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
         penetration_depth=pen_depth,
         penetration_volume=pen_volume,
         in_slit=in_slit(state.obstacle, state.start, state.size, feet_rel_x),
+        lateral_offset=base[:, 1] - state.origin[:, 1],
+        yaw=yaw_of(frame.qpos[:, 3:7]),
     )
     reward, terms = rewards.compute(t, cfg.rewards, dt)
     proprio = proprioception(cfg, st, frame, action, state.command)

@@ -42,6 +42,8 @@ class Transition:
     penetration_depth: jnp.ndarray  # (N,) physics.penetration: sum_p depth_p (|v_p| + 1e-3); 0 off
     penetration_volume: jnp.ndarray  # (N,) sum_p 1[p inside] (|v_p| + 1e-3)
     in_slit: jnp.ndarray  # (N,) bool, engaging the tilt obstacle (physics.episode.in_slit)
+    lateral_offset: jnp.ndarray  # (N,) m, base y from the track's centre line (world frame)
+    yaw: jnp.ndarray  # (N,) rad, base yaw (the track runs along +x)
 
 
 def lin_vel_error(t: Transition) -> jnp.ndarray:
@@ -168,6 +170,16 @@ def tilt_roll(t: Transition) -> jnp.ndarray:
     return jnp.where(t.in_slit, roll, -roll)
 
 
+def lin_pos_y(t: Transition) -> jnp.ndarray:
+    """(N,) |y - y_track| (m): Robot Parkour Learning's centre-line term (its tilt teachers)."""
+    return jnp.abs(t.lateral_offset)
+
+
+def yaw_abs(t: Transition) -> jnp.ndarray:
+    """(N,) |yaw| (rad): facing along the track."""
+    return jnp.abs(t.yaw)
+
+
 def alive(t: Transition) -> jnp.ndarray:
     return jnp.ones_like(t.command[:, 0])
 
@@ -202,6 +214,8 @@ TERMS: dict[str, Callable[[Transition], jnp.ndarray]] = {
         penetrate_depth,
         penetrate_volume,
         tilt_roll,
+        lin_pos_y,
+        yaw_abs,
         alive,
         termination,
     )
@@ -236,6 +250,8 @@ class RewardScales:
     penetrate_depth: float = 0.0  # soft stage only (nonzero: the env samples body points)
     penetrate_volume: float = 0.0
     tilt_roll: float = 0.0  # the tilt skill's (Robot Parkour Learning: 8e-3)
+    lin_pos_y: float = 0.0  # the tilt soft stage's centre line (Robot Parkour Learning: -0.5)
+    yaw_abs: float = 0.0
     alive: float = 1.0  # with the tracking terms, keeps a standing robot's step reward above the clip
     termination: float = -50.0  # per step it happens (x dt = -1 once)
     # legged_gym's only_positive_rewards: the step reward before the termination penalty is

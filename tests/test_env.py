@@ -50,6 +50,11 @@ def test_observation_groups_and_reward_terms(spatial):
     terms = {k: np.asarray(v) for k, v in state.terms.items()}
     expected = np.maximum(sum(v for k, v in terms.items() if k != "termination"), 0.0) + terms["termination"]
     np.testing.assert_allclose(np.asarray(state.reward), expected, rtol=1e-5, atol=1e-7)
+    # the track group: the base's world y from the spawn's centre line, and its yaw
+    track, qpos = np.asarray(env.observe(state)["track"]), np.asarray(state.frame.qpos)
+    w, x, y, z = qpos[:, 3:7].T
+    np.testing.assert_allclose(track[:, 0], qpos[:, 1] - np.asarray(state.origin)[:, 1], atol=1e-6)
+    np.testing.assert_allclose(track[:, 1], np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)), atol=1e-5)
     # standing still in the default pose: alive, no fall
     assert not np.asarray(state.done).any()
     assert np.asarray(state.terms["alive"]) == pytest.approx(env.cfg.rewards.alive * env.dt)
@@ -347,6 +352,15 @@ def test_obstacle_group_shows_the_obstacle_only_within_the_perception_range():
     assert np.all(near[0, 2:] == 0.0)  # 2.0 m ahead: beyond 1.51 m, unknown
     np.testing.assert_allclose(near[1, 2:], [0, 1, 0, 0, 0, 0, 0.6, 0.2], atol=1e-6)  # one-hot GAP, 0.6 m, 1.0 / 5
     np.testing.assert_allclose(far, always)
+
+
+def test_track_group_clips_the_offset_and_keeps_the_yaw():
+    import jax.numpy as jnp
+
+    from physics.env_state import TRACK_SEEN_M, track_group
+
+    got = np.asarray(track_group(jnp.array([0.12, -3.0]), jnp.array([0.3, -2.0])))
+    np.testing.assert_allclose(got, [[0.12, 0.3], [-TRACK_SEEN_M, -2.0]], atol=1e-7)
 
 
 def test_a_size_table_runs_side_by_side():

@@ -115,6 +115,18 @@ def test_tilt_roll_pays_a_roll_inside_the_slit_and_charges_it_outside():
                                atol=1e-6)
 
 
+def test_centre_line_terms_charge_the_offset_and_the_yaw():
+    """Robot Parkour Learning's tilt soft stage: |y - y_track| and |yaw|, by hand."""
+    from physics.rewards import RewardScales
+
+    t = _transition(3, lateral_offset=[0.2, -0.05, 0.0], yaw=[0.0, -0.4, 3.0])
+    scales = RewardScales(**{**{k: 0.0 for k in TERMS}, "lin_pos_y": -0.5, "yaw_abs": -0.5}, only_positive=False)
+    reward, terms = compute(t, scales, 0.02)
+    np.testing.assert_allclose(np.asarray(terms["lin_pos_y"]), -0.5 * 0.02 * np.array([0.2, 0.05, 0.0]), atol=1e-8)
+    np.testing.assert_allclose(np.asarray(terms["yaw_abs"]), -0.5 * 0.02 * np.array([0.0, 0.4, 3.0]), atol=1e-7)
+    np.testing.assert_allclose(np.asarray(reward), -0.01 * np.array([0.2, 0.45, 3.0]), atol=1e-7)
+
+
 def test_recipe_options_and_their_errors(tmp_path):
     from cli.main import UserError, pretrain
     from learning.recipes import Recipe, env_config, train_config
