@@ -355,7 +355,7 @@ def run_training(checkpoint: Path) -> dict:
         "resumes": [{"command": " ".join(["cli", *r.get("command", [])[1:]]), "git_commit": r.get("git_commit"),
                      "git_dirty": r.get("git_dirty"), "from_iteration": r.get("from_iteration"),
                      **({"note": r["note"]} if r.get("note") else {}),
-                     **({"changes": _changes(r)} if _changes(r) else {})}
+                     **({"changes": c} if (c := _changes(r)) else {})}
                     for r in config.get("resumes", []) if r.get("from_iteration", 0) < iteration],
         **({"distilled_from": distilled,
             # the teachers' own training (recorded at the start; older runs: their paths now)
@@ -504,8 +504,8 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         f"- command: `{training['command']}` at {provenance(training)}",
         *(f"- resumed from iteration {r['from_iteration']}: `{r['command']}` at {provenance(r)}"
           + (f" ({r['note']})" if r.get("note") else "")
-          + ("; trained on with " + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in _changes(r).items())
-             if _changes(r) else "") for r in training.get("resumes", [])),
+          + ("; trained on with " + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in c.items()) if (c := _changes(r)) else "")
+          for r in training.get("resumes", [])),
         (f"- DAgger iterations: {training['iterations']}, env steps: {training['env_steps']:,}, distilled from "
          + ", ".join(_teacher_line(t, c) for t, c in zip(training["distilled_from"], training.get("teacher_chains")
                                                          or [None] * len(training["distilled_from"])))

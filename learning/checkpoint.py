@@ -267,14 +267,24 @@ def widen(policy: Policy, net: NetworkConfig, obs_dims: dict, first_obs: dict) -
     if extra:
         x = networks.concat_groups(first_obs, extra)
         x = x.reshape(-1, x.shape[-1])
-        params, stats["actor"] = _insert_inputs(params, stats["actor"], "actor", net.gru_size, int(stats["actor"].mean.shape[0]), x)
+        # an entry with no spread at the spawn (the velocity, the track offset: 0 in every world)
+        # gets a fresh normaliser's variance, 1 (the groups are scaled to O(1) by hand): a 1e-6
+        # one holds under the inherited count, and the input sat at the clip 80 % of the time
+        # (runs/tilt-soft8's first iterations, session 21)
+        params, stats["actor"] = _insert_inputs(params, stats["actor"], "actor", net.gru_size, int(stats["actor"].mean.shape[0]), x,
+                                                unspread_var=1.0)
     dims = {**policy.obs_dims, **{n: obs_dims[n] for n in (*extra, *grown)}}
     return policy.replace(network=net, obs_dims=dims, params=params, actor_stats=stats["actor"], critic_stats=stats["critic"])
 
 
-def _insert_inputs(params, stats: RunningStats, side: str, gru_size: int, at: int, x, var_floor: float = 1e-6):
+UNSPREAD = 1e-6  # an entry's variance over the first observation below this: no spread to go by
+
+
+def _insert_inputs(params, stats: RunningStats, side: str, gru_size: int, at: int, x, var_floor: float = UNSPREAD,
+                   unspread_var: float | None = None):
     """Zero first-layer rows for new input entries at vector offset `at` of `side`'s input, and
-    their normaliser statistics from samples x [N, n] (the variance at least var_floor)."""
+    their normaliser statistics from samples x [N, n]: the variance at least var_floor, and
+    unspread_var where given for entries whose samples do not spread (variance < UNSPREAD)."""
     n = x.shape[-1]
     inner = params["params"]
     if gru_size:  # the GRU reads the input: its three input kernels
@@ -286,6 +296,9 @@ def _insert_inputs(params, stats: RunningStats, side: str, gru_size: int, at: in
         kernel = owner[name]["kernel"]
         owner[name] = {**owner[name], "kernel": jnp.concatenate([kernel[:at], jnp.zeros((n, kernel.shape[1]), kernel.dtype),
                                                                   kernel[at:]], axis=0)}
+    var = jnp.maximum(x.var(0), var_floor)
+    if unspread_var is not None:
+        var = jnp.where(x.var(0) < UNSPREAD, unspread_var, var)
     stats = RunningStats(jnp.concatenate([stats.mean[:at], x.mean(0), stats.mean[at:]]),
-                         jnp.concatenate([stats.var[:at], jnp.maximum(x.var(0), var_floor), stats.var[at:]]), stats.count)
+                         jnp.concatenate([stats.var[:at], var, stats.var[at:]]), stats.count)
     return params, stats
