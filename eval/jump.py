@@ -22,7 +22,8 @@ from physics.robot import validate_xi
 
 GAP_WIDTHS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
 LEAP_GAPS = GAP_WIDTHS + (1.0,)  # the leap skill trains to 1.0 m (learning.recipes.SKILLS)
-BOX_HEIGHTS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+# 0.45 m between 0.4 and 0.5: the default design's climb passes 0.4 and fails 0.5, seed 000's 0.47 lies between
+BOX_HEIGHTS = (0.2, 0.3, 0.4, 0.45, 0.5, 0.6, 0.7)
 BAR_CLEARANCES = (0.45, 0.4, 0.35, 0.3, 0.26, 0.22)  # lower is harder
 SLIT_WIDTHS = (0.48, 0.44, 0.4, 0.36, 0.32, 0.3, 0.28, 0.26)  # narrower is harder
 # run: the rough layout's levels, 0 flat ground, k the (k-1)-th heightfield of
