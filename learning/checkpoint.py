@@ -267,24 +267,24 @@ def widen(policy: Policy, net: NetworkConfig, obs_dims: dict, first_obs: dict) -
     if extra:
         x = networks.concat_groups(first_obs, extra)
         x = x.reshape(-1, x.shape[-1])
-        # an entry with no spread at the spawn (the velocity, the track offset: 0 in every world)
-        # gets a fresh normaliser's variance, 1 (the groups are scaled to O(1) by hand): a 1e-6
-        # one holds under the inherited count, and the input sat at the clip 80 % of the time
+        # a new input's normaliser starts as a fresh one would, variance 1 (the groups are scaled
+        # to O(1) by hand), centred on the first observation: the spawns' spread is no guide to
+        # an episode's (velocity and track offset 0 in every world, the goal and obstacle distance
+        # within a std of 0.05 of their 5 m unit), and under the inherited count the running
+        # update cannot correct a small one: inputs sat at the clip 70-80 % of the time
         # (runs/tilt-soft8's first iterations, session 21)
         params, stats["actor"] = _insert_inputs(params, stats["actor"], "actor", net.gru_size, int(stats["actor"].mean.shape[0]), x,
-                                                unspread_var=1.0)
+                                                var_floor=NEW_INPUT_VAR)
     dims = {**policy.obs_dims, **{n: obs_dims[n] for n in (*extra, *grown)}}
     return policy.replace(network=net, obs_dims=dims, params=params, actor_stats=stats["actor"], critic_stats=stats["critic"])
 
 
-UNSPREAD = 1e-6  # an entry's variance over the first observation below this: no spread to go by
+NEW_INPUT_VAR = 1.0  # a fresh normaliser's variance (learning.ppo.RunningStats.zeros)
 
 
-def _insert_inputs(params, stats: RunningStats, side: str, gru_size: int, at: int, x, var_floor: float = UNSPREAD,
-                   unspread_var: float | None = None):
+def _insert_inputs(params, stats: RunningStats, side: str, gru_size: int, at: int, x, var_floor: float = 1e-6):
     """Zero first-layer rows for new input entries at vector offset `at` of `side`'s input, and
-    their normaliser statistics from samples x [N, n]: the variance at least var_floor, and
-    unspread_var where given for entries whose samples do not spread (variance < UNSPREAD)."""
+    their normaliser statistics from samples x [N, n] (the variance at least var_floor)."""
     n = x.shape[-1]
     inner = params["params"]
     if gru_size:  # the GRU reads the input: its three input kernels
@@ -296,9 +296,6 @@ def _insert_inputs(params, stats: RunningStats, side: str, gru_size: int, at: in
         kernel = owner[name]["kernel"]
         owner[name] = {**owner[name], "kernel": jnp.concatenate([kernel[:at], jnp.zeros((n, kernel.shape[1]), kernel.dtype),
                                                                   kernel[at:]], axis=0)}
-    var = jnp.maximum(x.var(0), var_floor)
-    if unspread_var is not None:
-        var = jnp.where(x.var(0) < UNSPREAD, unspread_var, var)
     stats = RunningStats(jnp.concatenate([stats.mean[:at], x.mean(0), stats.mean[at:]]),
-                         jnp.concatenate([stats.var[:at], var, stats.var[at:]]), stats.count)
+                         jnp.concatenate([stats.var[:at], jnp.maximum(x.var(0), var_floor), stats.var[at:]]), stats.count)
     return params, stats

@@ -323,15 +323,15 @@ def test_a_policy_starts_a_run_whose_actor_reads_more_groups(tmp_path):
     np.testing.assert_allclose(np.asarray(after), np.asarray(before), atol=1e-6)
     first = np.asarray(env.observe(env.reset(jax.random.fold_in(jax.random.PRNGKey(1), 0)))["privileged"])  # train()'s reset
     assert float(state.actor_stats.mean[-1]) == pytest.approx(first.mean(), abs=1e-5)
-    assert float(state.actor_stats.var[-1]) == pytest.approx(first.var(), rel=1e-4)  # ~1/3, not the default 1
-    # an entry without spread at the first observation (a velocity at rest) starts at a fresh
-    # normaliser's variance, not at the floor where every later value would sit at the clip
+    # its variance at least a fresh normaliser's 1: the first observation's spread (~1/3 here;
+    # 0 for a velocity at rest) is no guide to an episode's, and the inherited count would hold
+    # a small one so that every later value sat at the clip
+    assert float(state.actor_stats.var[-1]) == pytest.approx(max(first.var(), checkpoint.NEW_INPUT_VAR), rel=1e-4)
     params = {"params": {"actor": {"Dense_0": {"kernel": jnp.ones((2, 3))}}}}
-    x = jnp.array([[0.0, 1.0], [0.0, 2.0]])
-    _, stats = checkpoint._insert_inputs(params, ppo.RunningStats.zeros(2), "actor", 0, 2, x, unspread_var=1.0)
-    np.testing.assert_allclose(np.asarray(stats.var), [1.0, 1.0, 1.0, 0.25])  # old two, then unspread 1 and the spread 0.25
-    _, stats = checkpoint._insert_inputs(params, ppo.RunningStats.zeros(2), "actor", 0, 2, x)
-    assert float(stats.var[2]) == pytest.approx(1e-6)
+    x = jnp.array([[0.0, 1.0], [0.0, 5.0]])  # no spread, and a variance of 4
+    _, stats = checkpoint._insert_inputs(params, ppo.RunningStats.zeros(2), "actor", 0, 2, x, checkpoint.NEW_INPUT_VAR)
+    np.testing.assert_allclose(np.asarray(stats.var), [1.0, 1.0, 1.0, 4.0])  # the old two, then the new
+    np.testing.assert_allclose(np.asarray(stats.mean), [0.0, 0.0, 0.0, 3.0])
     with pytest.raises(checkpoint.CheckpointError, match="trained with network"):
         other = dataclasses.replace(TOY_NET, actor_hidden=(16, 16))
         train(env, env.nworld, TrainConfig(iterations=0, network=other), None, init_policy=tmp_path / "pre" / "checkpoint")
