@@ -221,33 +221,34 @@ def check_inputs(policy: Policy, obs_dims: dict, extendable: bool = False) -> No
         raise CheckpointError(f"the checkpoint's observation groups differ from this env's ({detail})")
 
 
-def added_actor_groups(policy: Policy, net: NetworkConfig, obs_dims: dict) -> tuple[str, ...]:
-    """Groups `net`'s actor reads beyond the policy's (appended after them); raises unless the
-    policy can start a run of `net`: same architecture otherwise, same input sizes (or longer
-    ones of EXTENDABLE_GROUPS)."""
+def added_groups(policy: Policy, net: NetworkConfig, obs_dims: dict) -> dict[str, tuple[str, ...]]:
+    """{"actor": groups, "critic": groups}: what `net`'s actor and critic read beyond the policy's
+    (appended after them); raises unless the policy can start a run of `net`: same architecture
+    otherwise, same input sizes (or longer ones of EXTENDABLE_GROUPS)."""
     old = policy.network
-    extra = net.actor_obs[len(old.actor_obs):]
-    if net.actor_obs[: len(old.actor_obs)] != old.actor_obs or dataclasses.replace(net, actor_obs=old.actor_obs) != old:
+    extra = {"actor": net.actor_obs[len(old.actor_obs):], "critic": net.critic_obs[len(old.critic_obs):]}
+    if (net.actor_obs[: len(old.actor_obs)] != old.actor_obs or net.critic_obs[: len(old.critic_obs)] != old.critic_obs
+            or dataclasses.replace(net, actor_obs=old.actor_obs, critic_obs=old.critic_obs) != old):
         raise CheckpointError(f"the starting policy was trained with network {old}; this run has {net}")
     check_inputs(policy, obs_dims, extendable=True)
-    if networks.image_groups(extra):
-        raise CheckpointError(f"a policy cannot start reading images {networks.image_groups(extra)}: "
-                              "distil a student instead (cli distill)")
-    missing = [n for n in extra if n not in obs_dims]
+    images = networks.image_groups(extra["actor"] + extra["critic"])
+    if images:
+        raise CheckpointError(f"a policy cannot start reading images {images}: distil a student instead (cli distill)")
+    missing = [n for n in extra["actor"] + extra["critic"] if n not in obs_dims]
     if missing:
         raise CheckpointError(f"observation groups {missing} are not provided; available: {sorted(obs_dims)}")
     return extra
 
 
 def widen(policy: Policy, net: NetworkConfig, obs_dims: dict, first_obs: dict) -> Policy:
-    """The policy as the start of a run that reads more: actor groups appended (e.g. "design")
-    and groups of EXTENDABLE_GROUPS grown at their end (e.g. a longer height scan), in actor and
-    critic. The new inputs get zero weights in the first layer (the MLP's, or the GRU's input
+    """The policy as the start of a run that reads more: actor and critic groups appended (e.g.
+    "design", a skill's "obstacle") and groups of EXTENDABLE_GROUPS grown at their end (e.g. a
+    longer height scan), in actor and critic. The new inputs get zero weights in the first layer (the MLP's, or the GRU's input
     kernels), so the policy acts and values exactly as before until it learns to use them, and
     normaliser statistics from `first_obs` (N, ...) groups."""
-    extra = added_actor_groups(policy, net, obs_dims)
+    extra = added_groups(policy, net, obs_dims)
     grown = grown_groups(policy, obs_dims)
-    if not extra and not grown:
+    if not any(extra.values()) and not grown:
         return policy
     params = jax.tree_util.tree_map(lambda x: x, policy.params)  # a copy to edit
     stats = {"actor": policy.actor_stats, "critic": policy.critic_stats}
@@ -264,8 +265,10 @@ def widen(policy: Policy, net: NetworkConfig, obs_dims: dict, first_obs: dict) -
                 # variance would put every later change of them at the normaliser's clip
                 floor = float(jnp.median(stats[side].var[int(end) - old_n:int(end)]))
                 params, stats[side] = _insert_inputs(params, stats[side], side, net.gru_size, int(end), x, floor)
-    if extra:
-        x = networks.concat_groups(first_obs, extra)
+    for side, names in extra.items():
+        if not names:
+            continue
+        x = networks.concat_groups(first_obs, names)
         x = x.reshape(-1, x.shape[-1])
         # a new input's normaliser starts as a fresh one would, variance 1 (the groups are scaled
         # to O(1) by hand), centred on the first observation: the spawns' spread is no guide to
@@ -273,9 +276,9 @@ def widen(policy: Policy, net: NetworkConfig, obs_dims: dict, first_obs: dict) -
         # within a std of 0.05 of their 5 m unit), and under the inherited count the running
         # update cannot correct a small one: inputs sat at the clip 70-80 % of the time
         # (runs/tilt-soft8's first iterations, session 21)
-        params, stats["actor"] = _insert_inputs(params, stats["actor"], "actor", net.gru_size, int(stats["actor"].mean.shape[0]), x,
-                                                var_floor=NEW_INPUT_VAR)
-    dims = {**policy.obs_dims, **{n: obs_dims[n] for n in (*extra, *grown)}}
+        params, stats[side] = _insert_inputs(params, stats[side], side, net.gru_size, int(stats[side].mean.shape[0]), x,
+                                             var_floor=NEW_INPUT_VAR)
+    dims = {**policy.obs_dims, **{n: obs_dims[n] for n in (*extra["actor"], *extra["critic"], *grown)}}
     return policy.replace(network=net, obs_dims=dims, params=params, actor_stats=stats["actor"], critic_stats=stats["critic"])
 
 

@@ -574,8 +574,12 @@ def train_config(r: Recipe) -> TrainConfig:
     # skill teachers (seed 001) read the privileged obstacle and physics groups too, and where
     # they are on the track (appended last: policies shipped before it start runs that read it)
     teacher = ("obstacle", "explicit_privileged", "privileged", "track") if r.task in SKILLS else ()
+    # and so does their critic: the scan sees neither a bar nor the slit's walls, and a value
+    # blind to the obstacle cannot see the penalty or the roll ahead
+    critic = NetworkConfig.critic_obs + (("obstacle", "track") if r.task in SKILLS else ())
     net = NetworkConfig(gru_size=r.gru_size if gru else 0, actor_hidden=(128, 64) if gru else (256, 128, 64),
-                        actor_obs=("proprio", "height_scan") + teacher + (("design",) if r.actor_design else ()))
+                        actor_obs=("proprio", "height_scan") + teacher + (("design",) if r.actor_design else ()),
+                        critic_obs=critic)
     if r.vision:  # Robot Parkour Learning's student: CNN latent + proprioception -> GRU -> [512, 256, 128]
         net = dataclasses.replace(net, actor_obs=("proprio",) + (("design",) if r.actor_design else ()) + ("depth",),
                                   actor_hidden=(512, 256, 128))

@@ -184,7 +184,7 @@ def train(
     else:
         if init_policy is not None:
             policy = checkpoint.load_policy(init_policy)
-            checkpoint.added_actor_groups(policy, net, env.obs_dims)  # refuse before writing anything
+            checkpoint.added_groups(policy, net, env.obs_dims)  # refuse before writing anything
             if "final_learning_rate" in policy.meta:  # continue at the rate the KL schedule had reached
                 state = state.replace(learning_rate=jnp.asarray(policy.meta["final_learning_rate"], jnp.float32))
         collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, 0), stagger=True)

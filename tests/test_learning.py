@@ -304,29 +304,34 @@ def test_finetune_starts_at_the_adapted_learning_rate(tmp_path):
 
 
 def test_a_policy_starts_a_run_whose_actor_reads_more_groups(tmp_path):
-    """--actor-design from a policy without it: the widened actor acts exactly as the old one
-    (zero weights for the new inputs), the new inputs' normaliser comes from the first
-    observation; any other architecture change is refused."""
+    """--actor-design from a policy without it, or a skill's obstacle groups from the walking
+    policy: the widened actor acts and the widened critic values exactly as the old ones (zero
+    weights for the new inputs), the new inputs' normaliser comes from the first observation;
+    any other architecture change is refused."""
     import dataclasses
 
-    _toy_train(tmp_path, 3, name="pre")
-    old = checkpoint.load_policy(tmp_path / "pre" / "checkpoint")
+    narrow = dataclasses.replace(TOY_NET, critic_obs=("proprio",))
     env = PointMassEnv()
-    wide = dataclasses.replace(TOY_NET, actor_obs=("proprio", "privileged"))
+    train(env, env.nworld, TrainConfig(iterations=3, network=narrow, ppo=PPOConfig(unroll=50, minibatches=2)), tmp_path / "pre")
+    old = checkpoint.load_policy(tmp_path / "pre" / "checkpoint")
+    wide = dataclasses.replace(TOY_NET, actor_obs=("proprio", "privileged"))  # and the critic reads "privileged"
     state, _ = train(env, env.nworld, TrainConfig(iterations=0, network=wide, ppo=PPOConfig(unroll=50, minibatches=2)),
                      None, init_policy=tmp_path / "pre" / "checkpoint")
     obs = env.observe(env.reset(jax.random.PRNGKey(3)))
     h = networks.initial_hidden(TOY_NET, env.nworld)
     key = jax.random.PRNGKey(0)
-    before = ppo.act(TOY_NET, checkpoint.policy_as_state(old), obs, h, key, deterministic=True)[0]
-    after = ppo.act(wide, state, obs, h, key, deterministic=True)[0]
-    np.testing.assert_allclose(np.asarray(after), np.asarray(before), atol=1e-6)
+    before = ppo.act(narrow, checkpoint.policy_as_state(old), obs, h, key, deterministic=True)
+    after = ppo.act(wide, state, obs, h, key, deterministic=True)
+    np.testing.assert_allclose(np.asarray(after[0]), np.asarray(before[0]), atol=1e-6)  # the actions
+    np.testing.assert_allclose(np.asarray(after[2]), np.asarray(before[2]), atol=1e-6)  # the values
+    assert np.asarray(before[2]).std() > 0  # a value that reads its inputs
     first = np.asarray(env.observe(env.reset(jax.random.fold_in(jax.random.PRNGKey(1), 0)))["privileged"])  # train()'s reset
     assert float(state.actor_stats.mean[-1]) == pytest.approx(first.mean(), abs=1e-5)
     # its variance at least a fresh normaliser's 1: the first observation's spread (~1/3 here;
     # 0 for a velocity at rest) is no guide to an episode's, and the inherited count would hold
     # a small one so that every later value sat at the clip
     assert float(state.actor_stats.var[-1]) == pytest.approx(max(first.var(), checkpoint.NEW_INPUT_VAR), rel=1e-4)
+    assert float(state.critic_stats.mean[-1]) == pytest.approx(first.mean(), abs=1e-5)
     params = {"params": {"actor": {"Dense_0": {"kernel": jnp.ones((2, 3))}}}}
     x = jnp.array([[0.0, 1.0], [0.0, 5.0]])  # no spread, and a variance of 4
     _, stats = checkpoint._insert_inputs(params, ppo.RunningStats.zeros(2), "actor", 0, 2, x, checkpoint.NEW_INPUT_VAR)
