@@ -303,7 +303,7 @@ def test_finetune_starts_at_the_adapted_learning_rate(tmp_path):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_a_policy_starts_a_run_whose_actor_reads_more_groups(tmp_path):
+def test_a_policy_starts_a_run_whose_actor_and_critic_read_more_groups(tmp_path):
     """--actor-design from a policy without it, or a skill's obstacle groups from the walking
     policy: the widened actor acts and the widened critic values exactly as the old ones (zero
     weights for the new inputs), the new inputs' normaliser comes from the first observation;
