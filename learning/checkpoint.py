@@ -240,12 +240,29 @@ def added_groups(policy: Policy, net: NetworkConfig, obs_dims: dict) -> dict[str
     return extra
 
 
+NEW_INPUT_VAR = 1.0  # a fresh normaliser's variance (learning.ppo.RunningStats.zeros)
+
+
+def new_input_var(group_var) -> float:
+    """The least normaliser variance of a widened policy's new input entries: that of the group
+    they extend (the median of its old entries' variances, `group_var`), or a fresh normaliser's
+    (NEW_INPUT_VAR: the groups are scaled to O(1) by hand) for a new group (None).
+
+    Why a floor at all: the spread at the first observation is no guide to an episode's (the scan
+    ahead of a spawn is flat ground; velocity and track offset are 0 in every world, the goal and
+    obstacle distance within a std of 0.05 of their 5 m unit), and under the inherited count the
+    running update cannot correct a small variance: inputs sat at the normaliser's clip 70-80 % of
+    the time (runs/tilt-soft8's first iterations, session 21)."""
+    return NEW_INPUT_VAR if group_var is None else float(jnp.median(group_var))
+
+
 def widen(policy: Policy, net: NetworkConfig, obs_dims: dict, first_obs: dict) -> Policy:
     """The policy as the start of a run that reads more: actor and critic groups appended (e.g.
     "design", a skill's "obstacle") and groups of EXTENDABLE_GROUPS grown at their end (e.g. a
-    longer height scan), in actor and critic. The new inputs get zero weights in the first layer (the MLP's, or the GRU's input
-    kernels), so the policy acts and values exactly as before until it learns to use them, and
-    normaliser statistics from `first_obs` (N, ...) groups."""
+    longer height scan), in actor and critic. The new inputs get zero weights in the first layer
+    (the MLP's, or the GRU's input kernels), so the policy acts and values exactly as before
+    until it learns to use them, and normaliser statistics from `first_obs` (N, ...) groups
+    (the variance at least `new_input_var`'s)."""
     extra = added_groups(policy, net, obs_dims)
     grown = grown_groups(policy, obs_dims)
     if not any(extra.values()) and not grown:
@@ -259,30 +276,18 @@ def widen(policy: Policy, net: NetworkConfig, obs_dims: dict, first_obs: dict) -
             if name in grown:
                 old_n, new_n = grown[name]
                 x = jnp.reshape(first_obs[name][..., old_n:new_n], (-1, new_n - old_n))
-                # the new entries' spread at the first observation is no guide (the scan ahead of a
-                # spawn is flat ground) and the inherited count keeps the running update from
-                # correcting it, so their variance is at least the old entries' median: a 1e-6
-                # variance would put every later change of them at the normaliser's clip
-                floor = float(jnp.median(stats[side].var[int(end) - old_n:int(end)]))
+                floor = new_input_var(stats[side].var[int(end) - old_n:int(end)])
                 params, stats[side] = _insert_inputs(params, stats[side], side, net.gru_size, int(end), x, floor)
     for side, names in extra.items():
         if not names:
             continue
         x = networks.concat_groups(first_obs, names)
         x = x.reshape(-1, x.shape[-1])
-        # a new input's normaliser starts as a fresh one would, variance 1 (the groups are scaled
-        # to O(1) by hand), centred on the first observation: the spawns' spread is no guide to
-        # an episode's (velocity and track offset 0 in every world, the goal and obstacle distance
-        # within a std of 0.05 of their 5 m unit), and under the inherited count the running
-        # update cannot correct a small one: inputs sat at the clip 70-80 % of the time
-        # (runs/tilt-soft8's first iterations, session 21)
         params, stats[side] = _insert_inputs(params, stats[side], side, net.gru_size, int(stats[side].mean.shape[0]), x,
-                                             var_floor=NEW_INPUT_VAR)
+                                             var_floor=new_input_var(None))
     dims = {**policy.obs_dims, **{n: obs_dims[n] for n in (*extra["actor"], *extra["critic"], *grown)}}
     return policy.replace(network=net, obs_dims=dims, params=params, actor_stats=stats["actor"], critic_stats=stats["critic"])
 
-
-NEW_INPUT_VAR = 1.0  # a fresh normaliser's variance (learning.ppo.RunningStats.zeros)
 
 
 def _insert_inputs(params, stats: RunningStats, side: str, gru_size: int, at: int, x, var_floor: float = 1e-6):

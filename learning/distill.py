@@ -36,7 +36,7 @@ from flax import serialization
 from learning import checkpoint, networks, ppo
 from learning.networks import ActorCritic, NetworkConfig
 from learning.run_folder import git_state
-from learning.train import (BatchedEnvLike, Collector, collector_bytes, plot_curve, resume_collector, start_collector,
+from learning.train import (BatchedEnvLike, Collector, collector_bytes, plot_curve, record_resume, resume_collector, start_collector,
                             to_jsonable, truncate_metrics)
 from physics.env_config import TASK_OBSTACLES
 from physics.terrain import Obstacle
@@ -187,6 +187,8 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         state, levels = checkpoint.load_train_state(run / "checkpoint", state, env.obs_dims)
         truncate_metrics(run, int(state.iteration))
         collector = resume_collector(env, nworld, net, run / "checkpoint", start_key, int(state.iteration), levels)
+        record_resume(run, int(state.iteration), {"distill": to_jsonable(cfg),
+                                                  **({"env": config_record["env"]} if config_record and "env" in config_record else {})})
         extra = run / "checkpoint" / "distill.msgpack"
         if extra.is_file():
             raw = serialization.msgpack_restore(extra.read_bytes())

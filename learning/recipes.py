@@ -362,8 +362,11 @@ SKILLS = {
     # the soft stage also holds the centre line as the Aug08 run ("pPosY0.50_pYaw0.50"), which
     # the track group makes observable (a 0.48 m slit leaves Lite3 ~6 cm a side; without it the
     # robots drifted 7-18 cm off the line inside: runs/tilt-soft6, tilt-soft7, session 20)
+    # the hard stage keeps the centre-line terms: with the reference's hard rewards alone (alive
+    # 2, tilt 8e-3) the soft stage's policy drifted off the line again and passed no slit after
+    # 30 iterations (runs/tilt-hard8, session 21)
     "tilt": Skill(_cmd(0.3, 0.6), ObstacleRanges(), ObstacleRanges(),
-                  rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=8e-3),
+                  rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=8e-3, lin_pos_y=-0.5, yaw_abs=-0.5),
                   soft_rewards=dataclasses.replace(SKILL_REWARDS, tilt_roll=0.7, alive=1.0, lin_pos_y=-0.5, yaw_abs=-0.5),
                   penetration=-5e-3, penetration_harder=(100.0, 4000.0),
                   penetration_easier=(300.0, 10000.0), episode_s=13.0, obstacle_start=(1.0, 1.5),

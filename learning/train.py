@@ -135,7 +135,7 @@ def start_collector(env: BatchedEnvLike, nworld: int, net: NetworkConfig, key, l
 
 
 # what a resume may set without training otherwise: its iteration target and checkpoint cadence
-BOOKKEEPING = ("train.iterations", "train.checkpoint_every", "train.keep_every")
+BOOKKEEPING = tuple(f"{part}.{k}" for part in ("train", "distill") for k in ("iterations", "checkpoint_every", "keep_every"))
 
 
 def config_changes(old: dict, new: dict, prefix: str = "") -> dict:
@@ -152,6 +152,26 @@ def config_changes(old: dict, new: dict, prefix: str = "") -> dict:
         elif a != b:
             changes[name] = [a, b]
     return changes
+
+
+def record_resume(run: Path, iteration: int, settings: dict) -> None:
+    """Appends the part of a run resumed at `iteration` to its config.json's "resumes": the
+    command, code and machine it runs on, its `settings` (top-level groups as the record's, e.g.
+    "train" and "env") and what they change against the part before ("changes")."""
+    path = run / "config.json"
+    if not path.is_file():
+        return
+    record = json.loads(path.read_text())
+    settings = json.loads(json.dumps(settings))
+    entry = {"command": sys.argv, **git_state(), "machine": machine(), "from_iteration": iteration}
+    before = next((r["settings"] for r in reversed(record.get("resumes", [])) if "settings" in r),
+                  {k: record[k] for k in settings if k in record})
+    changed = config_changes(before, settings)
+    if changed:  # what the code of this part trains with that the part before did not
+        entry["changes"] = changed
+    entry["settings"] = settings
+    record.setdefault("resumes", []).append(entry)
+    path.write_text(json.dumps(record, indent=2))
 
 
 def train(
@@ -205,20 +225,9 @@ def train(
                       **(config_record or {})}
             (run / "config.json").write_text(json.dumps(record, indent=2))
             truncate_metrics(run, 0)  # rows of an earlier start that never reached a checkpoint
-        elif (run / "config.json").is_file():  # the command and code of every later part of the run
-            record = json.loads((run / "config.json").read_text())
-            entry = {"command": sys.argv, **git_state(), "machine": machine(), "from_iteration": int(state.iteration)}
-            # the training and env settings this part runs with, against the part before it
-            settings = json.loads(json.dumps({"train": to_jsonable(cfg),
-                                              **({"env": config_record["env"]} if config_record and "env" in config_record else {})}))
-            before = next((r["settings"] for r in reversed(record.get("resumes", [])) if "settings" in r),
-                          {k: record[k] for k in ("train", "env") if k in record})
-            changed = config_changes(before, settings)
-            if changed:  # what the code of this part trains with that the part before did not
-                entry["changes"] = changed
-            entry["settings"] = settings
-            record.setdefault("resumes", []).append(entry)
-            (run / "config.json").write_text(json.dumps(record, indent=2))
+        else:
+            record_resume(run, int(state.iteration), {"train": to_jsonable(cfg),
+                                                      **({"env": config_record["env"]} if config_record and "env" in config_record else {})})
 
     act = jax.jit(functools.partial(ppo.observe_and_act, net))
     update = jax.jit(functools.partial(ppo.update, pcfg, net))

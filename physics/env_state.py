@@ -233,11 +233,17 @@ def observe(cfg: EnvConfig, st: Statics, state: EnvState) -> dict[str, jnp.ndarr
         "design": design_observation(st, state.xi),  # the design: known to the controller of a built robot
         # Teacher inputs of the parkour study: goal, obstacle type, size, distance to it.
         "obstacle": obstacle_group(goal_base, state.obstacle, state.size, to_obstacle, cfg.perception_m),
-        "track": track_group(frame.qpos[:, 1] - state.origin[:, 1], yaw),
+        "track": track_group(lateral_offset(frame, state.origin), yaw),
     }
 
 
 TRACK_SEEN_M = 1.0  # m: the track group's lateral offset is clipped to this
+
+
+def lateral_offset(frame: Frame, origin) -> jnp.ndarray:
+    """(N,) m: the base's offset from its track's centre line (world +y from the track origin
+    (N, 2)); the obstacles are centred on the line."""
+    return frame.qpos[:, 1] - origin[:, 1]
 
 
 def track_group(lateral, yaw) -> jnp.ndarray:

@@ -13,7 +13,8 @@ import jax.numpy as jnp
 
 from physics import ftg, penetration, rewards
 from physics.env_config import TASK_OBSTACLES, EnvConfig
-from physics.env_state import EnvState, Frame, Statics, base_kinematics, proprioception, roll_pitch, wrap_angle, yaw_of
+from physics.env_state import (EnvState, Frame, Statics, base_kinematics, lateral_offset, proprioception, roll_pitch,
+                               wrap_angle, yaw_of)
 from physics.scene import PLATFORM_LENGTH
 from physics.terrain import Obstacle, obstacle_size
 
@@ -170,7 +171,8 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
 
     goal_vec = state.goal - base[:, :2]
     goal_dir = goal_vec / jnp.maximum(jnp.linalg.norm(goal_vec, axis=1, keepdims=True), 1e-6)
-    heading_error = wrap_angle(jnp.arctan2(goal_dir[:, 1], goal_dir[:, 0]) - yaw_of(frame.qpos[:, 3:7]))
+    yaw = yaw_of(frame.qpos[:, 3:7])
+    heading_error = wrap_angle(jnp.arctan2(goal_dir[:, 1], goal_dir[:, 0]) - yaw)
 
     t = rewards.Transition(
         command=state.command,
@@ -196,8 +198,8 @@ def transition(cfg: EnvConfig, st: Statics, dt: float, max_steps: int, state: En
         penetration_depth=pen_depth,
         penetration_volume=pen_volume,
         in_slit=in_slit(state.obstacle, state.start, state.size, feet_rel_x),
-        lateral_offset=base[:, 1] - state.origin[:, 1],
-        yaw=yaw_of(frame.qpos[:, 3:7]),
+        lateral_offset=lateral_offset(frame, state.origin),
+        yaw=yaw,
     )
     reward, terms = rewards.compute(t, cfg.rewards, dt)
     proprio = proprioception(cfg, st, frame, action, state.command)

@@ -57,6 +57,9 @@ def test_resumed_distillation_equals_the_uninterrupted_one(teacher, tmp_path):
     _distill(teacher, tmp_path / "b", 5, teacher_prob=0.5, teacher_decay=0.9)
     resumed = _distill(teacher, tmp_path / "b", 7, resume=True, teacher_prob=0.5, teacher_decay=0.9)
     assert [r["iteration"] for r in resumed] == list(range(1, 8))
+    # the later part's provenance, as a resumed PPO run's (its model card lists each part)
+    parts = json.loads((tmp_path / "b" / "config.json").read_text())["resumes"]
+    assert [p["from_iteration"] for p in parts] == [5] and "git_commit" in parts[0] and "changes" not in parts[0]
     for a, b in zip(straight, resumed):
         for k in set(a) - {"train/steps_per_s"}:
             assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k)
