@@ -390,6 +390,7 @@ def distill(
     teacher_prob: float = 1.0,
     teacher_decay: float = 1.0 - 1.0 / 2000.0,
     learning_rate: float = 1e-3,
+    student_action: Literal["sample", "mean"] = "sample",
     seed: int = 0,
     checkpoint_every: int = 10,
     resume: Path | None = None,
@@ -413,6 +414,8 @@ def distill(
             student always drives, Extreme Parkour; 1: Robot Parkour Learning).
         teacher_decay: that probability's factor per iteration (RPL: 1 - 1/2000).
         learning_rate: Adam step size.
+        student_action: where the student drives, it acts by a sample of its Gaussian policy (the
+            teacher's std; Robot Parkour Learning), so PPO can continue it, or by its mean.
         seed: RNG seed.
         checkpoint_every: iterations between checkpoints.
         resume: continue this run folder from its latest checkpoint (its own config).
@@ -431,7 +434,7 @@ def distill(
             raise UserError(f"cannot resume {resume}: no distillation config.json there")
         recipe, out = _recipe_of_run(resume), resume
         teachers = tuple(Path(t) for t in stored.get("teachers", [stored.get("teacher")]))
-        d = stored["distill"]
+        d = {"student_action": "mean", **stored["distill"]}  # a run from before the field drove by its mean
         cfg = DistillConfig(**{**{k: v for k, v in d.items() if k != "network"}, "iterations": iterations,
                                "network": train_config(recipe).network})
     else:
@@ -453,7 +456,8 @@ def distill(
         if not (0.0 <= teacher_prob <= 1.0 and 0.0 <= teacher_decay <= 1.0):
             raise UserError(f"teacher probability and decay must be in [0, 1], got {teacher_prob}, {teacher_decay}")
         cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
-                            teacher_decay=teacher_decay, learning_rate=learning_rate, network=train_config(recipe).network)
+                            teacher_decay=teacher_decay, learning_rate=learning_rate, network=train_config(recipe).network,
+                            student_action=student_action)
     with BatchedEnv(env_config(recipe)) as env:
         try:
             # each teacher's chain as it is now (cli pretrain's "init"): a teacher re-shipped under

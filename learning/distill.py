@@ -42,6 +42,9 @@ from physics.env_config import TASK_OBSTACLES
 from physics.terrain import Obstacle
 
 
+STUDENT_ACTIONS = ("sample", "mean")  # DistillConfig.student_action
+
+
 @dataclasses.dataclass(frozen=True)
 class DistillConfig:
     iterations: int = 100
@@ -58,6 +61,17 @@ class DistillConfig:
     lam: float = 0.95
     value_coef: float = 1.0
     network: NetworkConfig = NetworkConfig()  # the student's
+    # how the student drives its worlds: "sample", a draw of its Gaussian policy (its log_std is
+    # the teacher's), as Robot Parkour Learning's TPPO (PPO's act; the labels are the teacher's
+    # means); "mean", its mean (runs before session 22). A student that never drove under noise
+    # is no start for PPO: the climb GRU distilled by its mean passed 2-6 % of its training
+    # episodes once PPO sampled at the teacher's std 0.39, 40-50 % at std 0.2 (runs/climb-gru-ppo,
+    # climb-gru-ppo2, session 22)
+    student_action: str = "sample"
+
+    def __post_init__(self):
+        if self.student_action not in STUDENT_ACTIONS:
+            raise ValueError(f"student_action must be one of {STUDENT_ACTIONS}, got {self.student_action!r}")
 
     def teacher_share(self, iteration) -> jnp.ndarray:
         return self.teacher_prob * self.teacher_decay ** jnp.asarray(iteration, jnp.float32)
@@ -134,10 +148,11 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
     for _ in range(cfg.unroll):
         key, k_act, k_draw = jax.random.split(key, 3)
         obs = env.observe(env_state)
-        state, (_, _, value, mean, h, actor_x, critic_x) = student_act(state, obs, h, k_act)
+        state, (sample, _, value, mean, h, actor_x, critic_x) = student_act(state, obs, h, k_act)
         obstacle = getattr(env_state, "obstacle", None)
         label, th = teacher_act(obs, th, jnp.zeros(h[0].shape[0], jnp.int32) if obstacle is None else obstacle)
-        env_state = env.step(env_state, jnp.where(drives[:, None], label, mean))
+        own = sample if cfg.student_action == "sample" else mean
+        env_state = env.step(env_state, jnp.where(drives[:, None], label, own))
         done = env_state.done
         h = tuple(jnp.where(done[:, None], 0.0, x) for x in h)
         th = jax.tree.map(lambda x: jnp.where(done[:, None], 0.0, x), th)

@@ -45,6 +45,19 @@ def test_student_driving_from_the_start_learns_the_teacher(teacher, tmp_path):
     assert last["distill/action_loss"] < first["distill/action_loss"] / 10
 
 
+def test_student_drives_by_a_sample_of_its_policy(teacher, tmp_path):
+    """Robot Parkour Learning's TPPO: where the student drives, it acts by a draw of its Gaussian
+    (the teacher's std), so a student that PPO continues has driven under that noise; "mean"
+    drives by its mean. Same seed, same untrained student: only the drawn noise tells them apart."""
+    rows = {mode: _distill(teacher, tmp_path / mode, 1, teacher_prob=0.0, student_action=mode)[0]
+            for mode in ("sample", "mean")}
+    assert rows["sample"]["distill/action_loss"] != pytest.approx(rows["mean"]["distill/action_loss"], rel=1e-3)
+    again = _distill(teacher, tmp_path / "mean-again", 1, teacher_prob=0.0, student_action="mean")[0]
+    assert again["distill/action_loss"] == pytest.approx(rows["mean"]["distill/action_loss"], rel=1e-5)
+    with pytest.raises(ValueError, match="student_action"):
+        DistillConfig(student_action="argmax")
+
+
 def test_teacher_share_follows_its_schedule(teacher, tmp_path):
     cfg = DistillConfig(teacher_prob=1.0, teacher_decay=0.5)
     assert float(cfg.teacher_share(3)) == pytest.approx(0.125)
