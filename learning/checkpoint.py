@@ -56,8 +56,8 @@ def save(path: str | Path, state: TrainState, network: NetworkConfig, obs_dims: 
     tmp = final.with_name(final.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    # the adapted learning rate travels with the policy: a fine-tune that restarts at the
-    # config's 1e-3 took one step of KL 11.8 and lost the pre-trained gait (measured)
+    # the rate the learning ended at, for the model card; a run from the policy starts at the
+    # adaptive schedule's floor (ppo.start_learning_rate), not at this
     meta = {**meta, "final_learning_rate": float(state.learning_rate)}
     header = {"format": FORMAT, "network": dataclasses.asdict(network), "obs_dims": obs_dims, "meta": meta}
     (tmp / "network.json").write_text(json.dumps(header, indent=2))

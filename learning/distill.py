@@ -202,8 +202,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         state, levels = checkpoint.load_train_state(run / "checkpoint", state, env.obs_dims)
         truncate_metrics(run, int(state.iteration))
         collector = resume_collector(env, nworld, net, run / "checkpoint", start_key, int(state.iteration), levels)
-        record_resume(run, int(state.iteration), {"distill": to_jsonable(cfg),
-                                                  **({"env": config_record["env"]} if config_record and "env" in config_record else {})})
+        record_resume(run, int(state.iteration), {"distill": to_jsonable(cfg)}, config_record)
         extra = run / "checkpoint" / "distill.msgpack"
         if extra.is_file():
             raw = serialization.msgpack_restore(extra.read_bytes())

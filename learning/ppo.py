@@ -159,12 +159,27 @@ def critic_loss(cfg: PPOConfig, value, collected_value, returns):
     return jnp.mean(jnp.maximum((value - returns) ** 2, (v_clipped - returns) ** 2))
 
 
+LR_BOUNDS = (1e-5, 1e-2)  # the adaptive schedule's range (rsl_rl)
+
+
 def adapt_learning_rate(cfg: PPOConfig, lr, kl):
-    """rsl_rl's adaptive-KL rule: /1.5 above 2 x desired_kl, x1.5 below half of it, in [1e-5, 1e-2]."""
+    """rsl_rl's adaptive-KL rule: /1.5 above 2 x desired_kl, x1.5 below half of it, in LR_BOUNDS."""
     if cfg.schedule != "adaptive":
         return lr
     lr = jnp.where(kl > 2 * cfg.desired_kl, lr / 1.5, jnp.where(kl < cfg.desired_kl / 2, lr * 1.5, lr))
-    return jnp.clip(lr, 1e-5, 1e-2)
+    return jnp.clip(lr, *LR_BOUNDS)
+
+
+def start_learning_rate(cfg: PPOConfig) -> float:
+    """The learning rate of a run that starts from a trained policy (--init, a fine-tune): the
+    adaptive schedule's floor, which the schedule raises x1.5 a minibatch while the KL stays under
+    half its target (the working rate within the first iteration). Its optimiser is fresh, and a
+    fresh Adam's first steps move every weight by the whole rate (m / sqrt(v) = +-1): started at
+    the rate the policy's training had reached (2e-4-4e-4) the first iteration's KL was 2.5-7.6,
+    at a distillation's 1e-3 35-119, with 82-95 % of the samples clipped (runs/tilt-hard8,
+    tilt-hard9, climb-gru-s-ppo, session 23): a distilled climb GRU passing 78 % of its boxes
+    under its own noise fell to 0-11 % and spent 20 iterations relearning."""
+    return LR_BOUNDS[0] if cfg.schedule == "adaptive" else cfg.learning_rate
 
 
 def ppo_loss(params, model: ActorCritic, cfg: PPOConfig, batch: Rollout, advantages, returns):

@@ -154,14 +154,17 @@ def config_changes(old: dict, new: dict, prefix: str = "") -> dict:
     return changes
 
 
-def record_resume(run: Path, iteration: int, settings: dict) -> None:
+def record_resume(run: Path, iteration: int, settings: dict, config_record: dict | None = None) -> None:
     """Appends the part of a run resumed at `iteration` to its config.json's "resumes": the
     command, code and machine it runs on, its `settings` (top-level groups as the record's, e.g.
-    "train" and "env") and what they change against the part before ("changes")."""
+    "train"), the env group of `config_record` where it has one, and what they change against
+    the part before ("changes")."""
     path = run / "config.json"
     if not path.is_file():
         return
     record = json.loads(path.read_text())
+    if config_record and "env" in config_record:
+        settings = {**settings, "env": config_record["env"]}
     settings = json.loads(json.dumps(settings))
     entry = {"command": sys.argv, **git_state(), "machine": machine(), "from_iteration": iteration}
     before = next((r["settings"] for r in reversed(record.get("resumes", [])) if "settings" in r),
@@ -205,8 +208,7 @@ def train(
         if init_policy is not None:
             policy = checkpoint.load_policy(init_policy)
             checkpoint.added_groups(policy, net, env.obs_dims)  # refuse before writing anything
-            if "final_learning_rate" in policy.meta:  # continue at the rate the KL schedule had reached
-                state = state.replace(learning_rate=jnp.asarray(policy.meta["final_learning_rate"], jnp.float32))
+            state = state.replace(learning_rate=jnp.asarray(ppo.start_learning_rate(pcfg), jnp.float32))
         collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, 0), stagger=True)
         if init_policy is not None:
             policy = checkpoint.widen(policy, net, env.obs_dims, env.observe(collector.env_state))
@@ -226,8 +228,7 @@ def train(
             (run / "config.json").write_text(json.dumps(record, indent=2))
             truncate_metrics(run, 0)  # rows of an earlier start that never reached a checkpoint
         else:
-            record_resume(run, int(state.iteration), {"train": to_jsonable(cfg),
-                                                      **({"env": config_record["env"]} if config_record and "env" in config_record else {})})
+            record_resume(run, int(state.iteration), {"train": to_jsonable(cfg)}, config_record)
 
     act = jax.jit(functools.partial(ppo.observe_and_act, net))
     update = jax.jit(functools.partial(ppo.update, pcfg, net))

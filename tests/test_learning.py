@@ -283,17 +283,24 @@ def test_checkpoint_round_trip_and_bad_checkpoints(tmp_path):
         checkpoint.load_policy(path)
 
 
-def test_finetune_starts_at_the_adapted_learning_rate(tmp_path):
-    """A fine-tune from a checkpoint continues at the learning rate the KL schedule had reached
-    (restarting at the config's rate wrecked the pre-trained policy in one step)."""
-    state, _ = _toy_train(tmp_path, 5, name="pre")
+def test_finetune_starts_at_the_schedules_floor(tmp_path):
+    """A run from a trained policy starts its adaptive learning rate at the schedule's floor and
+    the schedule raises it within the first iteration. Started at the rate its source's training
+    had reached (here the cap, 1e-2) the fresh optimiser's first steps moved a policy whose
+    noise is 0.05 by a KL of 3.0 in the first iteration (measured); from the floor, 0.002."""
+    state, _ = _toy_train(tmp_path, 20, name="pre")
     saved = checkpoint.load_policy(tmp_path / "pre" / "checkpoint")
-    assert saved.meta["final_learning_rate"] == pytest.approx(float(state.learning_rate))
+    assert saved.meta["final_learning_rate"] == pytest.approx(float(state.learning_rate))  # recorded for the card
     env = PointMassEnv()
     cfg = TrainConfig(iterations=0, network=TOY_NET, ppo=PPOConfig(unroll=50, minibatches=2, learning_rate=5e-2))
     tuned, _ = train(env, env.nworld, cfg, None, init_policy=tmp_path / "pre" / "checkpoint")
-    assert float(tuned.learning_rate) == pytest.approx(float(state.learning_rate))
-    assert float(state.learning_rate) != pytest.approx(5e-2)
+    assert float(tuned.learning_rate) == pytest.approx(ppo.LR_BOUNDS[0])
+    _, (first,) = train(env, env.nworld, dataclasses.replace(cfg, iterations=1, init_std=0.05), None,
+                        init_policy=tmp_path / "pre" / "checkpoint")
+    assert first["loss/kl"] < 0.05, first["loss/kl"]
+    assert first["train/learning_rate"] > 10 * ppo.LR_BOUNDS[0]
+    fixed = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, schedule="fixed"))
+    assert float(train(env, env.nworld, fixed, None, init_policy=tmp_path / "pre" / "checkpoint")[0].learning_rate) == pytest.approx(5e-2)
     # the same weights, and the policy's own noise unless init_std restarts it (a new skill)
     np.testing.assert_allclose(np.asarray(tuned.params["params"]["log_std"]), np.asarray(saved.params["params"]["log_std"]))
     noisy, _ = train(env, env.nworld, dataclasses.replace(cfg, init_std=0.5), None, init_policy=tmp_path / "pre" / "checkpoint")
