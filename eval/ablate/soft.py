@@ -79,5 +79,6 @@ def soft(out: Path, preset: Preset, progress=None) -> dict:
             "condition": dataclasses.asdict(CONDITION), "columns": columns,
             "claim": "seed 001: the soft stage lets the skill be learnt where hard dynamics alone stall",
             # what a second run from a checkpoint brings with it, beside the soft dynamics
-            "differences": "the hard stage after the soft one starts its curriculum on the easiest sizes again, at the "
-                           "soft stage's final learning rate, with a second staggered first episode per world"}
+            "differences": "the hard stage after the soft one starts its curriculum on the easiest sizes again, with a "
+                           "fresh optimiser at the schedule's floor rate (as the hard-only arm starts), and a second "
+                           "staggered first episode per world"}
