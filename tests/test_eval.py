@@ -7,6 +7,7 @@ world is built), so they check which env every command measures in, fast.
 import dataclasses
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -162,6 +163,29 @@ def test_search_default_scores_on_the_fine_tune_env(recorder, monkeypatch, tmp_p
 
     assert recipe_for(dataclasses.replace(fit, nshards=1), np.asarray(XI)).nshards == 1
     assert recipe_for(fit, np.asarray(XI)).nshards is None
+
+
+def test_a_skill_teacher_is_fine_tuned_under_its_own_skill():
+    """`cli search --task high_jump` starts from the climb teacher (design.run.START_POLICIES): its
+    fine-tunes keep the climb skill, whose observation groups the policy reads (the high_jump
+    task's are proprioception and the scan only, which the fine-tune's init refused), at the
+    search's box; a teacher of a skill that meets no box is refused with a DesignError."""
+    from design.fitness import FitnessConfig, recipe_for
+    from design.run import start_policy
+    from learning.recipes import train_config
+
+    climb = start_policy("high_jump")
+    fit = FitnessConfig(checkpoint=climb, task="high_jump", finetune_iterations=2, finetune_nworld=6, eval_robots=6,
+                        condition=dataclasses.replace(CODESIGN_CONDITION, obstacle_size=0.4), objective="return",
+                        weights=(1.0, 1.0, 1.0), seed=0, device="cpu", nshards=None)
+    recipe = recipe_for(fit, np.asarray(XI))
+    assert (recipe.task, recipe.obstacle_size, recipe.xi, recipe.dr) == ("climb", 0.4, XI, "none")
+    stored = json.loads((Path(climb) / "network.json").read_text())["network"]
+    assert list(train_config(recipe).network.actor_obs) == stored["actor_obs"]
+    with pytest.raises(DesignError, match="meets no box"):
+        recipe_for(dataclasses.replace(fit, checkpoint="assets/policies/leap-teacher"), np.asarray(XI))
+    # a policy that is no skill teacher takes the search's task (the jump policy on the mixed track)
+    assert recipe_for(dataclasses.replace(fit, checkpoint=JUMP, task="multi"), np.asarray(XI)).task == "multi"
 
 
 def test_the_search_has_one_set_of_defaults():

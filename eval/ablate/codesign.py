@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from design import record
-from design.fitness import finetuned_checkpoint
+from design.fitness import finetune_task, finetuned_checkpoint, policy_recipe
 from design.run import SearchConfig, run_search, start_policy
 from design.space import crural_index, segment_lengths
 from eval.ablate.common import Preset, welch_p
@@ -142,6 +142,7 @@ def codesign(out: Path, preset: Preset, progress=None) -> dict:
         default = next(e for e in entries if e["role"] == "default")
         best = max(entries, key=lambda e: e["fitness"])  # the default itself when no searched design beats it
         designs = {}
+        policy_task = policy_recipe(cfg.fitness_config()).task  # a skill teacher's tables are its skill's
         for name, entry in (("best", best), ("default", default)):
             policy = finetuned_checkpoint(cfg.fitness_config(), Path(entry["run"]))
             tables = {}
@@ -149,7 +150,7 @@ def codesign(out: Path, preset: Preset, progress=None) -> dict:
                 if progress:
                     progress(f"codesign: {task}, {name} design, {table_task} table")
                 tables[table_task] = _cached_sweep(out / task / f"table-{name}-{table_task}.json", policy, entry["xi"],
-                                                   table_task, preset)
+                                                   finetune_task(policy_task, table_task), preset)
             designs[name] = {"xi": entry["xi"], "fitness": round(entry["fitness"], 4), "policy": str(policy),
                              **{t["figure"]: t[t["figure"]] for t in tables.values()}, "tables": tables}
         gains = {}
