@@ -129,9 +129,11 @@ class SearchConfig:
         return resolved
 
 
-# What a search fine-tunes per design unless told: the high jump starts from the climb teacher
-# (the one policy that climbs boxes; the jump policy climbs none), every other task from the jump policy.
-START_POLICIES = {"high_jump": "assets/policies/climb-teacher"}
+# What a search fine-tunes per design unless told: the long jump from the leap teacher (jump
+# distance 0.90 m at the default design; the jump policy's is 0.50 m), the high jump from the
+# climb teacher (the one policy that climbs boxes), each fine-tuned under its own skill
+# (design.fitness.finetune_task); the mixed track, which no teacher meets whole, from the jump policy.
+START_POLICIES = {"long_jump": "assets/policies/leap-teacher", "high_jump": "assets/policies/climb-teacher"}
 
 
 def start_policy(task: str) -> str:

@@ -207,11 +207,12 @@ def test_crural_index_uses_the_robots_own_segment_lengths():
     np.testing.assert_allclose(crural_index([1.0, 1.2, 0.8, 1.0], (0.2, 0.25), (0.21, 0.2)), [126.0, 100.0])
 
 
-def test_high_jump_searches_start_from_the_climb_teacher(tmp_path):
+def test_jump_searches_start_from_the_skill_teachers(tmp_path):
     from design.run import SearchConfig
 
     assert SearchConfig(task="high_jump", out=tmp_path).validate().checkpoint == "assets/policies/climb-teacher"
-    assert SearchConfig(task="long_jump", out=tmp_path).validate().checkpoint == "assets/policies/jump-pretrained"
+    assert SearchConfig(task="long_jump", out=tmp_path).validate().checkpoint == "assets/policies/leap-teacher"
+    assert SearchConfig(task="multi", out=tmp_path).validate().checkpoint == "assets/policies/jump-pretrained"
     given = "assets/policies/walk-pretrained"
     assert SearchConfig(task="high_jump", out=tmp_path, checkpoint=given).validate().checkpoint == given
 

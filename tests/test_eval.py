@@ -184,7 +184,12 @@ def test_a_skill_teacher_is_fine_tuned_under_its_own_skill():
     assert list(train_config(recipe).network.actor_obs) == stored["actor_obs"]
     with pytest.raises(DesignError, match="meets no box"):
         recipe_for(dataclasses.replace(fit, checkpoint="assets/policies/leap-teacher"), np.asarray(XI))
+    # the long jump starts from the leap teacher, fine-tuned as leap at the search's gap
+    leap = dataclasses.replace(fit, checkpoint=start_policy("long_jump"), task="long_jump",
+                               condition=dataclasses.replace(CODESIGN_CONDITION, obstacle_size=0.6))
+    assert (recipe_for(leap, np.asarray(XI)).task, recipe_for(leap, np.asarray(XI)).obstacle_size) == ("leap", 0.6)
     # a policy that is no skill teacher takes the search's task (the jump policy on the mixed track)
+    assert start_policy("multi") == JUMP
     assert recipe_for(dataclasses.replace(fit, checkpoint=JUMP, task="multi"), np.asarray(XI)).task == "multi"
 
 
