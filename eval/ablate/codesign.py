@@ -32,9 +32,12 @@ from learning.conditions import CODESIGN_CONDITION
 from learning.run_folder import git_state
 
 GRID_TASK = "multi"  # seed 000 reads the crural index off its multi-task designs
-# the search's scoring obstacle per task: the hardest size the shipped jump policy was trained on
-# for gaps; boxes and the mixed track at a size it can meet (jump-pretrained climbs no box yet)
-SEARCH_SIZES = {"long_jump": 0.6, "high_jump": 0.4, "multi": 0.5}
+# the search's scoring obstacle per task, where its start policy (design.run.start_policy) is at
+# its limit at the default design, so that a better design can score higher: the leap teacher's
+# jump distance is 0.90 m (the main search's 0.6 m gap it passed in 99-100 % at 8 of its first 9
+# designs, whose returns then differ by the gait alone), the climb teacher passes 0.45 m boxes and at xi = 1.2 0.5 m
+# (its card); the mixed track at a size the jump policy meets
+SEARCH_SIZES = {"long_jump": 0.9, "high_jump": 0.5, "multi": 0.5}
 TABLES = {"long_jump": ("long_jump",), "high_jump": ("high_jump",), "multi": ("long_jump", "high_jump")}
 
 
