@@ -197,13 +197,41 @@ def machine() -> str:
     return f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores, {platform.python_implementation()} {platform.python_version()}"
 
 
+# the installed packages a figure can move with (the simulators, the learning and search stack):
+# pyproject.toml pins ranges, so two clean installs a month apart can differ (mujoco 4.0.1 vs 4.1.0)
+STACK = ("mujoco", "mujoco-warp", "warp-lang", "jax", "jaxlib", "flax", "optax", "numpy", "torch", "gpytorch", "botorch")
+SHOWN = {"mujoco": "MuJoCo", "mujoco-warp": "MuJoCo-Warp", "warp-lang": "Warp", "jax": "JAX"}  # in the rendered line
+
+
+def package_versions() -> dict[str, str]:
+    """{distribution: version} of the STACK packages installed here."""
+    from importlib import metadata
+
+    versions = {}
+    for name in STACK:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return versions
+
+
+def where(record: dict) -> str:
+    """The machine a record ran on, and the simulator and JAX versions where it has them
+    (records written before they were are shown as they were)."""
+    packages = record.get("packages") or {}
+    shown = ", ".join(f"{label} {packages[name]}" for name, label in SHOWN.items() if name in packages)
+    return record["machine"] + (f", {shown}" if shown else "")
+
+
 def write_result(path: str | Path, result: dict, command: str, repo: str | Path | None = None,
                  git: dict | None = None) -> Path:
     """Writes the record atomically, with `git` (git_state() taken when the measurement began)
     or else the git state of `repo` now (default: this repository)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    record = {"command": command, **(git if git is not None else git_state(repo)), "machine": machine(), "result": result}
+    record = {"command": command, **(git if git is not None else git_state(repo)), "machine": machine(),
+              "packages": package_versions(), "result": result}
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(record, indent=2) + "\n")
     tmp.replace(path)
@@ -220,7 +248,7 @@ def render(record: dict) -> str:
         keys = list(rows[0])
         lines += ["", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
         lines += ["| " + " | ".join(_cell(row.get(k)) for k in keys) + " |" for row in rows]
-    return "\n".join([*lines, "", f"From `{record['command']}` at {provenance(record)} on {record['machine']}."])
+    return "\n".join([*lines, "", f"From `{record['command']}` at {provenance(record)} on {where(record)}."])
 
 
 def provenance(record: dict) -> str:
@@ -587,7 +615,7 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
     lines += _soft_study_lines(policy_dir, repo)
     if records:
         lines += ["", f"Commands: {', '.join(sorted({r['command'] for r in records}))}.",
-                  f"Machine: {records[0]['machine']}."]
+                  f"Machine: {'; '.join(sorted({where(r) for r in records}))}."]
     else:
         lines.append("No evaluation recorded yet.")
     out = policy_dir / "MODEL_CARD.md"

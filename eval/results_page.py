@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.report import provenance, stale_note
+from eval.report import provenance, stale_note, where
 
 TITLES = {
     "dr": "Design randomisation (seed 000 Table 1)",
@@ -352,7 +352,7 @@ def write_results_page(results: str | Path, docs: str | Path, repo: str | Path |
         out += _arms(result) if "arms" in result else SECTIONS[name](result)
         if _plot(name, result, docs / f"ablate_{name}.png"):
             out += ["", f"![{name}](ablate_{name}.png)"]
-        out += ["", f"From `{record['command']}` at {provenance(record)} on {record['machine']}.", ""]
+        out += ["", f"From `{record['command']}` at {provenance(record)} on {where(record)}.", ""]
     page = docs / "results.md"
     page.write_text("\n".join(out))
     return page

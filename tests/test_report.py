@@ -22,6 +22,20 @@ def test_readme_block_is_rewritten_from_its_result_file(tmp_path):
     assert text.startswith("intro\n") and "outro\n" in text and "kept" in text  # a block without a file stays
 
 
+def test_a_result_records_the_simulator_and_learning_versions(tmp_path):
+    """pyproject.toml pins ranges: a result says which mujoco / mujoco-warp / jax measured it, and
+    its rendered line shows them; a record written before it did renders as it did."""
+    from importlib import metadata
+
+    record = json.loads(write_result(tmp_path / "r.json", {"x": 1.0}, command="cli demo").read_text())
+    assert record["packages"]["mujoco"] == metadata.version("mujoco")
+    assert record["packages"]["mujoco-warp"] == metadata.version("mujoco-warp")
+    assert record["packages"]["jax"] == metadata.version("jax")
+    assert f"MuJoCo {metadata.version('mujoco')}, MuJoCo-Warp {metadata.version('mujoco-warp')}" in render(record)
+    old = {k: v for k, v in record.items() if k != "packages"}
+    assert render(old).endswith(f"on {record['machine']}.")
+
+
 def _policy(path, env_steps, hours, init=None, solver="cg4"):
     path.mkdir(parents=True)
     (path / "network.json").write_text(json.dumps({"network": {}, "meta": {"recipe": {"solver": solver}}}))
