@@ -900,10 +900,11 @@ def user_errors() -> tuple[type[Exception], ...]:
     from design.record import RecordError
     from learning.checkpoint import CheckpointError
     from learning.conditions import ConditionError
-    from learning.recipes import UnknownTaskError
+    from learning.recipes import SkillTaskError, UnknownTaskError
     from physics.robot import DesignError, RobotDescriptionError
 
-    return UserError, DesignError, RobotDescriptionError, CheckpointError, RecordError, UnknownTaskError, ConditionError
+    return (UserError, DesignError, RobotDescriptionError, CheckpointError, RecordError, UnknownTaskError, ConditionError,
+            SkillTaskError)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -30,11 +30,10 @@ import numpy as np
 from learning import checkpoint
 from learning.conditions import EvalCondition
 from learning.evaluate import run_episodes, seed003_metrics
-from learning.recipes import (SKILLS, Recipe, condition_env, env_config, finetune_recipe, recipe_design,
+from learning.recipes import (Recipe, condition_env, env_config, finetune_recipe, recipe_design,
                               stated_condition, train_config, with_defaults)
 from learning.train import to_jsonable, train
 from physics.env import BatchedEnv
-from physics.env_config import TASK_OBSTACLES
 from physics.episode import obstacle_sizes
 from physics.robot import DesignError
 
@@ -80,31 +79,14 @@ def policy_recipe(cfg: FitnessConfig) -> Recipe:
     return Recipe.from_record(checkpoint.load_meta(cfg.checkpoint).get("recipe", {}))
 
 
-def finetune_task(policy_task: str, task: str) -> str:
-    """The task a policy trained on `policy_task` is fine-tuned and measured under for a search's
-    (or table's) `task`: that task, except for a skill teacher (seed 001), which reads its skill's
-    observation groups (the privileged obstacle, the track) and is paid its skill's rewards: it
-    keeps its skill where the skill meets every obstacle of `task` (the climb teacher for
-    high_jump: boxes). Raises DesignError for a skill that does not (the leap teacher for boxes)."""
-    if policy_task not in SKILLS or policy_task == task:
-        return task
-    missing = set(TASK_OBSTACLES[task]) - set(TASK_OBSTACLES[policy_task])
-    if missing:
-        names = ", ".join(sorted(o.name.lower() for o in missing))
-        raise DesignError(f"the policy is the {policy_task!r} skill's teacher, which meets no {names} obstacle of task "
-                          f"{task!r}: start from a policy trained for {task!r} (--checkpoint)")
-    return policy_task
-
-
 def recipe_for(cfg: FitnessConfig, xi, iterations: int | None = None) -> Recipe:
     """The fine-tune recipe of design xi (leg scales, or a modular policy's genes): the pre-trained
     policy's recipe, fine-tuned at the condition's obstacle size or ground under the search's task
-    (finetune_task: a skill teacher keeps its skill; learning.recipes.finetune_recipe)."""
+    (a skill teacher keeps its skill: learning.recipes.skill_task)."""
     base = policy_recipe(cfg)
-    task = finetune_task(base.task, cfg.task)
     try:
         recipe = finetune_recipe(base, xi, cfg.finetune_nworld, cfg.finetune_iterations if iterations is None else iterations,
-                                 obstacle_size=cfg.condition.obstacle_size, task=task, seed=cfg.seed, device=cfg.device,
+                                 obstacle_size=cfg.condition.obstacle_size, task=cfg.task, seed=cfg.seed, device=cfg.device,
                                  checkpoint_every=CHECKPOINT_EVERY, terrain=cfg.condition.terrain)
         return dataclasses.replace(recipe, nshards=cfg.nshards)
     except DesignError:

@@ -132,7 +132,7 @@ class SearchConfig:
 # What a search fine-tunes per design unless told: the long jump from the leap teacher (jump
 # distance 0.90 m at the default design; the jump policy's is 0.50 m), the high jump from the
 # climb teacher (the one policy that climbs boxes), each fine-tuned under its own skill
-# (design.fitness.finetune_task); the mixed track, which no teacher meets whole, from the jump policy.
+# (learning.recipes.skill_task); the mixed track, which no teacher meets whole, from the jump policy.
 START_POLICIES = {"long_jump": "assets/policies/leap-teacher", "high_jump": "assets/policies/climb-teacher"}
 
 

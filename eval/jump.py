@@ -80,16 +80,16 @@ def sweep(checkpoint_dir: str, cfg, sizes=None) -> dict:
     device). The record names its figure and size label, so a model card reads it as it is."""
     if cfg.task not in SWEEPS:
         raise ValueError(f"the size table is for {TABLE_TASKS}, got {cfg.task!r}")
-    table = SWEEPS[cfg.task]
     xi = validate_xi(cfg.xi)
     policy = checkpoint.load_policy(checkpoint_dir)
     recipe = eval_recipe(policy, cfg)
+    table = SWEEPS[recipe.task]  # a skill teacher's table is its skill's (leap: gaps up to 1.0 m)
     sizes = sizes or table.sizes
     # one env for the whole table: world i has size i % len(sizes), cfg.episodes worlds per size
     # (an env per size cost ~10 s of start-up each, more than its episodes)
     condition = dataclasses.replace(cfg.condition, obstacle_size=None)  # each row's size_m instead
     env_cfg = condition_env(recipe, condition, xi, cfg.episodes * len(sizes))
-    if cfg.task == "run":  # the rows are terrains, not obstacle sizes
+    if recipe.task == "run":  # the rows are terrains, not obstacle sizes
         env_cfg = dataclasses.replace(env_cfg, terrain_levels=tuple(int(s) for s in sizes))
     else:
         env_cfg = dataclasses.replace(env_cfg, obstacle_sizes=tuple(float(s) for s in sizes))
@@ -102,7 +102,8 @@ def sweep(checkpoint_dir: str, cfg, sizes=None) -> dict:
              "survival_rate": float(ep.survived[row_of == k].mean()),
              "speed_fraction": float(speed[row_of == k].mean())} for k, size in enumerate(sizes)]
     passed = [r["size_m"] for r in rows if r["success_rate"] >= 0.5]
-    return {"task": cfg.task, "xi": [float(v) for v in xi],
+    return {"task": recipe.task, **({"requested_task": cfg.task} if cfg.task != recipe.task else {}),
+            "xi": [float(v) for v in xi],
             table.figure: table.hardest(tuple(sizes), passed) if passed else table.none_passed,
             "figure": table.figure, "size_label": table.label, "table": rows,
             "overflow_world_steps": ep.constraints.get("env/overflow_world_steps"),  # of the whole table

@@ -14,7 +14,7 @@ import dataclasses
 from learning import checkpoint
 from learning.conditions import EvalCondition
 from learning.evaluate import run_episodes, seed003_metrics
-from learning.recipes import Recipe, condition_env, stated_condition
+from learning.recipes import Recipe, condition_env, skill_task, stated_condition
 from physics.env import BatchedEnv
 from physics.episode import obstacle_sizes
 from physics.robot import validate_xi
@@ -35,10 +35,12 @@ class EvalConfig:
 
 
 def eval_recipe(policy: checkpoint.Policy, cfg: EvalConfig) -> Recipe:
-    """The recipe the policy was trained with, set to the evaluated task and device, on hard
+    """The recipe the policy was trained with, set to the evaluated task (a skill teacher keeps
+    its skill where it meets the task's obstacles: learning.recipes.skill_task) and device, on hard
     dynamics: a soft-stage policy (seed 001) is measured where it must work, with real collisions."""
-    return dataclasses.replace(Recipe.from_record(policy.meta.get("recipe", {})), task=cfg.task, device=cfg.device,
-                               nshards=None, soft=False).validate()
+    base = Recipe.from_record(policy.meta.get("recipe", {}))
+    return dataclasses.replace(base, task=skill_task(base.task, cfg.task), device=cfg.device, nshards=None,
+                               soft=False).validate()
 
 
 def eval_env_config(checkpoint_dir: str, cfg: EvalConfig):
@@ -65,15 +67,17 @@ def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
             tracer.close()
     distance = ep.progress_m
     seed003 = seed003_metrics([ep])  # one definition, the search's objective "seed003" too
-    if cfg.task == "walk":
+    recipe = eval_recipe(policy, cfg)
+    if recipe.task == "walk":
         obstacle = {}
-    elif cfg.task == "run":  # flat ground: success is the pace to the time-out, no obstacle to fall at
+    elif recipe.task == "run":  # flat ground: success is the pace to the time-out, no obstacle to fall at
         obstacle = {"success_rate": float(ep.success.mean()), "speed_fraction": float(ep.speed_fraction().mean())}
     else:
         obstacle = {"success_rate": float(ep.success.mean()), "outcomes": ep.outcomes(),
                     "obstacle_size_m": obstacle_sizes(env_cfg)}
     return {
-        "task": cfg.task,
+        "task": recipe.task,
+        **({"requested_task": cfg.task} if cfg.task != recipe.task else {}),  # a skill teacher kept its skill
         **design,
         "episodes": cfg.episodes,
         "survival_rate": float(ep.survived.mean()),
@@ -86,5 +90,5 @@ def evaluate(checkpoint_dir: str, cfg: EvalConfig) -> dict:
         "energy_efficiency_m_per_j": seed003["energy_efficiency_m_per_j"],
         **obstacle,
         "constraints": ep.constraints,  # capacity use; overflow_world_steps > 0: contacts or rows were dropped
-        "condition": stated_condition(eval_recipe(policy, cfg), cfg.condition),
+        "condition": stated_condition(recipe, cfg.condition),
     }

@@ -380,6 +380,30 @@ SKILLS = {
                  terminations=Terminations(), entropy=None, min_std=None),
 }
 SOFT_SKILLS = tuple(k for k, v in SKILLS.items() if v.soft_stage)
+
+
+class SkillTaskError(ValueError):
+    """A skill teacher asked to work on a task its skill does not meet (bad input)."""
+
+
+def skill_task(policy_task: str, task: str) -> str:
+    """The task a policy trained on `policy_task` is fine-tuned and measured under when asked for
+    `task`: that task, except for a skill teacher (seed 001), which reads its skill's observation
+    groups (the privileged obstacle, the track) and is paid its skill's rewards: it keeps its skill
+    where the skill meets every obstacle of `task` (the climb teacher for high_jump: boxes; the
+    leap teacher for long_jump: gaps). Raises SkillTaskError for a skill that does not (the leap
+    teacher for boxes, an obstacle skill for flat ground)."""
+    check_task(task)
+    if policy_task not in SKILLS or policy_task == task:
+        return task
+    missing = set(TASK_OBSTACLES[task]) - set(TASK_OBSTACLES[policy_task])
+    if missing:
+        names = " or ".join(sorted("flat ground" if o == Obstacle.FLAT else f"{o.name.lower()} obstacle" for o in missing))
+        raise SkillTaskError(f"the policy is the {policy_task!r} skill's teacher, which meets no {names} of task {task!r}: "
+                             f"start from a policy trained for {task!r} (--checkpoint)")
+    return policy_task
+
+
 TRACK_EPISODE_S = 8.0  # an obstacle track's episode where its skill sets none
 TRACK_START = EnvConfig.obstacle_start  # and its run-up
 
@@ -497,10 +521,11 @@ def finetune_recipe(base: Recipe, design, nworld: int, iterations: int, obstacle
     """Fine-tuning of the policy trained with `base` for one design (seed 000): design DR off
     (every world the design: leg scales xi, or a modular-leg policy's genes, design_fields), the
     hardest curriculum level or one obstacle size or, walking, one ground (`terrain`), gamma
-    0.99, hard dynamics (a soft-stage policy is fine-tuned where it must work). The env's other
+    0.99, hard dynamics (a soft-stage policy is fine-tuned where it must work), under `task`
+    (default the policy's; a skill teacher keeps its skill: skill_task). The env's other
     training randomisation (commands, friction, added mass) stays as it was."""
     return dataclasses.replace(
-        base, task=task or base.task, nworld=nworld, iterations=iterations, dr="none", soft=False,
+        base, task=skill_task(base.task, task or base.task), nworld=nworld, iterations=iterations, dr="none", soft=False,
         **design_fields(base, design), terrain=terrain, gamma=gamma, hardest=True, obstacle_size=obstacle_size,
         seed=seed, device=device, nshards=None, checkpoint_every=checkpoint_every or base.checkpoint_every,
         init_std=None,  # a fine-tune keeps the noise the policy converged to

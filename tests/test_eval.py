@@ -193,6 +193,32 @@ def test_a_skill_teacher_is_fine_tuned_under_its_own_skill():
     assert recipe_for(dataclasses.replace(fit, checkpoint=JUMP, task="multi"), np.asarray(XI)).task == "multi"
 
 
+def test_every_command_keeps_a_skill_teacher_on_its_skill(capsys):
+    """One rule (learning.recipes.skill_task) for the search's fine-tunes, `cli finetune` and
+    `cli eval`: the climb teacher asked for high_jump is fine-tuned and measured as climb (the
+    result says what was asked), an obstacle skill asked to walk or to meet an obstacle it never
+    saw is refused with a message and exit status 2, and a policy of no skill takes the task."""
+    import cli.main
+    from eval.rollout import EvalConfig, eval_recipe
+    from learning.recipes import SkillTaskError, skill_task
+
+    climb = "assets/policies/climb-teacher"
+    base = Recipe.from_record(checkpoint.load_meta(climb)["recipe"])
+    assert finetune_recipe(base, XI, 6, 2, obstacle_size=0.5, task="high_jump").task == "climb"
+    assert finetune_recipe(base, XI, 6, 2).task == "climb"
+    assert eval_recipe(checkpoint.load_policy(climb), EvalConfig(task="high_jump")).task == "climb"
+    assert (skill_task("leap", "long_jump"), skill_task("run", "walk"), skill_task("multi", "high_jump")) == \
+        ("leap", "run", "high_jump")
+    with pytest.raises(SkillTaskError, match="meets no flat ground of task 'walk'"):
+        skill_task("climb", "walk")
+    with pytest.raises(SkillTaskError, match="meets no gap obstacle"):
+        finetune_recipe(base, XI, 6, 2, task="long_jump")
+    assert cli.main.main(["eval", "--checkpoint", "assets/policies/leap-teacher", "--task", "high_jump"]) == 2
+    assert "'leap' skill's teacher, which meets no box obstacle of task 'high_jump'" in capsys.readouterr().err
+    assert cli.main.main(["eval", "--checkpoint", climb]) == 2  # --task walk by default
+    assert "meets no flat ground" in capsys.readouterr().err
+
+
 def test_the_search_has_one_set_of_defaults():
     from design.fitness import FitnessConfig
     from design.run import SearchConfig

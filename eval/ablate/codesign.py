@@ -24,11 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from design import record
-from design.fitness import finetune_task, finetuned_checkpoint, policy_recipe
+from design.fitness import finetuned_checkpoint, policy_recipe
 from design.run import SearchConfig, run_search, start_policy
 from design.space import crural_index, segment_lengths
 from eval.ablate.common import Preset, welch_p
 from learning.conditions import CODESIGN_CONDITION
+from learning.recipes import skill_task
 from learning.run_folder import git_state
 
 GRID_TASK = "multi"  # seed 000 reads the crural index off its multi-task designs
@@ -153,7 +154,7 @@ def codesign(out: Path, preset: Preset, progress=None) -> dict:
                 if progress:
                     progress(f"codesign: {task}, {name} design, {table_task} table")
                 tables[table_task] = _cached_sweep(out / task / f"table-{name}-{table_task}.json", policy, entry["xi"],
-                                                   finetune_task(policy_task, table_task), preset)
+                                                   skill_task(policy_task, table_task), preset)
             designs[name] = {"xi": entry["xi"], "fitness": round(entry["fitness"], 4), "policy": str(policy),
                              **{t["figure"]: t[t["figure"]] for t in tables.values()}, "tables": tables}
         gains = {}
