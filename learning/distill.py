@@ -90,9 +90,11 @@ def loss(params, model: ActorCritic, cfg: DistillConfig, batch: dict):
     return action_loss + cfg.value_coef * value_loss, {"distill/action_loss": action_loss, "distill/value_loss": value_loss}
 
 
-def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value):
-    """Epochs x minibatches over whole sequences (minibatches split the worlds)."""
-    model = ActorCritic(cfg.network)
+def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value, frames: int | None = None):
+    """Epochs x minibatches over whole sequences (minibatches split the worlds). frames (static):
+    a bound on the distinct depth frames of any minibatch (networks.sequence_frames), which the
+    student's image encoder then runs on instead of every step's image."""
+    model = ActorCritic(cfg.network, sequence_frames=frames)
     optimizer = _optimizer(cfg)
     _, returns = ppo.gae(rollout["reward"], rollout["value"], rollout["done"], rollout["truncated"], last_value,
                          cfg.gamma, cfg.lam)
@@ -222,12 +224,15 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
 
     acts = (jax.jit(functools.partial(ppo.observe_and_act, net)),
             jax.jit(functools.partial(_teachers_act, [t.network for t in teachers], teacher_states, jnp.asarray(table))))
-    step = jax.jit(functools.partial(update, cfg))
+    step = jax.jit(functools.partial(update, cfg), static_argnames="frames")
+    n_image = len(networks.image_groups(net.actor_obs)) * net.image_hw[0] * net.image_hw[1]
     steps_per_iter = nworld * cfg.unroll
     for it in range(int(state.iteration), cfg.iterations):
         t0 = time.perf_counter()
         state, rollout, last_value, collector, th, drives, info = collect(env, cfg, acts, state, collector, th, drives)
-        state, metrics = step(state, rollout, last_value)
+        frames = (networks.sequence_frames(rollout["actor_x"][..., -n_image:], nworld // cfg.minibatches)
+                  if n_image else None)
+        state, metrics = step(state, rollout, last_value, frames=frames)
         jax.block_until_ready(state.params)
         row = {"iteration": it + 1, "env_steps": (it + 1) * steps_per_iter, **{k: float(v) for k, v in metrics.items()},
                "distill/teacher_share": info["teacher_share"], "train/steps_per_s": steps_per_iter / (time.perf_counter() - t0)}

@@ -14,6 +14,7 @@ from typing import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 # Observation groups read as images (physics.depth's (h, w) frames flattened): a CNN encodes
@@ -76,6 +77,16 @@ class MLP(nn.Module):
         return nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
 
 
+def max_pool(x, p: int):
+    """x [N, H, W, C] -> [N, H // p, W // p, C]: the maximum of each p x p block (nn.max_pool
+    with window = stride = p and VALID padding, the same values). A max over reshaped axes:
+    its gradient is a mask, where XLA's CPU backend runs nn.max_pool's select-and-scatter gradient
+    ~2x slower than the whole rest of the encoder's (a 6144-image minibatch: 45 s vs 20 s)."""
+    n, h, w, c = x.shape
+    x = x[:, : h // p * p, : w // p * p]
+    return x.reshape(n, h // p, p, w // p, p, c).max(axis=(2, 4))
+
+
 class ImageEncoder(nn.Module):
     """Depth frames x [N, h * w] in [0, 1] -> latent [N, latent]: conv (valid) -> max-pool ->
     LeakyReLU per layer, then one dense layer."""
@@ -89,9 +100,39 @@ class ImageEncoder(nn.Module):
         for ch, k, p in zip(c.image_channels, c.image_kernels, c.image_pools):
             x = nn.Conv(ch, (k, k), padding="VALID")(x)
             if p > 1:
-                x = nn.max_pool(x, (p, p), strides=(p, p))
+                x = max_pool(x, p)
             x = nn.leaky_relu(x)
         return nn.leaky_relu(nn.Dense(c.image_latent)(x.reshape(x.shape[0], -1)))
+
+
+def _encode_sequence(encoder, img, max_frames: int):
+    """img [T, B, P] -> latent [T, B, L], the encoder run on the batch's distinct frames only:
+    the camera refreshes at 10 Hz, so a frame stays in the observation for 5 policy steps and a
+    world's 24-step sequence holds 5-6 of them. A step shows the frame of the last step of its
+    world whose image differed from the one before (equal images have equal latents: the same
+    function, values and gradients). max_frames: at least the batch's distinct frames
+    (sequence_frames), a static bound on the encoder's batch."""
+    t, b, p = img.shape
+    new = jnp.swapaxes(frame_starts(img), 0, 1).reshape(-1)  # world-major: a world's frames are consecutive
+    frame_of_step = jnp.cumsum(new) - 1  # [B * T]: the frame each step shows
+    starts = jnp.nonzero(new, size=max_frames, fill_value=0)[0]  # [K]: the steps where the frames appear
+    flat = jnp.swapaxes(img, 0, 1).reshape(-1, p)  # [B * T, P]
+    latent = encoder(flat[starts])[frame_of_step]  # [B * T, L]
+    return jnp.swapaxes(latent.reshape(b, t, -1), 0, 1)
+
+
+def frame_starts(img):
+    """img [T, B, P] -> [T, B] bool: step t shows another image than step t - 1 (t = 0: always)."""
+    return jnp.concatenate([jnp.ones((1, img.shape[1]), bool), jnp.any(img[1:] != img[:-1], axis=-1)], axis=0)
+
+
+def sequence_frames(img: np.ndarray, worlds: int, multiple: int = 512) -> int | None:
+    """A bound on the distinct frames of any `worlds` of the sequence batch img [T, B, P] (the
+    most-changing worlds' frames summed), rounded up to `multiple` so that the update compiles
+    once for most rollouts; None where it saves nothing (every step encoded)."""
+    per_world = np.sort(np.asarray(frame_starts(img)).sum(axis=0))[::-1]
+    bound = -(-int(per_world[:worlds].sum()) // multiple) * multiple
+    return bound if bound < img.shape[0] * worlds else None
 
 
 class _ResetGRU(nn.Module):
@@ -123,6 +164,9 @@ class Recurrent(nn.Module):
 
 class ActorCritic(nn.Module):
     cfg: NetworkConfig
+    # a bound on the distinct depth frames of the actor's sequence batch it is applied to
+    # (sequence_frames): the update encodes those only; None: every step's image
+    sequence_frames: int | None = None
 
     def setup(self):
         c = self.cfg
@@ -145,7 +189,7 @@ class ActorCritic(nn.Module):
         image groups ends with them (networks.inputs): they are encoded first."""
         c = self.cfg
         if image_groups(c.actor_obs):
-            actor_x = _encode(self.actor_image, actor_x, len(image_groups(c.actor_obs)) * _pixels(c))
+            actor_x = _encode(self.actor_image, actor_x, len(image_groups(c.actor_obs)) * _pixels(c), self.sequence_frames)
         if image_groups(c.critic_obs):
             critic_x = _encode(self.critic_image, critic_x, len(image_groups(c.critic_obs)) * _pixels(c))
         if self.cfg.gru_size:
@@ -168,11 +212,16 @@ def _pixels(cfg: NetworkConfig) -> int:
     return cfg.image_hw[0] * cfg.image_hw[1]
 
 
-def _encode(encoder, x, n_image: int):
-    """x [..., D] whose last n_image entries are one image -> [..., D - n_image + latent]."""
+def _encode(encoder, x, n_image: int, max_frames: int | None = None):
+    """x [..., D] whose last n_image entries are one image -> [..., D - n_image + latent]; a
+    sequence batch [T, B, D] with max_frames set encodes each of its distinct frames once
+    (_encode_sequence)."""
     lead = x.shape[:-1]
     vec, img = x[..., : x.shape[-1] - n_image], x[..., x.shape[-1] - n_image :]
-    latent = encoder(img.reshape(-1, n_image))
+    if max_frames is not None and img.ndim == 3:
+        latent = _encode_sequence(encoder, img, max_frames)
+    else:
+        latent = encoder(img.reshape(-1, n_image))
     return jnp.concatenate([vec, latent.reshape(*lead, latent.shape[-1])], axis=-1)  # not -1: an empty batch
 
 

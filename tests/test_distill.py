@@ -125,6 +125,50 @@ def test_a_depth_student_keeps_images_out_of_the_normaliser_and_loads_without_tr
     np.testing.assert_allclose(np.asarray(again), np.asarray(mean), atol=1e-6)
 
 
+def test_the_update_encodes_each_distinct_depth_frame_once_with_the_same_values_and_gradients():
+    """A frame stays in the observation for 5 steps (10 Hz camera, 50 Hz policy): the update
+    encodes a sequence batch's distinct frames only (networks.sequence_frames bounds them), and
+    the student's actions, values and gradients equal those of encoding every step's image; a
+    reset's extra frame and an unchanged frame read right. The max-pool by reshape equals
+    nn.max_pool."""
+    import flax.linen as nn
+    import jax
+    import jax.numpy as jnp
+
+    from learning import networks
+    from learning.networks import ActorCritic, NetworkConfig
+
+    rng = np.random.default_rng(0)
+    y = jnp.asarray(rng.random((3, 45, 61, 4)), jnp.float32)
+    np.testing.assert_array_equal(networks.max_pool(y, 2), nn.max_pool(y, (2, 2), strides=(2, 2)))
+    t, b, p = 24, 6, 48 * 64
+    held = np.take_along_axis(rng.random((7, b, p)), ((np.arange(t)[:, None] + np.arange(b)[None] % 5) // 5)[..., None], 0)
+    held[9, 2] = rng.random(p)  # an episode start's frame between two refreshes
+    held[:, 5] = held[0, 5]  # a world whose image never changes
+    frames = networks.sequence_frames(held, worlds=b, multiple=8)
+    # phases 0-4: 5, 5, 6, 6, 6 frames; world 2 two more (its odd frame, then the held one again); world 5 one
+    assert np.asarray(networks.frame_starts(held)).sum(axis=0).tolist() == [5, 5, 8, 6, 6, 1] and frames == 32
+    assert networks.sequence_frames(rng.random((t, b, p)), worlds=b) is None  # a new image every step: no saving
+    net = NetworkConfig(actor_obs=("proprio", "depth"), critic_obs=("proprio",), gru_size=16, actor_hidden=(32,),
+                        critic_hidden=(32,))
+    x = jnp.asarray(np.concatenate([rng.random((t, b, 45)), held], -1), jnp.float32)
+    critic_x, first = jnp.asarray(rng.random((t, b, 45)), jnp.float32), jnp.zeros((t, b), bool).at[9, 2].set(True)
+    h0 = networks.initial_hidden(net, b)
+    params = ActorCritic(net).init(jax.random.PRNGKey(0), x, critic_x, first, h0)
+
+    def run(frames):
+        def f(params):
+            mean, value, _ = ActorCritic(net, sequence_frames=frames).apply(params, x, critic_x, first, h0)
+            return jnp.sum(jnp.sin(mean)) + jnp.sum(value), (mean, value)
+        return jax.grad(f, has_aux=True)(params)
+
+    (grads, (mean, value)), (grads_all, (mean_all, value_all)) = run(frames), run(None)
+    np.testing.assert_allclose(mean, mean_all, atol=1e-6)
+    np.testing.assert_allclose(value, value_all, atol=1e-6)
+    for g, g_all in zip(jax.tree.leaves(grads), jax.tree.leaves(grads_all)):
+        np.testing.assert_allclose(g, g_all, atol=1e-5 * float(np.abs(g_all).max()) + 1e-7)
+
+
 def test_a_distillation_ships_with_its_teachers_on_the_card(teacher, tmp_path):
     from eval.report import ship_policy
 
