@@ -102,6 +102,10 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
     batch = data["actor_x"].shape[1]
     mb = batch // cfg.minibatches
     grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg), has_aux=True)
+    # XLA's CPU backend runs a convolution's gradient ~10x slower inside a rolled loop than as
+    # straight-line code (a 16-world minibatch of the depth student: 8.7 s vs 0.7 s): unroll the
+    # epochs and minibatches of a network with an image encoder (the same steps, compiled longer)
+    unroll = bool(networks.image_groups(cfg.network.actor_obs + cfg.network.critic_obs))
 
     def minibatch_step(carry, idx):
         params, opt_state = carry
@@ -113,10 +117,11 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
 
     def epoch(carry, key):
         perm = jax.random.permutation(key, batch)[: mb * cfg.minibatches].reshape(cfg.minibatches, mb)
-        return jax.lax.scan(minibatch_step, carry, perm)
+        return jax.lax.scan(minibatch_step, carry, perm, unroll=unroll)
 
     key, sub = jax.random.split(state.key)
-    (params, opt_state), metrics = jax.lax.scan(epoch, (state.params, state.opt_state), jax.random.split(sub, cfg.epochs))
+    (params, opt_state), metrics = jax.lax.scan(epoch, (state.params, state.opt_state), jax.random.split(sub, cfg.epochs),
+                                                unroll=unroll)
     metrics = jax.tree.map(jnp.mean, metrics)
     state = state.replace(params=params, opt_state=opt_state, key=key, iteration=state.iteration + 1)
     return state, metrics
