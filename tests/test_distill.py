@@ -181,3 +181,36 @@ def test_a_distillation_ships_with_its_teachers_on_the_card(teacher, tmp_path):
     assert chain["policy"] == str(teacher) and chain["env_steps"] == read_metrics(teacher.parent)[-1]["env_steps"] > 0
     card = (dest / "MODEL_CARD.md").read_text()
     assert "DAgger iterations: 2" in card and f"`{teacher}` ({chain['env_steps']:,} env steps" in card
+
+
+def test_a_depth_students_update_runs_its_minibatches_as_straight_line_code():
+    """XLA's CPU backend ran the encoder's convolution gradient ~10x slower inside a rolled loop
+    (a 16-world minibatch of the depth student: 8.7 s vs 0.7 s), so distill.update unrolls its
+    epochs and minibatches for a network with an image: its program has two loops fewer than
+    the same update of a vector-only student."""
+    import functools
+
+    import jax
+    import jax.numpy as jnp
+
+    from learning import distill as dagger
+    from learning import networks, ppo
+
+    t, b = 4, 4
+    dims = {"proprio": 45, "depth": 48 * 64}
+
+    def loops(net):
+        cfg = DistillConfig(network=net, epochs=2, minibatches=2)
+        state = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(0))
+        state = state.replace(opt_state=dagger._optimizer(cfg).init(state.params))
+        da, dc = (sum(dims[g] for g in names) for names in (net.actor_obs, net.critic_obs))
+        z = functools.partial(jnp.zeros, (t, b))
+        rollout = {"actor_x": jnp.zeros((t, b, da)), "critic_x": jnp.zeros((t, b, dc)), "label": jnp.zeros((t, b, 12)),
+                   "prev_done": z(bool), "done": z(bool), "truncated": z(bool), "value": z(), "reward": z(),
+                   "h0": networks.initial_hidden(net, b)}
+        text = jax.jit(functools.partial(dagger.update, cfg)).lower(state, rollout, jnp.zeros(b)).as_text()
+        return text.count("stablehlo.while")
+
+    vector = NetworkConfig(actor_obs=("proprio",), critic_obs=("proprio",), actor_hidden=(32,), critic_hidden=(32,))
+    # the loops both keep: GAE's backward scan and the minibatch permutation's
+    assert loops(vector) - loops(dataclasses.replace(vector, actor_obs=("proprio", "depth"))) == 2
