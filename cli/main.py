@@ -394,6 +394,7 @@ def distill(
     seed: int = 0,
     checkpoint_every: int = 10,
     resume: Path | None = None,
+    init: Path | None = None,
     device: str = "cpu",
 ) -> None:
     """Distil teacher policies into a student by DAgger (learning.distill): e.g. the MLP walking
@@ -419,6 +420,8 @@ def distill(
         seed: RNG seed.
         checkpoint_every: iterations between checkpoints.
         resume: continue this run folder from its latest checkpoint (its own config).
+        init: a new run's student starts from this policy (e.g. a shipped student distilled on:
+            the same network flags), with a fresh optimiser and the teacher's share restarting.
         device: Warp device.
     """
     from eval.report import init_chain
@@ -428,6 +431,8 @@ def distill(
     from learning.train import to_jsonable
     from physics.env import BatchedEnv
 
+    if resume is not None and init is not None:
+        raise UserError("--init starts a new distillation, --resume continues one: pass one of them")
     if resume is not None:
         stored = json.loads((resume / "config.json").read_text()) if (resume / "config.json").is_file() else None
         if stored is None or "distill" not in stored:
@@ -443,7 +448,7 @@ def distill(
         if not teachers:
             raise UserError("name the teacher(s): --teachers DIR [DIR ...]")
         policy = load_policy(teachers[0])
-        for t in teachers[1:]:
+        for t in teachers[1:] + ((init,) if init is not None else ()):
             load_policy(t)  # a missing or corrupt checkpoint fails before any world is built
         base = Recipe.from_record(policy.meta.get("recipe", {}))
         try:
@@ -463,7 +468,9 @@ def distill(
             # each teacher's chain as it is now (cli pretrain's "init"): a teacher re-shipped under
             # its name by this student leaves the student's card naming what it learnt from
             chains = {"teacher_chains": [init_chain(["--init", str(t)]) for t in teachers]} if resume is None else {}
-            state = run_distill(env, recipe.nworld, cfg, teachers, out, resume=resume is not None,
+            if init is not None and resume is None:
+                chains["init"] = init_chain(["--init", str(init)])
+            state = run_distill(env, recipe.nworld, cfg, teachers, out, resume=resume is not None, init_policy=init,
                                 config_record={"recipe": to_jsonable(recipe), **chains}, meta={"recipe": to_jsonable(recipe)},
                                 progress=lambda it, row: print(json.dumps({k: row[k] for k in row if not k.startswith("loss")}),
                                                                flush=True))

@@ -179,10 +179,13 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
 
 def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, run_dir: str | Path,
             resume: bool = False, config_record: dict | None = None, meta: dict | None = None,
-            progress: Callable[[int, dict], None] | None = None) -> ppo.TrainState:
+            progress: Callable[[int, dict], None] | None = None, init_policy: str | Path | None = None) -> ppo.TrainState:
     """Distils the teacher(s) at `teacher_dirs` (a folder or a list; several: one per skill, see
     teacher_table) into cfg.network for cfg.iterations iterations in total (resuming counts the
-    ones done). Returns the student's final state."""
+    ones done). init_policy: the student starts from this checkpoint's weights, noise and
+    normalisers (a shipped student distilled on; cfg.network's architecture), fresh optimiser,
+    iteration 0 (the teacher's share restarts at cfg.teacher_prob). Returns the student's final
+    state."""
     run = Path(run_dir)
     teacher_dirs = [teacher_dirs] if isinstance(teacher_dirs, (str, Path)) else list(teacher_dirs)
     teachers = [checkpoint.load_policy(d) for d in teacher_dirs]
@@ -199,6 +202,14 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     template = ppo.init_state(ppo.PPOConfig(learning_rate=cfg.learning_rate), net, env.obs_dims, jax.random.PRNGKey(cfg.seed))
     params = jax.tree.map(lambda x: x, template.params)
     params["params"]["log_std"] = jnp.asarray(teacher.params["params"]["log_std"], jnp.float32)  # the teacher's noise
+    if init_policy is not None and not resume:
+        start = checkpoint.load_policy(init_policy)
+        if start.network != net:
+            raise ValueError(f"{init_policy} is another network than the student's: {start.network} vs {net}")
+        checkpoint.check_inputs(start, env.obs_dims)
+        params = jax.tree.map(jnp.asarray, start.params)
+        template = template.replace(actor_stats=jax.tree.map(jnp.asarray, start.actor_stats),
+                                    critic_stats=jax.tree.map(jnp.asarray, start.critic_stats))
     state = template.replace(params=params, opt_state=_optimizer(cfg).init(params))
     start_key = jax.random.PRNGKey(cfg.seed + 1)
     th = [networks.initial_hidden(t.network, nworld) for t in teachers]

@@ -78,6 +78,23 @@ def test_resumed_distillation_equals_the_uninterrupted_one(teacher, tmp_path):
             assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k)
 
 
+def test_a_distillation_started_from_a_student_goes_on_from_what_it_learnt(teacher, tmp_path):
+    """`cli distill --init`: a new run whose student starts from an earlier student's checkpoint
+    (weights, noise, normalisers; fresh optimiser) begins at that student's action error, not a
+    fresh one's; a student of another network is refused by name."""
+    fresh = _distill(teacher, tmp_path / "first", 10, teacher_prob=0.0)
+    env = PointMassEnv()
+    cfg = DistillConfig(iterations=1, checkpoint_every=5, unroll=50, minibatches=2, learning_rate=3e-3, network=STUDENT,
+                        teacher_prob=0.0)
+    distill(env, env.nworld, cfg, teacher, tmp_path / "on", init_policy=tmp_path / "first" / "checkpoint")
+    on = read_metrics(tmp_path / "on")
+    assert on[0]["distill/action_loss"] < fresh[0]["distill/action_loss"] / 5
+    assert on[0]["distill/action_loss"] < 2 * fresh[-1]["distill/action_loss"]
+    other = dataclasses.replace(cfg, network=dataclasses.replace(STUDENT, gru_size=8))
+    with pytest.raises(ValueError, match="another network"):
+        distill(env, env.nworld, other, teacher, tmp_path / "other", init_policy=tmp_path / "first" / "checkpoint")
+
+
 def test_each_world_learns_from_the_teacher_of_its_obstacle():
     """Skill teachers split the parkour track by obstacle kind (their recipes' tasks)."""
     from learning.distill import pick_labels, teacher_table
