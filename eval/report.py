@@ -516,6 +516,49 @@ def _soft_study_lines(policy_dir: Path, repo) -> list[str]:
             + ["", f"From `{record['command']}` at {provenance(record)}."])
 
 
+# seed 001's bar for a distilled student: at every size of its teacher's table, within this many
+# points of the teacher's success, and never worse than the second (issue 14)
+STUDENT_GAP_POINTS = (10.0, 20.0)
+
+
+def _same_sweep(a: dict, b: dict) -> bool:
+    """Two sweep results measured under the same conditions: task, design, condition, sizes, episodes."""
+    return (a["task"] == b["task"] and list(a["xi"]) == list(b["xi"]) and a.get("condition") == b.get("condition")
+            and [(r["size_m"], r["episodes"]) for r in a["table"]] == [(r["size_m"], r["episodes"]) for r in b["table"]])
+
+
+def _teacher_comparison_lines(training: dict, sweeps: list[dict], repo) -> list[str]:
+    """A distilled student's card: each of its sweeps next to its teacher's under the same
+    conditions (the teacher's eval/*.json of the same task, design, condition, sizes and episodes)."""
+    teachers = training.get("distilled_from") or []
+    root = Path(repo) if repo is not None else REPO
+    theirs = []
+    for t in teachers:
+        folder = Path(t) if Path(t).is_absolute() else root / t
+        theirs += [(t, json.loads(p.read_text())) for p in sorted((folder / "eval").glob("*.json"))] if (folder / "eval").is_dir() else []
+    lines = []
+    for record in sweeps:
+        r = record["result"]
+        if "success_rate_train" in r["table"][0]:
+            continue
+        match = next(((t, m) for t, m in theirs if "table" in m["result"] and _same_sweep(m["result"], r)), None)
+        lines += ["", f"### Student vs teacher: {r['task']} at xi = ({_cell(r['xi'])})", ""]
+        if match is None:
+            lines.append("No teacher table under the same conditions (task, design, command, sizes, episodes).")
+            continue
+        t, m = match
+        gaps = [100 * (a["success_rate"] - b["success_rate"]) for a, b in zip(m["result"]["table"], r["table"])]
+        lines += [f"| {r['size_label']} | teacher success | student success | teacher - student (points) |", "|---|---|---|---|"]
+        lines += [f"| {b['size_m']:.2f} | {100 * a['success_rate']:.1f}% | {100 * b['success_rate']:.1f}% | {g:+.1f} |"
+                  for a, b, g in zip(m["result"]["table"], r["table"], gaps)]
+        near, floor = STUDENT_GAP_POINTS
+        worst = max(gaps)
+        verdict = "met" if worst <= near else f"unmet (largest gap {worst:.1f} points)"
+        lines += ["", f"Teacher `{t}` (measured at {provenance(m)}); student measured at {provenance(record)}. "
+                  f"Within {near:g} points at every size, never worse than {floor:g}: {verdict}."]
+    return lines
+
+
 def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> Path:
     """MODEL_CARD.md from training.json and every eval/*.json beside the policy; evaluations
     that are stale in `repo` (stale_note) are flagged."""
@@ -612,6 +655,7 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         if r[key] and r[key] == hardest:
             lines += ["", "The hardest size of the sweep passed: the real figure may be better."]
     lines += _sim2sim_lines(sim2sim)
+    lines += _teacher_comparison_lines(training, sweeps, repo)
     lines += _soft_study_lines(policy_dir, repo)
     if records:
         lines += ["", f"Commands: {', '.join(sorted({r['command'] for r in records}))}.",

@@ -130,6 +130,36 @@ def test_model_card_reads_a_crawl_sweep_as_smaller_is_harder(tmp_path):
     assert "seed 000" not in card and "may be better" in card  # 0.22 m, the hardest of the sweep, passed
 
 
+def test_a_students_card_sets_each_sweep_beside_its_teachers_under_the_same_conditions(tmp_path):
+    """Issue 14's bar, on the card: per size, teacher minus student success in points, and
+    whether the student is within 10 points everywhere; a teacher table under other conditions
+    (another command) is not compared."""
+    teacher = _policy(tmp_path / "leap-teacher", 40, 0.5)
+    student = _policy(tmp_path / "student", 10, 0.2)
+    training = json.loads((student / "training.json").read_text())
+    (student / "training.json").write_text(json.dumps({**training, "distilled_from": [str(teacher)]}))
+
+    def sweep(path, rates, command=1.25):
+        table = [{"size_m": w, "success_rate": r, "episodes": 8, "mean_return": 1.0} for w, r in zip((0.4, 0.6), rates)]
+        write_result(path, {"task": "leap", "xi": [1.0] * 4, "jump_distance_m": 0.4, "figure": "jump_distance_m",
+                            "size_label": "gap width (m)", "table": table, "condition": {"command_vx": command}},
+                     command="cli eval --table")
+
+    sweep(teacher / "eval" / "leap.json", (1.0, 0.75))
+    sweep(student / "eval" / "leap.json", (0.875, 0.375))
+    card = write_model_card(student, repo=tmp_path).read_text()
+    assert "### Student vs teacher: leap at xi = (1, 1, 1, 1)" in card
+    assert "| 0.40 | 100.0% | 87.5% | +12.5 |" in card and "| 0.60 | 75.0% | 37.5% | +37.5 |" in card
+    assert "unmet (largest gap 37.5 points)" in card
+    sweep(student / "eval" / "leap.json", (0.875, 0.75))
+    assert "never worse than 20: unmet (largest gap 12.5 points)" in write_model_card(student, repo=tmp_path).read_text()
+    sweep(student / "eval" / "leap.json", (1.0, 0.875))
+    assert "never worse than 20: met." in write_model_card(student, repo=tmp_path).read_text()
+    sweep(student / "eval" / "leap.json", (1.0, 0.75), command=0.8)
+    card = write_model_card(student, repo=tmp_path).read_text()
+    assert "No teacher table under the same conditions" in card
+
+
 def _git(repo, *args) -> str:
     return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=repo,
                           capture_output=True, text=True, check=True).stdout.strip()
