@@ -463,6 +463,8 @@ def distill(
         cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
                             teacher_decay=teacher_decay, learning_rate=learning_rate, network=train_config(recipe).network,
                             student_action=student_action)
+        if init is not None and load_policy(init).network != cfg.network:
+            raise UserError(f"--init {init} is another network than the student's ({load_policy(init).network} vs {cfg.network})")
     with BatchedEnv(env_config(recipe)) as env:
         try:
             # each teacher's chain as it is now (cli pretrain's "init"): a teacher re-shipped under

@@ -516,35 +516,56 @@ def _soft_study_lines(policy_dir: Path, repo) -> list[str]:
             + ["", f"From `{record['command']}` at {provenance(record)}."])
 
 
-# seed 001's bar for a distilled student: at every size of its teacher's table, within this many
-# points of the teacher's success, and never worse than the second (issue 14)
+# seed 001's bar for a distilled student (issue 14): at every size of its teacher's table within
+# the first of these points of the teacher's success, and never worse than the second
 STUDENT_GAP_POINTS = (10.0, 20.0)
 
 
 def _same_sweep(a: dict, b: dict) -> bool:
-    """Two sweep results measured under the same conditions: task, design, condition, sizes, episodes."""
-    return (a["task"] == b["task"] and list(a["xi"]) == list(b["xi"]) and a.get("condition") == b.get("condition")
+    """Two sweep results of the same task, design, condition (the solver aside: _solver tells
+    it), sizes and episodes."""
+    cond = lambda r: {k: v for k, v in (r.get("condition") or {}).items() if k != "solver"}  # noqa: E731
+    return (a["task"] == b["task"] and list(a["xi"]) == list(b["xi"]) and cond(a) == cond(b)
             and [(r["size_m"], r["episodes"]) for r in a["table"]] == [(r["size_m"], r["episodes"]) for r in b["table"]])
 
 
-def _teacher_comparison_lines(training: dict, sweeps: list[dict], repo) -> list[str]:
-    """A distilled student's card: each of its sweeps next to its teacher's under the same
-    conditions (the teacher's eval/*.json of the same task, design, condition, sizes and episodes)."""
+def _solver(result: dict) -> str:
+    from physics.mjcf import DEFAULT_SOLVER
+
+    return (result.get("condition") or {}).get("solver", DEFAULT_SOLVER)
+
+
+def _teacher_comparison_lines(policy_dir: Path, training: dict, sweeps: list[dict], repo) -> list[str]:
+    """A distilled student's card: each of its sweeps next to its teacher's of the same task,
+    design, condition, sizes and episodes (the teacher folder's eval/*.json, where that folder
+    still holds the policy the student learnt from: its training command is the one recorded
+    when the distillation started). A solver that differs is said, not hidden."""
     teachers = training.get("distilled_from") or []
+    if not teachers:
+        return []
     root = Path(repo) if repo is not None else REPO
-    theirs = []
-    for t in teachers:
+    chains = training.get("teacher_chains") or [None] * len(teachers)
+    theirs, missing = [], []
+    for t, chain in zip(teachers, chains):
         folder = Path(t) if Path(t).is_absolute() else root / t
-        theirs += [(t, json.loads(p.read_text())) for p in sorted((folder / "eval").glob("*.json"))] if (folder / "eval").is_dir() else []
+        if folder.resolve() == policy_dir.resolve():
+            continue  # re-shipped under its teacher's name: its tables are its own
+        if not (folder / "eval").is_dir():
+            missing.append(f"`{t}` has no evaluations (or is gone)")
+            continue
+        now = json.loads((folder / "training.json").read_text()).get("command") if (folder / "training.json").is_file() else None
+        if chain and chain.get("command") and now != chain["command"]:
+            missing.append(f"`{t}` now holds another policy than the one distilled")
+            continue
+        theirs += [(t, json.loads(p.read_text())) for p in sorted((folder / "eval").glob("*.json"))]
     lines = []
     for record in sweeps:
         r = record["result"]
-        if "success_rate_train" in r["table"][0]:
-            continue
         match = next(((t, m) for t, m in theirs if "table" in m["result"] and _same_sweep(m["result"], r)), None)
         lines += ["", f"### Student vs teacher: {r['task']} at xi = ({_cell(r['xi'])})", ""]
         if match is None:
-            lines.append("No teacher table under the same conditions (task, design, command, sizes, episodes).")
+            lines.append("No teacher table of the same task, design, command, sizes and episodes"
+                         + (f" ({'; '.join(missing)})" if missing else "") + ".")
             continue
         t, m = match
         gaps = [100 * (a["success_rate"] - b["success_rate"]) for a, b in zip(m["result"]["table"], r["table"])]
@@ -553,9 +574,11 @@ def _teacher_comparison_lines(training: dict, sweeps: list[dict], repo) -> list[
                   for a, b, g in zip(m["result"]["table"], r["table"], gaps)]
         near, floor = STUDENT_GAP_POINTS
         worst = max(gaps)
-        verdict = "met" if worst <= near else f"unmet (largest gap {worst:.1f} points)"
-        lines += ["", f"Teacher `{t}` (measured at {provenance(m)}); student measured at {provenance(record)}. "
-                  f"Within {near:g} points at every size, never worse than {floor:g}: {verdict}."]
+        solvers = (f" Not the same physics: the teacher under solver `{_solver(m['result'])}`, the student under "
+                   f"`{_solver(r)}`." if _solver(m["result"]) != _solver(r) else "")
+        lines += ["", f"Teacher `{t}` measured at {provenance(m)}; student at {provenance(record)}.{solvers} "
+                  f"Largest gap {worst:+.1f} points: within {near:g} at every size "
+                  f"{'met' if worst <= near else 'unmet'}, never worse than {floor:g} {'met' if worst <= floor else 'unmet'}."]
     return lines
 
 
@@ -655,7 +678,7 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         if r[key] and r[key] == hardest:
             lines += ["", "The hardest size of the sweep passed: the real figure may be better."]
     lines += _sim2sim_lines(sim2sim)
-    lines += _teacher_comparison_lines(training, sweeps, repo)
+    lines += _teacher_comparison_lines(policy_dir, training, [r for r in sweeps], repo)
     lines += _soft_study_lines(policy_dir, repo)
     if records:
         lines += ["", f"Commands: {', '.join(sorted({r['command'] for r in records}))}.",

@@ -11,7 +11,8 @@ student's mean action; either way the teacher's action on that state is the labe
 is an ActorCritic of its own (MLP or GRU, its own observation groups and normalisers): its actor
 minimises the squared error to the labels over whole sequences (truncated BPTT from the
 rollout's entering hidden state, as PPO's update), its critic regresses the rollout's GAE
-returns, and its exploration noise is the teacher's, so the result starts PPO as it is
+returns, and its exploration noise is the teacher's (or, started from a student, that
+student's), so the result starts PPO as it is
 (`cli pretrain --init`). The run folder and its resume are learning.train's (config.json,
 metrics.jsonl, checkpoint/ with the collector), plus the teacher's hidden state and which worlds
 it drives (distill.msgpack).

@@ -106,6 +106,9 @@ def test_bad_input_exits_nonzero(tmp_path):
     assert "pass one of them" in _refused("distill", "--init", "assets/policies/walk-pretrained", "--resume", str(tmp_path))
     assert "checkpoint folder not found" in _refused("distill", "--teacher", "assets/policies/walk-pretrained", "--init",
                                                      str(tmp_path / "none"), "--out", str(tmp_path / "d"))
+    assert "is another network than the student's" in _refused("distill", "--teacher", "assets/policies/walk-pretrained",
+                                                               "--init", "assets/policies/walk-pretrained", "--network",
+                                                               "gru", "--out", str(tmp_path / "d"))
     assert "latency must be a multiple of 0.005 s" in _refused("eval", "--checkpoint",
                                                                "assets/policies/walk-pretrained", "--latency",
                                                                "0.003", "--json")

@@ -150,14 +150,32 @@ def test_a_students_card_sets_each_sweep_beside_its_teachers_under_the_same_cond
     card = write_model_card(student, repo=tmp_path).read_text()
     assert "### Student vs teacher: leap at xi = (1, 1, 1, 1)" in card
     assert "| 0.40 | 100.0% | 87.5% | +12.5 |" in card and "| 0.60 | 75.0% | 37.5% | +37.5 |" in card
-    assert "unmet (largest gap 37.5 points)" in card
+    assert "Largest gap +37.5 points: within 10 at every size unmet, never worse than 20 unmet." in card
     sweep(student / "eval" / "leap.json", (0.875, 0.75))
-    assert "never worse than 20: unmet (largest gap 12.5 points)" in write_model_card(student, repo=tmp_path).read_text()
+    assert "+12.5 points: within 10 at every size unmet, never worse than 20 met." in write_model_card(student, repo=tmp_path).read_text()
     sweep(student / "eval" / "leap.json", (1.0, 0.875))
-    assert "never worse than 20: met." in write_model_card(student, repo=tmp_path).read_text()
-    sweep(student / "eval" / "leap.json", (1.0, 0.75), command=0.8)
     card = write_model_card(student, repo=tmp_path).read_text()
-    assert "No teacher table under the same conditions" in card
+    assert "within 10 at every size met, never worse than 20 met." in card and "Not the same physics" not in card
+    sweep(student / "eval" / "leap.json", (1.0, 0.75), command=0.8)
+    assert "No teacher table of the same task" in write_model_card(student, repo=tmp_path).read_text()
+    # another solver is the one condition compared across, and said
+    record = json.loads((teacher / "eval" / "leap.json").read_text())
+    record["result"]["condition"]["solver"] = "elliptic"
+    (teacher / "eval" / "leap.json").write_text(json.dumps(record))
+    sweep(student / "eval" / "leap.json", (1.0, 0.875))
+    assert "Not the same physics: the teacher under solver `elliptic`, the student under `cg4`." in \
+        write_model_card(student, repo=tmp_path).read_text()
+    # a teacher re-shipped since the distillation started is not compared
+    (teacher / "training.json").write_text(json.dumps({**json.loads((teacher / "training.json").read_text()),
+                                                       "command": "cli pretrain --again"}))
+    (student / "training.json").write_text(json.dumps({**training, "distilled_from": [str(teacher)],
+                                                       "teacher_chains": [{"command": "cli pretrain"}]}))
+    assert "now holds another policy" in write_model_card(student, repo=tmp_path).read_text()
+    # a policy's own tables are not its teacher's (a student re-shipped under its teacher's name),
+    # and a card of a policy that was not distilled has no such section
+    (student / "training.json").write_text(json.dumps({**training, "distilled_from": [str(student)]}))
+    assert "| teacher success |" not in write_model_card(student, repo=tmp_path).read_text()
+    assert "Student vs teacher" not in write_model_card(teacher, repo=tmp_path).read_text()
 
 
 def _git(repo, *args) -> str:
