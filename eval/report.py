@@ -558,6 +558,8 @@ def _teacher_comparison_lines(policy_dir: Path, training: dict, sweeps: list[dic
             missing.append(f"`{t}` now holds another policy than the one distilled")
             continue
         theirs += [(t, json.loads(p.read_text())) for p in sorted((folder / "eval").glob("*.json"))]
+    if not theirs:  # nothing to set beside its tables (a student re-shipped as its teacher: nothing to say)
+        return ["", f"No teacher evaluations to compare with: {'; '.join(missing)}."] if missing else []
     lines = []
     for record in sweeps:
         r = record["result"]

@@ -170,7 +170,8 @@ def test_a_students_card_sets_each_sweep_beside_its_teachers_under_the_same_cond
                                                        "command": "cli pretrain --again"}))
     (student / "training.json").write_text(json.dumps({**training, "distilled_from": [str(teacher)],
                                                        "teacher_chains": [{"command": "cli pretrain"}]}))
-    assert "now holds another policy" in write_model_card(student, repo=tmp_path).read_text()
+    card = write_model_card(student, repo=tmp_path).read_text()
+    assert "No teacher evaluations to compare with: `" in card and "now holds another policy" in card
     # a policy's own tables are not its teacher's (a student re-shipped under its teacher's name),
     # and a card of a policy that was not distilled has no such section
     (student / "training.json").write_text(json.dumps({**training, "distilled_from": [str(student)]}))
