@@ -143,6 +143,11 @@ def teacher_table(tasks: list[str]) -> np.ndarray:
     return table
 
 
+# the rollout's last value, compiled: run op by op, a depth student's encoder and GRU took ~11 % of
+# a distillation's wall time (256 worlds, session 26)
+_act = jax.jit(ppo.act, static_argnums=0)
+
+
 def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, th, drives):
     """One rollout of `unroll` steps; returns (state, rollout, last_value, collector, th, drives, info).
     th: every teacher's hidden state; a world's label is its own teacher's action (acts[1])."""
@@ -172,7 +177,7 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
             cols[name].append(v)
         prev_done = done
         ends.append((done, env_state.last_return, env_state.last_length, getattr(env_state, "last_success", jnp.zeros_like(done))))
-    _, _, last_value, _, _, _, _ = ppo.act(net, state, env.observe(env_state), h, key)
+    _, _, last_value, _, _, _, _ = _act(net, state, env.observe(env_state), h, key)
     rollout = {k: jnp.stack(v) for k, v in cols.items()} | {"h0": h0}
     info = {"ends": ends, "teacher_share": float(jnp.mean(jnp.stack(driven)))}
     return state.replace(key=key), rollout, last_value, Collector(env_state, h, prev_done), th, drives, info
