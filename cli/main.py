@@ -448,8 +448,9 @@ def distill(
         if not teachers:
             raise UserError("name the teacher(s): --teachers DIR [DIR ...]")
         policy = load_policy(teachers[0])
-        for t in teachers[1:] + ((init,) if init is not None else ()):
+        for t in teachers[1:]:
             load_policy(t)  # a missing or corrupt checkpoint fails before any world is built
+        start = load_policy(init) if init is not None else None  # the same, for the student's start
         base = Recipe.from_record(policy.meta.get("recipe", {}))
         try:
             recipe = dataclasses.replace(base, task=task or base.task, network=network, gru_size=gru_size, nworld=nworld,
@@ -463,8 +464,8 @@ def distill(
         cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
                             teacher_decay=teacher_decay, learning_rate=learning_rate, network=train_config(recipe).network,
                             student_action=student_action)
-        if init is not None and load_policy(init).network != cfg.network:
-            raise UserError(f"--init {init} is another network than the student's ({load_policy(init).network} vs {cfg.network})")
+        if start is not None and start.network != cfg.network:
+            raise UserError(f"--init {init} is another network than the student's ({start.network} vs {cfg.network})")
     with BatchedEnv(env_config(recipe)) as env:
         try:
             # each teacher's chain as it is now (cli pretrain's "init"): a teacher re-shipped under

@@ -524,8 +524,10 @@ STUDENT_GAP_POINTS = (10.0, 20.0)
 def _same_sweep(a: dict, b: dict) -> bool:
     """Two sweep results of the same task, design, condition (the solver aside: _solver tells
     it), sizes and episodes."""
-    cond = lambda r: {k: v for k, v in (r.get("condition") or {}).items() if k != "solver"}  # noqa: E731
-    return (a["task"] == b["task"] and list(a["xi"]) == list(b["xi"]) and cond(a) == cond(b)
+    def condition(r):
+        return {k: v for k, v in (r.get("condition") or {}).items() if k != "solver"}
+
+    return (a["task"] == b["task"] and list(a["xi"]) == list(b["xi"]) and condition(a) == condition(b)
             and [(r["size_m"], r["episodes"]) for r in a["table"]] == [(r["size_m"], r["episodes"]) for r in b["table"]])
 
 
@@ -680,7 +682,7 @@ def write_model_card(policy_dir: str | Path, repo: str | Path | None = None) -> 
         if r[key] and r[key] == hardest:
             lines += ["", "The hardest size of the sweep passed: the real figure may be better."]
     lines += _sim2sim_lines(sim2sim)
-    lines += _teacher_comparison_lines(policy_dir, training, [r for r in sweeps], repo)
+    lines += _teacher_comparison_lines(policy_dir, training, sweeps, repo)
     lines += _soft_study_lines(policy_dir, repo)
     if records:
         lines += ["", f"Commands: {', '.join(sorted({r['command'] for r in records}))}.",
