@@ -136,6 +136,7 @@ def test_codesign_searches_and_sweeps_best_and_default(tmp_path):
     for d in row["designs"].values():
         (table,) = d["tables"].values()
         assert [r["size_m"] for r in table["table"]] == [0.3, 0.4] and "jump_distance_m" in d
+        assert table["condition"]["command_vx"] == 1.25  # the leap skill's 1.0-1.5 m/s, not cli eval's 0.8
     assert set(row["relative_gain"]) == {"jump_distance_m"}
     assert res["budget"]["designs_per_search"] == 1
     again = codesign(tmp_path / "cd", preset)  # a rerun reads the search back

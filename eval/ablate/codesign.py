@@ -6,8 +6,9 @@
   hind pairs averaged) above and below 100; fitness mean +- std of each side and a Welch t-test
   (paper: 29.18 +- 2.02 vs 27.90 +- 1.76, p = 0.027, multi-task).
 - `codesign` (Tables 2-3): a BO search per jump task; the best and the default design, each with
-  its own fine-tuned policy from the search, through `cli eval --table`'s sweep (eval.jump): jump
-  distance (gaps) and jump height (boxes). Paper Table 3: the co-designed robot 1.00 m / 0.55 m,
+  its own fine-tuned policy from the search, through `cli eval --table`'s sweep (eval.jump) at the
+  middle of the policy's training speeds (table_condition): jump distance (gaps) and jump height
+  (boxes). Paper Table 3: the co-designed robot 1.00 m / 0.55 m,
   Extreme Parkour's policy on the standard robot 0.87 m / 0.47 m; the issue's target: the best
   design >= 10 % over the default one, both through the same pipeline.
 
@@ -28,8 +29,8 @@ from design.fitness import finetuned_checkpoint, policy_recipe
 from design.run import SearchConfig, run_search, start_policy
 from design.space import crural_index, segment_lengths
 from eval.ablate.common import Preset, welch_p
-from learning.conditions import CODESIGN_CONDITION
-from learning.recipes import skill_task
+from learning.conditions import CODESIGN_CONDITION, EvalCondition
+from learning.recipes import env_config, skill_task
 from learning.run_folder import git_state
 
 GRID_TASK = "multi"  # seed 000 reads the crural index off its multi-task designs
@@ -109,6 +110,19 @@ def crural(out: Path, preset: Preset, progress=None) -> dict:
             "paper": {"above_100": [29.177, 2.02], "below_100": [27.898, 1.76], "welch_p": 0.027}}
 
 
+def table_condition(policy: Path, task: str) -> EvalCondition:
+    """A jump table's condition here: one command at the middle of the forward speeds the policy
+    trained on for `task` (the leap skill's 1.0-1.5 m/s: 1.25, its card's; climb's 0.8-1.5:
+    1.15), no randomisation. cli eval's fixed 0.8 m/s is below the leap skill's range: the
+    default design's leap fine-tune measured there passed 38 % of 0.3 m gaps and 69 % of 0.8 m
+    ones (runs/ablate/codesign-cpu, session 27)."""
+    from eval.rollout import EvalConfig, eval_recipe
+    from learning.checkpoint import load_policy
+
+    low, high = env_config(eval_recipe(load_policy(policy), EvalConfig(task=task))).commands.vx
+    return EvalCondition(command_vx=round((low + high) / 2, 4))
+
+
 def _cached_sweep(file: Path, policy: Path, xi, task: str, preset: Preset) -> dict:
     """eval.jump.sweep of `policy` at xi, kept in `file` (a rerun after a kill reads it back while
     the policy's weights, the design and the table are the same)."""
@@ -116,7 +130,7 @@ def _cached_sweep(file: Path, policy: Path, xi, task: str, preset: Preset) -> di
     from eval.jump import sweep
     from eval.rollout import EvalConfig
 
-    cfg = EvalConfig(task=task, xi=tuple(xi), episodes=preset.table_episodes)
+    cfg = EvalConfig(task=task, xi=tuple(xi), episodes=preset.table_episodes, condition=table_condition(policy, task))
     key = json.loads(json.dumps({"policy_sha256": checkpoint_sha256(policy), "eval": dataclasses.asdict(cfg),
                                  "sizes": list(preset.table_sizes(task)), "git": git_state().get("git_commit")}))
     try:
