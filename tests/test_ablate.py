@@ -316,6 +316,7 @@ def test_soft_study_gives_both_arms_the_same_budget_from_one_start(monkeypatch, 
     assert soft_r.iterations + hard_r.iterations == only_r.iterations == 5
     assert dataclasses.replace(hard_r, iterations=0) == dataclasses.replace(only_r, iterations=0)
     assert len({(c.condition, c.xi, c.episodes, s) for _, c, s in swept}) == 1
+    assert swept[0][1].condition.command_vx == 1.15  # the middle of climb's 0.8-1.5 m/s
     assert result["budget"]["env_steps_per_arm"] == 5 * preset.soft_nworld * only_r.unroll
     assert result["soft_sizes_m"] == [0.1, 0.6] and result["hard_sizes_m"] == [0.05, 0.5]
     assert result["columns"]["hard_only"]["success_rate"] == [0.25] * len(result["sizes_m"])

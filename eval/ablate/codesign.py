@@ -28,9 +28,9 @@ from design import record
 from design.fitness import finetuned_checkpoint, policy_recipe
 from design.run import SearchConfig, run_search, start_policy
 from design.space import crural_index, segment_lengths
-from eval.ablate.common import Preset, welch_p
-from learning.conditions import CODESIGN_CONDITION, EvalCondition
-from learning.recipes import env_config, skill_task
+from eval.ablate.common import Preset, table_condition, welch_p
+from learning.conditions import CODESIGN_CONDITION
+from learning.recipes import skill_task
 from learning.run_folder import git_state
 
 GRID_TASK = "multi"  # seed 000 reads the crural index off its multi-task designs
@@ -110,27 +110,16 @@ def crural(out: Path, preset: Preset, progress=None) -> dict:
             "paper": {"above_100": [29.177, 2.02], "below_100": [27.898, 1.76], "welch_p": 0.027}}
 
 
-def table_condition(policy: Path, task: str) -> EvalCondition:
-    """A jump table's condition here: one command at the middle of the forward speeds the policy
-    trained on for `task` (the leap skill's 1.0-1.5 m/s: 1.25, its card's; climb's 0.8-1.5:
-    1.15), no randomisation. cli eval's fixed 0.8 m/s is below the leap skill's range: the
-    default design's leap fine-tune measured there passed 38 % of 0.3 m gaps and 69 % of 0.8 m
-    ones (runs/ablate/codesign-cpu, session 27)."""
-    from eval.rollout import EvalConfig, eval_recipe
-    from learning.checkpoint import load_policy
-
-    low, high = env_config(eval_recipe(load_policy(policy), EvalConfig(task=task))).commands.vx
-    return EvalCondition(command_vx=round((low + high) / 2, 4))
-
-
 def _cached_sweep(file: Path, policy: Path, xi, task: str, preset: Preset) -> dict:
     """eval.jump.sweep of `policy` at xi, kept in `file` (a rerun after a kill reads it back while
     the policy's weights, the design and the table are the same)."""
     from design.fitness import checkpoint_sha256
     from eval.jump import sweep
-    from eval.rollout import EvalConfig
+    from eval.rollout import EvalConfig, eval_recipe
+    from learning.checkpoint import load_policy
 
-    cfg = EvalConfig(task=task, xi=tuple(xi), episodes=preset.table_episodes, condition=table_condition(policy, task))
+    condition = table_condition(eval_recipe(load_policy(policy), EvalConfig(task=task)))
+    cfg = EvalConfig(task=task, xi=tuple(xi), episodes=preset.table_episodes, condition=condition)
     key = json.loads(json.dumps({"policy_sha256": checkpoint_sha256(policy), "eval": dataclasses.asdict(cfg),
                                  "sizes": list(preset.table_sizes(task)), "git": git_state().get("git_commit")}))
     try:

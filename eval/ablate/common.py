@@ -121,6 +121,16 @@ def random_designs(n: int, seed: int = DESIGN_SEED) -> np.ndarray:
     return np.random.default_rng(seed).uniform(0.6, 1.4, size=(n, 4))
 
 
+def table_condition(recipe: Recipe) -> EvalCondition:
+    """The condition of every ablation's size table (codesign, leap, soft): one command at the
+    middle of the forward speeds `recipe` trains at (the leap skill's 1.0-1.5 m/s: 1.25, its
+    card's; climb's 0.8-1.5: 1.15), no randomisation, every arm and design alike. cli eval's
+    fixed 0.8 m/s is below the leap skill's range: the default design's leap fine-tune measured
+    there passed 38 % of 0.3 m gaps and 69 % of 0.8 m ones (runs/ablate/codesign-cpu, session 27)."""
+    low, high = env_config(recipe).commands.vx
+    return EvalCondition(command_vx=round((low + high) / 2, 4))
+
+
 def train_arm(recipe: Recipe, folder: Path, init: Path | None = None) -> Path:
     """Trains `recipe` in `folder` up to recipe.iterations (resuming a checkpoint there);
     returns its checkpoint folder."""

@@ -10,9 +10,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from eval.ablate.common import Preset, curve, train_arm
+from eval.ablate.common import Preset, curve, table_condition, train_arm
 from learning.checkpoint import load_meta
-from learning.conditions import EvalCondition
 from learning.recipes import PARKOUR_REWARDS, SKILLS, Recipe, env_config
 
 STUDY_GAPS = (0.4, 0.5, 0.6, 0.7)  # m, the paper's rows
@@ -29,8 +28,6 @@ ARMS = {
 # success (%) per gap width: baseline / observation-enhanced / + reward-tuned
 PAPER = {"baseline": [100.0, 50.0, 0.0, 0.0], "range": [100.0, 88.33, 28.33, 0.0],
          "range_energy": [100.0, 93.33, 76.67, 13.33]}
-# the leap skill's own commands are 1.0-1.5 m/s: measured at their middle, every arm alike
-CONDITION = EvalCondition(command_vx=1.25)
 
 
 def leap(out: Path, preset: Preset, progress=None) -> dict:
@@ -48,7 +45,8 @@ def leap(out: Path, preset: Preset, progress=None) -> dict:
                         gamma=0.99, seed=0, checkpoint_every=preset.checkpoint_every, nshards=preset.nshards,
                         solver=base.solver, **fields)
         ckpt = train_arm(recipe, folder, init=init)
-        table = sweep(str(ckpt), EvalConfig(task="leap", episodes=preset.table_episodes, condition=CONDITION),
+        condition = table_condition(recipe)  # the leap skill's 1.0-1.5 m/s: 1.25 m/s
+        table = sweep(str(ckpt), EvalConfig(task="leap", episodes=preset.table_episodes, condition=condition),
                       sizes=STUDY_GAPS[: preset.table_size_count])
         scan = env_config(recipe).scan
         columns[arm] = {"recipe": fields, "success_rate": [r["success_rate"] for r in table["table"]],
@@ -64,5 +62,5 @@ def leap(out: Path, preset: Preset, progress=None) -> dict:
     return {"ablation": "leap", "preset": dataclasses.asdict(preset), "init": str(init), "gaps_m": gaps,
             "budget": {"env_steps_per_arm": preset.leap_nworld * preset.leap_iterations * recipe.unroll, "seeds_per_arm": 1,
                        "episodes_per_gap": preset.table_episodes, "start": str(init)},
-            "condition": dataclasses.asdict(CONDITION), "columns": columns,
+            "condition": dataclasses.asdict(condition), "columns": columns,
             "paper": {arm: v[: len(gaps)] for arm, v in PAPER.items()}}

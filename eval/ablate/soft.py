@@ -12,15 +12,11 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from eval.ablate.common import Preset, curve, train_arm
+from eval.ablate.common import Preset, curve, table_condition, train_arm
 from learning.checkpoint import load_meta
-from learning.conditions import EvalCondition
 from learning.recipes import SKILLS, Recipe, env_config
 from physics.env_config import TASK_OBSTACLES
 from physics.terrain import Obstacle, obstacle_size
-
-CONDITION = EvalCondition()  # the skill's own evaluation defaults, both arms alike
-
 
 def _level_curve(folder: Path, recipe: Recipe, offset: int = 0) -> list[tuple[int, float]]:
     """(env steps + offset, obstacle size in m at the mean curriculum level) per iteration."""
@@ -64,7 +60,8 @@ def soft(out: Path, preset: Preset, progress=None) -> dict:
     sizes = SWEEPS[skill].sizes[: preset.table_size_count]
     columns = {}
     for arm, ckpt in arms.items():
-        table = sweep(str(ckpt), EvalConfig(task=skill, episodes=preset.table_episodes, condition=CONDITION), sizes=sizes)
+        condition = table_condition(hard_only)  # climb's 0.8-1.5 m/s: 1.15 m/s, both arms alike
+        table = sweep(str(ckpt), EvalConfig(task=skill, episodes=preset.table_episodes, condition=condition), sizes=sizes)
         stages = ([{"stage": "soft", "curve": _level_curve(out / "soft_stage", soft_recipe)},
                    {"stage": "hard", "curve": _level_curve(out / arm, two_stage, offset=steps(soft_recipe))}]
                   if arm == "soft_then_hard" else [{"stage": "hard", "curve": _level_curve(out / arm, hard_only)}])
@@ -76,7 +73,7 @@ def soft(out: Path, preset: Preset, progress=None) -> dict:
                        "seeds_per_arm": 1, "episodes_per_size": preset.table_episodes, "start": str(init)},
             "soft_sizes_m": list(getattr(env_config(soft_recipe).obstacles, _kinds(skill)[0].name.lower())),
             "hard_sizes_m": list(getattr(env_config(hard_only).obstacles, _kinds(skill)[0].name.lower())),
-            "condition": dataclasses.asdict(CONDITION), "columns": columns,
+            "condition": dataclasses.asdict(condition), "columns": columns,
             "claim": "seed 001: the soft stage lets the skill be learnt where hard dynamics alone stall",
             # what a second run from a checkpoint brings with it, beside the soft dynamics
             "differences": "the hard stage after the soft one starts its curriculum on the easiest sizes again, with a "
