@@ -18,6 +18,7 @@ from learning.recipes import SKILLS, Recipe, env_config
 from physics.env_config import TASK_OBSTACLES
 from physics.terrain import Obstacle, obstacle_size
 
+
 def _level_curve(folder: Path, recipe: Recipe, offset: int = 0) -> list[tuple[int, float]]:
     """(env steps + offset, obstacle size in m at the mean curriculum level) per iteration."""
     cfg = env_config(recipe)
@@ -60,7 +61,7 @@ def soft(out: Path, preset: Preset, progress=None) -> dict:
     sizes = SWEEPS[skill].sizes[: preset.table_size_count]
     columns = {}
     for arm, ckpt in arms.items():
-        condition = table_condition(hard_only)  # climb's 0.8-1.5 m/s: 1.15 m/s, both arms alike
+        condition = table_condition(hard_only)  # the skill's speeds (climb: 1.15 m/s), both arms alike
         table = sweep(str(ckpt), EvalConfig(task=skill, episodes=preset.table_episodes, condition=condition), sizes=sizes)
         stages = ([{"stage": "soft", "curve": _level_curve(out / "soft_stage", soft_recipe)},
                    {"stage": "hard", "curve": _level_curve(out / arm, two_stage, offset=steps(soft_recipe))}]
