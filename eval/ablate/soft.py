@@ -59,9 +59,9 @@ def soft(out: Path, preset: Preset, progress=None) -> dict:
     arms["hard_only"] = train_arm(hard_only, out / "hard_only", init=init)
 
     sizes = SWEEPS[skill].sizes[: preset.table_size_count]
+    condition = table_condition(hard_only)  # the skill's speeds (climb: 1.15 m/s), both arms alike
     columns = {}
     for arm, ckpt in arms.items():
-        condition = table_condition(hard_only)  # the skill's speeds (climb: 1.15 m/s), both arms alike
         table = sweep(str(ckpt), EvalConfig(task=skill, episodes=preset.table_episodes, condition=condition), sizes=sizes)
         stages = ([{"stage": "soft", "curve": _level_curve(out / "soft_stage", soft_recipe)},
                    {"stage": "hard", "curve": _level_curve(out / arm, two_stage, offset=steps(soft_recipe))}]
