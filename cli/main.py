@@ -390,6 +390,8 @@ def distill(
     teacher_prob: float = 1.0,
     teacher_decay: float = 1.0 - 1.0 / 2000.0,
     learning_rate: float = 1e-3,
+    epochs: int = 5,
+    minibatches: int = 4,
     student_action: Literal["sample", "mean"] = "sample",
     seed: int = 0,
     checkpoint_every: int = 10,
@@ -415,6 +417,9 @@ def distill(
             student always drives, Extreme Parkour; 1: Robot Parkour Learning).
         teacher_decay: that probability's factor per iteration (RPL: 1 - 1/2000).
         learning_rate: Adam step size.
+        epochs: passes over each rollout (the update's share of a depth student's wall time
+            grows with it: ~75 % at 5, session 28).
+        minibatches: minibatches per pass (they split the worlds; nworld must divide evenly).
         student_action: where the student drives, it acts by a sample of its Gaussian policy (the
             teacher's std; Robot Parkour Learning), so PPO can continue it, or by its mean.
         seed: RNG seed.
@@ -461,9 +466,12 @@ def distill(
             raise UserError(str(err)) from None
         if not (0.0 <= teacher_prob <= 1.0 and 0.0 <= teacher_decay <= 1.0):
             raise UserError(f"teacher probability and decay must be in [0, 1], got {teacher_prob}, {teacher_decay}")
+        if epochs < 1 or minibatches < 1 or nworld % minibatches:
+            raise UserError(f"--epochs and --minibatches must be >= 1 and --minibatches divide --nworld {nworld}, "
+                            f"got {epochs} and {minibatches}")
         cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
                             teacher_decay=teacher_decay, learning_rate=learning_rate, network=train_config(recipe).network,
-                            student_action=student_action)
+                            student_action=student_action, epochs=epochs, minibatches=minibatches)
         if start is not None and start.network != cfg.network:
             raise UserError(f"--init {init} is another network than the student's ({start.network} vs {cfg.network})")
     with BatchedEnv(env_config(recipe)) as env:

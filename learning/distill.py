@@ -158,14 +158,24 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
     cols = {k: [] for k in ("actor_x", "critic_x", "label", "value", "reward", "done", "truncated", "prev_done")}
     ends, driven = [], []
     share = cfg.teacher_share(state.iteration)
+    # where the time goes (s, summed over the steps): the env (observe incl. rendering, step), the
+    # student's and the teachers' forward passes, each waited for before the next starts
+    times = {"env": 0.0, "student": 0.0, "teachers": 0.0}
     for _ in range(cfg.unroll):
         key, k_act, k_draw = jax.random.split(key, 3)
-        obs = env.observe(env_state)
-        state, (sample, _, value, mean, h, actor_x, critic_x) = student_act(state, obs, h, k_act)
+        t = time.perf_counter()
+        obs = jax.block_until_ready(env.observe(env_state))
+        t_obs = time.perf_counter()
+        state, (sample, _, value, mean, h, actor_x, critic_x) = jax.block_until_ready(student_act(state, obs, h, k_act))
+        t_student = time.perf_counter()
         obstacle = getattr(env_state, "obstacle", None)
-        label, th = teacher_act(obs, th, jnp.zeros(h[0].shape[0], jnp.int32) if obstacle is None else obstacle)
+        label, th = jax.block_until_ready(teacher_act(obs, th, jnp.zeros(h[0].shape[0], jnp.int32) if obstacle is None else obstacle))
+        t_teachers = time.perf_counter()
         own = sample if cfg.student_action == "sample" else mean
-        env_state = env.step(env_state, jnp.where(drives[:, None], label, own))
+        env_state = jax.block_until_ready(env.step(env_state, jnp.where(drives[:, None], label, own)))
+        times["env"] += (t_obs - t) + (time.perf_counter() - t_teachers)
+        times["student"] += t_student - t_obs
+        times["teachers"] += t_teachers - t_student
         done = env_state.done
         h = tuple(jnp.where(done[:, None], 0.0, x) for x in h)
         th = jax.tree.map(lambda x: jnp.where(done[:, None], 0.0, x), th)
@@ -179,7 +189,7 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         ends.append((done, env_state.last_return, env_state.last_length, getattr(env_state, "last_success", jnp.zeros_like(done))))
     _, _, last_value, _, _, _, _ = _act(net, state, env.observe(env_state), h, key)
     rollout = {k: jnp.stack(v) for k, v in cols.items()} | {"h0": h0}
-    info = {"ends": ends, "teacher_share": float(jnp.mean(jnp.stack(driven)))}
+    info = {"ends": ends, "teacher_share": float(jnp.mean(jnp.stack(driven))), "times": times}
     return state.replace(key=key), rollout, last_value, Collector(env_state, h, prev_done), th, drives, info
 
 
@@ -254,10 +264,14 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         state, rollout, last_value, collector, th, drives, info = collect(env, cfg, acts, state, collector, th, drives)
         frames = (networks.sequence_frames(rollout["actor_x"][..., -n_image:], nworld // cfg.minibatches)
                   if n_image else None)
+        t_update = time.perf_counter()
         state, metrics = step(state, rollout, last_value, frames=frames)
         jax.block_until_ready(state.params)
+        t_end = time.perf_counter()
         row = {"iteration": it + 1, "env_steps": (it + 1) * steps_per_iter, **{k: float(v) for k, v in metrics.items()},
-               "distill/teacher_share": info["teacher_share"], "train/steps_per_s": steps_per_iter / (time.perf_counter() - t0)}
+               "distill/teacher_share": info["teacher_share"], "train/steps_per_s": steps_per_iter / (t_end - t0),
+               "train/iteration_s": t_end - t0, "train/update_s": t_end - t_update,
+               **{f"train/{k}_s": v for k, v in info["times"].items()}}
         done, returns, lengths, success = (np.asarray(jnp.stack(c)) for c in zip(*info["ends"]))
         if done.any():
             row["train/episode_return"] = float(returns[done].mean())

@@ -74,7 +74,7 @@ def test_resumed_distillation_equals_the_uninterrupted_one(teacher, tmp_path):
     parts = json.loads((tmp_path / "b" / "config.json").read_text())["resumes"]
     assert [p["from_iteration"] for p in parts] == [5] and "git_commit" in parts[0] and "changes" not in parts[0]
     for a, b in zip(straight, resumed):
-        for k in set(a) - {"train/steps_per_s"}:
+        for k in {k for k in a if not k.endswith("_s")}:  # all but wall-clock times and rates
             assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k)
 
 
