@@ -118,11 +118,24 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
 
     def epoch(carry, key):
         perm = jax.random.permutation(key, batch)[: mb * cfg.minibatches].reshape(cfg.minibatches, mb)
-        return jax.lax.scan(minibatch_step, carry, perm, unroll=unroll)
+        if not unroll:
+            return jax.lax.scan(minibatch_step, carry, perm)
+        steps = []
+        for idx in perm:
+            carry, m = minibatch_step(carry, idx)
+            steps.append(m)
+        return carry, jax.tree.map(lambda *v: jnp.stack(v), *steps)
 
     key, sub = jax.random.split(state.key)
-    (params, opt_state), metrics = jax.lax.scan(epoch, (state.params, state.opt_state), jax.random.split(sub, cfg.epochs),
-                                                unroll=unroll)
+    keys = jax.random.split(sub, cfg.epochs)
+    if unroll:  # straight-line code: python loops (lax.scan's unroll of a 1-long scan ran ~7x slower, session 28)
+        carry, per_epoch = (state.params, state.opt_state), []
+        for k in keys:
+            carry, m = epoch(carry, k)
+            per_epoch.append(m)
+        (params, opt_state), metrics = carry, jax.tree.map(lambda *v: jnp.stack(v), *per_epoch)
+    else:
+        (params, opt_state), metrics = jax.lax.scan(epoch, (state.params, state.opt_state), keys)
     metrics = jax.tree.map(jnp.mean, metrics)
     state = state.replace(params=params, opt_state=opt_state, key=key, iteration=state.iteration + 1)
     return state, metrics
