@@ -200,11 +200,13 @@ def test_a_distillation_ships_with_its_teachers_on_the_card(teacher, tmp_path):
     assert "DAgger iterations: 2" in card and f"`{teacher}` ({chain['env_steps']:,} env steps" in card
 
 
-def test_a_depth_students_update_runs_its_minibatches_as_straight_line_code():
+@pytest.mark.parametrize("epochs", [1, 2])
+def test_a_depth_students_update_runs_its_minibatches_as_straight_line_code(epochs):
     """XLA's CPU backend ran the encoder's convolution gradient ~10x slower inside a rolled loop
     (a 16-world minibatch of the depth student: 8.7 s vs 0.7 s), so distill.update unrolls its
     epochs and minibatches for a network with an image: its program has two loops fewer than
-    the same update of a vector-only student."""
+    the same update of a vector-only student. One epoch too (an unrolled 1-long lax.scan ran the
+    update ~30x slower than python loops, session 28)."""
     import functools
 
     import jax
@@ -217,7 +219,7 @@ def test_a_depth_students_update_runs_its_minibatches_as_straight_line_code():
     dims = {"proprio": 45, "depth": 48 * 64}
 
     def loops(net):
-        cfg = DistillConfig(network=net, epochs=2, minibatches=2)
+        cfg = DistillConfig(network=net, epochs=epochs, minibatches=2)
         state = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(0))
         state = state.replace(opt_state=dagger._optimizer(cfg).init(state.params))
         da, dc = (sum(dims[g] for g in names) for names in (net.actor_obs, net.critic_obs))
