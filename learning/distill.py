@@ -128,7 +128,7 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
 
     key, sub = jax.random.split(state.key)
     keys = jax.random.split(sub, cfg.epochs)
-    if unroll:  # straight-line code: python loops (lax.scan's unroll of a 1-long scan ran ~7x slower, session 28)
+    if unroll:  # python loops: a 1-long lax.scan stays a while loop even unrolled (its update ran ~30x slower, session 28)
         carry, per_epoch = (state.params, state.opt_state), []
         for k in keys:
             carry, m = epoch(carry, k)
