@@ -128,7 +128,8 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
 
     key, sub = jax.random.split(state.key)
     keys = jax.random.split(sub, cfg.epochs)
-    if unroll:  # python loops: a 1-long lax.scan stays a while loop even unrolled (its update ran ~30x slower, session 28)
+    # python loops: a 1-long lax.scan stays a while loop even unrolled (its update ran ~30x slower, session 28)
+    if unroll:
         carry, per_epoch = (state.params, state.opt_state), []
         for k in keys:
             carry, m = epoch(carry, k)
@@ -182,7 +183,8 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         state, (sample, _, value, mean, h, actor_x, critic_x) = jax.block_until_ready(student_act(state, obs, h, k_act))
         t_student = time.perf_counter()
         obstacle = getattr(env_state, "obstacle", None)
-        label, th = jax.block_until_ready(teacher_act(obs, th, jnp.zeros(h[0].shape[0], jnp.int32) if obstacle is None else obstacle))
+        kinds = jnp.zeros(h[0].shape[0], jnp.int32) if obstacle is None else obstacle
+        label, th = jax.block_until_ready(teacher_act(obs, th, kinds))
         t_teachers = time.perf_counter()
         own = sample if cfg.student_action == "sample" else mean
         env_state = jax.block_until_ready(env.step(env_state, jnp.where(drives[:, None], label, own)))
