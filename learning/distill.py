@@ -104,9 +104,10 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
     mb = batch // cfg.minibatches
     grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg), has_aux=True)
     # XLA's CPU backend runs a convolution's gradient ~10x slower inside a rolled loop than as
-    # straight-line code (a 16-world minibatch of the depth student: 8.7 s vs 0.7 s): unroll the
-    # epochs and minibatches of a network with an image encoder (the same steps, compiled longer)
-    unroll = bool(networks.image_groups(cfg.network.actor_obs + cfg.network.critic_obs))
+    # straight-line code (a 16-world minibatch of the depth student: 8.7 s vs 0.7 s): a network
+    # with an image encoder loops over its epochs and minibatches in python (the same steps,
+    # compiled longer; lax.scan's unroll leaves a 1-long scan a while loop, ~30x slower, session 28)
+    scan = _python_scan if networks.image_groups(cfg.network.actor_obs + cfg.network.critic_obs) else jax.lax.scan
 
     def minibatch_step(carry, idx):
         params, opt_state = carry
@@ -118,28 +119,23 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
 
     def epoch(carry, key):
         perm = jax.random.permutation(key, batch)[: mb * cfg.minibatches].reshape(cfg.minibatches, mb)
-        if not unroll:
-            return jax.lax.scan(minibatch_step, carry, perm)
-        steps = []
-        for idx in perm:
-            carry, m = minibatch_step(carry, idx)
-            steps.append(m)
-        return carry, jax.tree.map(lambda *v: jnp.stack(v), *steps)
+        return scan(minibatch_step, carry, perm)
 
     key, sub = jax.random.split(state.key)
-    keys = jax.random.split(sub, cfg.epochs)
-    # python loops: a 1-long lax.scan stays a while loop even unrolled (its update ran ~30x slower, session 28)
-    if unroll:
-        carry, per_epoch = (state.params, state.opt_state), []
-        for k in keys:
-            carry, m = epoch(carry, k)
-            per_epoch.append(m)
-        (params, opt_state), metrics = carry, jax.tree.map(lambda *v: jnp.stack(v), *per_epoch)
-    else:
-        (params, opt_state), metrics = jax.lax.scan(epoch, (state.params, state.opt_state), keys)
+    (params, opt_state), metrics = scan(epoch, (state.params, state.opt_state), jax.random.split(sub, cfg.epochs))
     metrics = jax.tree.map(jnp.mean, metrics)
     state = state.replace(params=params, opt_state=opt_state, key=key, iteration=state.iteration + 1)
     return state, metrics
+
+
+def _python_scan(f, carry, xs):
+    """lax.scan's contract (f(carry, x) -> (carry, y); ys stacked) as a python loop over xs'
+    leading axis: straight-line code once traced."""
+    ys = []
+    for x in xs:
+        carry, y = f(carry, x)
+        ys.append(y)
+    return carry, jax.tree.map(lambda *v: jnp.stack(v), *ys)
 
 
 def teacher_table(tasks: list[str]) -> np.ndarray:
