@@ -191,13 +191,15 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         h = tuple(jnp.where(done[:, None], 0.0, x) for x in h)
         th = jax.tree.map(lambda x: jnp.where(done[:, None], 0.0, x), th)
         driven.append(jnp.mean(drives))
+        student = ~drives  # who drove the episode that may have just ended (before the new draw)
         drives = jnp.where(done, jax.random.uniform(k_draw, done.shape) < share, drives)  # drawn per episode
         for name, v in (("actor_x", actor_x), ("critic_x", critic_x), ("label", label), ("value", value),
                         ("reward", env_state.reward), ("done", done), ("truncated", env_state.truncated),
                         ("prev_done", prev_done)):
             cols[name].append(v)
         prev_done = done
-        ends.append((done, env_state.last_return, env_state.last_length, getattr(env_state, "last_success", jnp.zeros_like(done))))
+        ends.append((done, env_state.last_return, env_state.last_length, getattr(env_state, "last_success", jnp.zeros_like(done)),
+                     student, kinds))
     _, _, last_value, _, _, _, _ = _act(net, state, env.observe(env_state), h, key)
     rollout = {k: jnp.stack(v) for k, v in cols.items()} | {"h0": h0}
     info = {"ends": ends, "teacher_share": float(jnp.mean(jnp.stack(driven))), "times": times}
@@ -283,12 +285,8 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
                "distill/teacher_share": info["teacher_share"], "train/steps_per_s": steps_per_iter / (t_end - t0),
                "train/iteration_s": t_end - t0, "train/update_s": t_end - t_update,
                **{f"train/{k}_s": v for k, v in info["times"].items()}}
-        done, returns, lengths, success = (np.asarray(jnp.stack(c)) for c in zip(*info["ends"]))
-        if done.any():
-            row["train/episode_return"] = float(returns[done].mean())
-            row["train/episode_length"] = float(lengths[done].mean())
-            if getattr(env, "cfg", None) is not None and env.cfg.task != "walk":
-                row["env/success_rate"] = float(success[done].mean())
+        task = env.cfg.task if getattr(env, "cfg", None) is not None else "walk"
+        row |= episode_metrics(*(np.asarray(jnp.stack(c)) for c in zip(*info["ends"])), task=task)
         if hasattr(collector.env_state, "level"):
             row["env/level_mean"] = float(jnp.mean(collector.env_state.level))
         with open(run / "metrics.jsonl", "a") as f:
@@ -302,6 +300,30 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         if progress is not None:
             progress(it + 1, row)
     return state
+
+
+def episode_metrics(done, returns, lengths, success, student, kind, task: str) -> dict:
+    """The iteration's ended episodes ([T, nworld] each): return, length and (obstacle tasks)
+    success over all of them, and over those the student drove, which is DAgger's own measure of
+    progress (a teacher-driven episode succeeds whatever the student learnt); on a track of
+    several obstacle kinds also the student's success per kind (`kind`: the ended episode's
+    obstacle). Keys without an episode to average are left out."""
+    rows, obstacle_task = {}, task != "walk"
+    own = done & student
+    if done.any():
+        rows["train/episode_return"] = float(returns[done].mean())
+        rows["train/episode_length"] = float(lengths[done].mean())
+        if obstacle_task:
+            rows["env/success_rate"] = float(success[done].mean())
+    if own.any():
+        rows["train/student_episode_return"] = float(returns[own].mean())
+        rows["train/student_episodes"] = int(own.sum())
+        if obstacle_task:
+            rows["env/student_success_rate"] = float(success[own].mean())
+            if len(TASK_OBSTACLES.get(task, ())) > 1:
+                for k in np.unique(kind[own]):
+                    rows[f"env/student_success/{Obstacle(int(k)).name.lower()}"] = float(success[own & (kind == k)].mean())
+    return rows
 
 
 def _teacher_act(net: NetworkConfig, state: ppo.TrainState, obs: dict, h):

@@ -8,10 +8,11 @@ import json
 import numpy as np
 import pytest
 
-from learning.distill import DistillConfig, distill
+from learning.distill import DistillConfig, distill, episode_metrics
 from learning.networks import NetworkConfig
 from learning.toy import PointMassEnv
 from learning.train import read_metrics
+from physics.terrain import Obstacle
 from tests.test_learning import RESUME_TOL, _toy_train
 
 STUDENT = NetworkConfig(actor_obs=("proprio",), critic_obs=("proprio", "privileged"), actor_hidden=(32,),
@@ -39,6 +40,7 @@ def test_student_driving_from_the_start_learns_the_teacher(teacher, tmp_path):
     the untrained ~20 to the teacher's level, the action error falls tenfold."""
     rows = _distill(teacher, tmp_path / "s", 20, teacher_prob=0.0)
     assert all(r["distill/teacher_share"] == 0.0 for r in rows)
+    assert all(r["train/student_episode_return"] == r["train/episode_return"] for r in rows if "train/episode_return" in r)
     first, last = rows[0], rows[-1]
     assert first["train/episode_return"] < 30
     assert np.mean([r["train/episode_return"] for r in rows[-3:]]) > 38
@@ -63,6 +65,28 @@ def test_teacher_share_follows_its_schedule(teacher, tmp_path):
     assert float(cfg.teacher_share(3)) == pytest.approx(0.125)
     rows = _distill(teacher, tmp_path / "t", 3, teacher_prob=1.0, teacher_decay=1.0)
     assert all(r["distill/teacher_share"] == 1.0 for r in rows)  # every episode driven by the teacher
+    assert not any("train/student_episode_return" in r for r in rows)  # so none is the student's
+
+
+def test_the_students_own_episodes_are_counted_apart_per_obstacle():
+    """Hand values: 3 steps x 4 worlds; the teacher drives world 0, which succeeds; the student
+    drives worlds 1-3 (a gap failed, a gap passed, a box passed); world 3's box ends twice."""
+    done = np.array([[1, 0, 0, 0], [0, 1, 1, 1], [0, 0, 0, 1]], bool)
+    success = np.array([[1, 0, 0, 0], [0, 0, 1, 1], [0, 0, 0, 1]], float)
+    returns = np.array([[10.0, 0, 0, 0], [0, 2.0, 6.0, 4.0], [0, 0, 0, 8.0]])
+    lengths = returns * 10
+    student = np.broadcast_to(np.array([False, True, True, True]), done.shape)
+    kind = np.broadcast_to(np.array([int(Obstacle.GAP), int(Obstacle.GAP), int(Obstacle.GAP), int(Obstacle.BOX)]),
+                           done.shape)
+    m = episode_metrics(done, returns, lengths, success, student, kind, task="parkour")
+    assert m["train/episode_return"] == pytest.approx(6.0) and m["env/success_rate"] == pytest.approx(0.8)
+    assert m["train/student_episode_return"] == pytest.approx(5.0) and m["train/student_episodes"] == 4
+    assert m["env/student_success_rate"] == pytest.approx(0.75)
+    assert m["env/student_success/gap"] == pytest.approx(0.5) and m["env/student_success/box"] == pytest.approx(1.0)
+    assert "env/student_success/bar" not in m  # no episode of its own to average
+    leap = episode_metrics(done, returns, lengths, success, student, kind, task="leap")  # one kind: no split
+    assert not any(k.startswith("env/student_success/") for k in leap)
+    assert "env/success_rate" not in episode_metrics(done, returns, lengths, success, student, kind, task="walk")
 
 
 def test_resumed_distillation_equals_the_uninterrupted_one(teacher, tmp_path):
