@@ -464,14 +464,14 @@ def distill(
                                          device=device, nshards=None).validate()
         except ValueError as err:
             raise UserError(str(err)) from None
-        if not (0.0 <= teacher_prob <= 1.0 and 0.0 <= teacher_decay <= 1.0):
-            raise UserError(f"teacher probability and decay must be in [0, 1], got {teacher_prob}, {teacher_decay}")
-        if epochs < 1 or minibatches < 1 or nworld % minibatches:
-            raise UserError(f"--epochs and --minibatches must be >= 1 and --minibatches divide --nworld {nworld}, "
-                            f"got {epochs} and {minibatches}")
-        cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
-                            teacher_decay=teacher_decay, learning_rate=learning_rate, network=train_config(recipe).network,
-                            student_action=student_action, epochs=epochs, minibatches=minibatches)
+        try:  # DistillConfig checks its own fields (epochs, minibatches, the teacher's share)
+            cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
+                                teacher_decay=teacher_decay, learning_rate=learning_rate, network=train_config(recipe).network,
+                                student_action=student_action, epochs=epochs, minibatches=minibatches)
+        except ValueError as err:
+            raise UserError(str(err)) from None
+        if nworld % minibatches:
+            raise UserError(f"--minibatches must divide --nworld {nworld}, got {minibatches}")
         if start is not None and start.network != cfg.network:
             raise UserError(f"--init {init} is another network than the student's ({start.network} vs {cfg.network})")
     with BatchedEnv(env_config(recipe)) as env:

@@ -73,6 +73,10 @@ class DistillConfig:
     def __post_init__(self):
         if self.student_action not in STUDENT_ACTIONS:
             raise ValueError(f"student_action must be one of {STUDENT_ACTIONS}, got {self.student_action!r}")
+        if self.epochs < 1 or self.minibatches < 1:
+            raise ValueError(f"epochs and minibatches must be >= 1, got {self.epochs} and {self.minibatches}")
+        if not (0.0 <= self.teacher_prob <= 1.0 and 0.0 <= self.teacher_decay <= 1.0):
+            raise ValueError(f"teacher_prob and teacher_decay must be in [0, 1], got {self.teacher_prob}, {self.teacher_decay}")
 
     def teacher_share(self, iteration) -> jnp.ndarray:
         return self.teacher_prob * self.teacher_decay ** jnp.asarray(iteration, jnp.float32)

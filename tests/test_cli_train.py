@@ -104,7 +104,9 @@ def test_bad_input_exits_nonzero(tmp_path):
     assert "no distillation config.json" in _refused("distill", "--teacher", "assets/policies/walk-pretrained",
                                                      "--resume", str(tmp_path))
     assert "pass one of them" in _refused("distill", "--init", "assets/policies/walk-pretrained", "--resume", str(tmp_path))
-    assert "--minibatches divide --nworld 16" in _refused("distill", "--teacher", "assets/policies/walk-pretrained",
+    assert "epochs and minibatches must be >= 1" in _refused("distill", "--teacher", "assets/policies/walk-pretrained",
+                                                             "--epochs", "0", "--out", str(tmp_path / "d"))
+    assert "--minibatches must divide --nworld 16" in _refused("distill", "--teacher", "assets/policies/walk-pretrained",
                                                           "--nworld", "16", "--minibatches", "3", "--out", str(tmp_path / "d"))
     assert "checkpoint folder not found" in _refused("distill", "--teacher", "assets/policies/walk-pretrained", "--init",
                                                      str(tmp_path / "none"), "--out", str(tmp_path / "d"))

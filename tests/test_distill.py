@@ -58,6 +58,10 @@ def test_student_drives_by_a_sample_of_its_policy(teacher, tmp_path):
     assert again["distill/action_loss"] == pytest.approx(rows["mean"]["distill/action_loss"], rel=1e-5)
     with pytest.raises(ValueError, match="student_action"):
         DistillConfig(student_action="argmax")
+    with pytest.raises(ValueError, match="epochs and minibatches"):
+        DistillConfig(epochs=0)
+    with pytest.raises(ValueError, match="teacher_prob"):
+        DistillConfig(teacher_prob=1.5)
 
 
 def test_teacher_share_follows_its_schedule(teacher, tmp_path):
