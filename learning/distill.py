@@ -7,7 +7,8 @@ physics.env_config.TASK_OBSTACLES; on the parkour track a world has one obstacle
 driven by the teacher with
 probability teacher_prob * teacher_decay^iteration, drawn when its episode starts (Robot Parkour
 Learning: 1 and 1 - 1/2000; Extreme Parkour: 0, the student always drives), otherwise by the
-student's mean action; either way the teacher's action on that state is the label. The student
+student (a draw of its policy or its mean: student_action); either way the teacher's action on
+that state is the label. The metrics keep the student's own episodes apart (episode_metrics). The student
 is an ActorCritic of its own (MLP or GRU, its own observation groups and normalisers): its actor
 minimises the squared error to the labels over whole sequences (truncated BPTT from the
 rollout's entering hidden state, as PPO's update), its critic regresses the rollout's GAE
