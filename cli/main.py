@@ -393,6 +393,7 @@ def distill(
     epochs: int = 5,
     minibatches: int = 4,
     student_action: Literal["sample", "mean"] = "sample",
+    aux_coef: float = 0.0,
     seed: int = 0,
     checkpoint_every: int = 10,
     resume: Path | None = None,
@@ -422,6 +423,9 @@ def distill(
         minibatches: minibatches per pass (they split the worlds; nworld must divide evenly).
         student_action: where the student drives, it acts by a sample of its Gaussian policy (the
             teacher's std; Robot Parkour Learning), so PPO can continue it, or by its mean.
+        aux_coef: weight of an auxiliary loss (0: off): a head on the student's GRU features
+            regresses the critic's height scan and base velocity, the geometry the depth camera
+            must give (Extreme Parkour's depth encoder regresses the scan latent).
         seed: RNG seed.
         checkpoint_every: iterations between checkpoints.
         resume: continue this run folder from its latest checkpoint (its own config).
@@ -467,7 +471,8 @@ def distill(
         try:  # DistillConfig checks its own fields (epochs, minibatches, the teacher's share)
             cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
                                 teacher_decay=teacher_decay, learning_rate=learning_rate, network=train_config(recipe).network,
-                                student_action=student_action, epochs=epochs, minibatches=minibatches)
+                                student_action=student_action, epochs=epochs, minibatches=minibatches,
+                                aux_coef=aux_coef)
         except ValueError as err:
             raise UserError(str(err)) from None
         if nworld % minibatches:

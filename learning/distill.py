@@ -70,8 +70,23 @@ class DistillConfig:
     # episodes once PPO sampled at the teacher's std 0.39, 40-50 % at std 0.2 (runs/climb-gru-ppo,
     # climb-gru-ppo2, session 22)
     student_action: str = "sample"
+    # an auxiliary loss (0: off): a head on the student's actor GRU features regresses these
+    # critic groups (normalised), i.e. what the teacher knew and the depth camera must give: the
+    # ground ahead and under the robot, and its velocity. Extreme Parkour's depth encoder
+    # regresses the teacher's scan latent for the same reason (its update_depth_encoder)
+    aux_coef: float = 0.0
+    aux_groups: tuple[str, ...] = ("height_scan", "explicit_privileged")
+    aux_hidden: tuple[int, ...] = (128,)
 
     def __post_init__(self):
+        object.__setattr__(self, "aux_groups", tuple(self.aux_groups))  # a resumed config reads lists
+        object.__setattr__(self, "aux_hidden", tuple(self.aux_hidden))
+        if self.aux_coef < 0:
+            raise ValueError(f"aux_coef must be >= 0, got {self.aux_coef}")
+        if self.aux_coef and not self.network.gru_size:
+            raise ValueError("the auxiliary loss reads the student's GRU features: it needs a GRU student")
+        if self.aux_coef and not set(self.aux_groups) <= set(self.network.critic_obs):
+            raise ValueError(f"aux_groups {self.aux_groups} must be critic groups of the student ({self.network.critic_obs})")
         if self.student_action not in STUDENT_ACTIONS:
             raise ValueError(f"student_action must be one of {STUDENT_ACTIONS}, got {self.student_action!r}")
         if self.epochs < 1 or self.minibatches < 1:
@@ -87,19 +102,54 @@ def _optimizer(cfg: DistillConfig):
     return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.learning_rate))
 
 
-def loss(params, model: ActorCritic, cfg: DistillConfig, batch: dict):
+def _is_actor_rnn(module, method: str) -> bool:
+    return module.name == "actor_rnn" and method == "__call__"
+
+
+def aux_head(cfg: DistillConfig, out: int) -> networks.MLP:
+    return networks.MLP(cfg.aux_hidden, out, cfg.network.activation)
+
+
+def aux_columns(cfg: DistillConfig, obs_dims: dict[str, int]) -> np.ndarray:
+    """The critic input's columns of cfg.aux_groups (networks.inputs: the groups in critic_obs
+    order, each its obs_dims wide)."""
+    start, cols = 0, []
+    for name in cfg.network.critic_obs:
+        if name in cfg.aux_groups:
+            cols.extend(range(start, start + obs_dims[name]))
+        start += obs_dims[name]
+    return np.asarray(cols, np.int32)
+
+
+def loss(params, aux_params, model: ActorCritic, cfg: DistillConfig, batch: dict, aux_cols=None):
     """(loss, metrics) over a minibatch of whole sequences [T, b]: squared action error to the
-    teacher's labels plus value_coef x the critic's squared error to the returns."""
-    mean, value, _ = model.apply(params, batch["actor_x"], batch["critic_x"], batch["prev_done"], batch["h0"])
+    teacher's labels plus value_coef x the critic's squared error to the returns, plus (aux_params
+    given) aux_coef x the auxiliary head's squared error to the critic's aux_cols columns."""
+    args = (batch["actor_x"], batch["critic_x"], batch["prev_done"], batch["h0"])
+    if aux_params is None:
+        mean, value, _ = model.apply(params, *args)
+    else:
+        (mean, value, _), inter = model.apply(params, *args, capture_intermediates=_is_actor_rnn, mutable=["intermediates"])
+        features = inter["intermediates"]["actor_rnn"]["__call__"][0][0]  # Recurrent's (features [T, b, H], h_T)
+        target = jnp.take(batch["critic_x"], aux_cols, axis=-1)
+        pred = aux_head(cfg, target.shape[-1]).apply(aux_params, features.reshape(-1, features.shape[-1]))
+        aux_loss = jnp.mean((pred.reshape(target.shape) - target) ** 2)
     action_loss = jnp.mean(jnp.sum((mean - batch["label"]) ** 2, axis=-1))
     value_loss = jnp.mean((value - batch["returns"]) ** 2)
-    return action_loss + cfg.value_coef * value_loss, {"distill/action_loss": action_loss, "distill/value_loss": value_loss}
+    metrics = {"distill/action_loss": action_loss, "distill/value_loss": value_loss}
+    total = action_loss + cfg.value_coef * value_loss
+    if aux_params is not None:
+        metrics["distill/aux_loss"] = aux_loss
+        total = total + cfg.aux_coef * aux_loss
+    return total, metrics
 
 
-def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value, frames: int | None = None):
+def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value, frames: int | None = None, aux=None):
     """Epochs x minibatches over whole sequences (minibatches split the worlds). frames (static):
     a bound on the distinct depth frames of any minibatch (networks.sequence_frames), which the
-    student's image encoder then runs on instead of every step's image."""
+    student's image encoder then runs on instead of every step's image. aux: the auxiliary head's
+    {"params", "opt_state", "cols"} (cfg.aux_coef > 0; its own Adam), or None. Returns (state,
+    aux, metrics)."""
     model = ActorCritic(cfg.network, sequence_frames=frames)
     optimizer = _optimizer(cfg)
     _, returns = ppo.gae(rollout["reward"], rollout["value"], rollout["done"], rollout["truncated"], last_value,
@@ -107,7 +157,8 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
     data = {k: rollout[k] for k in ("actor_x", "critic_x", "prev_done", "label")} | {"returns": returns}
     batch = data["actor_x"].shape[1]
     mb = batch // cfg.minibatches
-    grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg), has_aux=True)
+    cols = None if aux is None else aux["cols"]
+    grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg, aux_cols=cols), argnums=(0, 1), has_aux=True)
     # XLA's CPU backend runs a convolution's gradient ~10x slower inside a rolled loop than as
     # straight-line code (a 16-world minibatch of the depth student: 8.7 s vs 0.7 s): a network
     # with an image encoder loops over its epochs and minibatches in python (the same steps,
@@ -115,22 +166,26 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
     scan = _python_scan if networks.image_groups(cfg.network.actor_obs + cfg.network.critic_obs) else jax.lax.scan
 
     def minibatch_step(carry, idx):
-        params, opt_state = carry
+        params, opt_state, aux_params, aux_opt = carry
         sub = {k: jnp.take(v, idx, axis=1) for k, v in data.items()}
         sub["h0"] = tuple(jnp.take(h, idx, axis=0) for h in rollout["h0"])
-        (_, metrics), grads = grad_fn(params, batch=sub)
+        (_, metrics), (grads, aux_grads) = grad_fn(params, aux_params, batch=sub)
         updates, opt_state = optimizer.update(grads, opt_state, params)
-        return (optax.apply_updates(params, updates), opt_state), metrics
+        if aux_params is not None:
+            aux_updates, aux_opt = optimizer.update(aux_grads, aux_opt, aux_params)
+            aux_params = optax.apply_updates(aux_params, aux_updates)
+        return (optax.apply_updates(params, updates), opt_state, aux_params, aux_opt), metrics
 
     def epoch(carry, key):
         perm = jax.random.permutation(key, batch)[: mb * cfg.minibatches].reshape(cfg.minibatches, mb)
         return scan(minibatch_step, carry, perm)
 
     key, sub = jax.random.split(state.key)
-    (params, opt_state), metrics = scan(epoch, (state.params, state.opt_state), jax.random.split(sub, cfg.epochs))
+    start = (state.params, state.opt_state) + ((None, None) if aux is None else (aux["params"], aux["opt_state"]))
+    (params, opt_state, aux_params, aux_opt), metrics = scan(epoch, start, jax.random.split(sub, cfg.epochs))
     metrics = jax.tree.map(jnp.mean, metrics)
     state = state.replace(params=params, opt_state=opt_state, key=key, iteration=state.iteration + 1)
-    return state, metrics
+    return state, (None if aux is None else {"params": aux_params, "opt_state": aux_opt, "cols": cols}), metrics
 
 
 def _python_scan(f, carry, xs):
@@ -248,6 +303,11 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     start_key = jax.random.PRNGKey(cfg.seed + 1)
     th = [networks.initial_hidden(t.network, nworld) for t in teachers]
     drives = jnp.asarray(np.random.default_rng(cfg.seed).uniform(size=nworld) < cfg.teacher_prob)
+    aux = None
+    if cfg.aux_coef:  # a fresh head (a started-from student's too), saved beside th and drives
+        cols = aux_columns(cfg, env.obs_dims)
+        aux_params = aux_head(cfg, len(cols)).init(jax.random.PRNGKey(cfg.seed + 2), jnp.zeros((1, net.gru_size)))
+        aux = {"params": aux_params, "opt_state": _optimizer(cfg).init(aux_params), "cols": jnp.asarray(cols)}
     if resume:
         if not (run / "checkpoint").is_dir():
             raise checkpoint.CheckpointError(f"nothing to resume in {run}: no checkpoint/ folder")
@@ -260,8 +320,11 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
             raw = serialization.msgpack_restore(extra.read_bytes())
             if len(teachers) == 1 and isinstance(raw["th"], dict) and "0" in raw["th"] and not isinstance(raw["th"]["0"], dict):
                 raw["th"] = {"0": raw["th"]}  # written by the one-teacher version: th was one hidden state
-            saved = serialization.from_state_dict({"th": th, "drives": drives}, raw)
-            th, drives = jax.tree.map(jnp.asarray, saved["th"]), jnp.asarray(saved["drives"])
+            template = {"th": th, "drives": drives} | ({} if aux is None else {"aux": _aux_saved(aux)})
+            saved = jax.tree.map(jnp.asarray, serialization.from_state_dict(template, raw))
+            th, drives = saved["th"], saved["drives"]
+            if aux is not None:
+                aux = aux | saved["aux"]
     else:
         if (run / "checkpoint").exists():
             raise checkpoint.CheckpointError(f"{run} already holds a run; resume it or pick another folder")
@@ -283,7 +346,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         frames = (networks.sequence_frames(rollout["actor_x"][..., -n_image:], nworld // cfg.minibatches)
                   if n_image else None)
         t_update = time.perf_counter()
-        state, metrics = step(state, rollout, last_value, frames=frames)
+        state, aux, metrics = step(state, rollout, last_value, frames=frames, aux=aux)
         jax.block_until_ready(state.params)
         t_end = time.perf_counter()
         row = {"iteration": it + 1, "env_steps": (it + 1) * steps_per_iter, **{k: float(v) for k, v in metrics.items()},
@@ -299,12 +362,17 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
             levels = np.asarray(collector.env_state.level) if hasattr(collector.env_state, "level") else None
             extra = {"collector.msgpack": collector_bytes(env, collector),
-                     "distill.msgpack": serialization.to_bytes(jax.device_get({"th": th, "drives": drives}))}
+                     "distill.msgpack": serialization.to_bytes(jax.device_get(
+                         {"th": th, "drives": drives} | ({} if aux is None else {"aux": _aux_saved(aux)})))}
             checkpoint.save(run / "checkpoint", state, net, env.obs_dims, meta or {}, levels, extra)
             plot_curve(run)
         if progress is not None:
             progress(it + 1, row)
     return state
+
+
+def _aux_saved(aux: dict) -> dict:
+    return {"params": aux["params"], "opt_state": aux["opt_state"]}  # its columns follow from the config
 
 
 def episode_metrics(done, returns, lengths, success, student, kind, task: str) -> dict:

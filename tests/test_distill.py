@@ -106,6 +106,28 @@ def test_resumed_distillation_equals_the_uninterrupted_one(teacher, tmp_path):
             assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k)
 
 
+def test_an_auxiliary_head_learns_its_critic_group_shapes_the_student_and_resumes(teacher, tmp_path):
+    """aux_coef > 0: a head on the student's GRU features regresses a critic group (here the
+    student's own proprio, which its GRU reads, so any student can learn it): its loss falls;
+    the student itself learns from it (the same seed without it gives other losses, which it
+    could not if the gradient stopped at the head); a resumed run equals the uninterrupted one."""
+    kw = dict(teacher_prob=0.5, teacher_decay=0.9, aux_coef=1.0, aux_groups=("proprio",))
+    straight = _distill(teacher, tmp_path / "a", 7, **kw)
+    assert straight[-1]["distill/aux_loss"] < straight[0]["distill/aux_loss"] / 3
+    _distill(teacher, tmp_path / "b", 5, **kw)
+    resumed = _distill(teacher, tmp_path / "b", 7, resume=True, **kw)
+    for a, b in zip(straight, resumed):
+        for k in {k for k in a if not k.endswith("_s")}:
+            assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k)
+    plain = _distill(teacher, tmp_path / "c", 1, teacher_prob=0.5, teacher_decay=0.9)[0]
+    assert "distill/aux_loss" not in plain
+    assert plain["distill/action_loss"] != pytest.approx(straight[0]["distill/action_loss"], rel=1e-6)
+    with pytest.raises(ValueError, match="needs a GRU student"):
+        DistillConfig(aux_coef=1.0, network=dataclasses.replace(STUDENT, gru_size=0))
+    with pytest.raises(ValueError, match="must be critic groups"):
+        DistillConfig(aux_coef=1.0, aux_groups=("depth",), network=STUDENT)
+
+
 def test_a_distillation_started_from_a_student_goes_on_from_what_it_learnt(teacher, tmp_path):
     """`cli distill --init`: a new run whose student starts from an earlier student's checkpoint
     (weights, noise, normalisers; fresh optimiser) begins at that student's action error, not a
