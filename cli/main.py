@@ -425,7 +425,7 @@ def distill(
             teacher's std; Robot Parkour Learning), so PPO can continue it, or by its mean.
         aux_coef: weight of an auxiliary loss (0: off): a head on the student's GRU features
             regresses the critic's height scan and base velocity, the geometry the depth camera
-            must give (Extreme Parkour's depth encoder regresses the scan latent).
+            must give (Extreme Parkour defines a scan-latent regression for its depth encoder).
         seed: RNG seed.
         checkpoint_every: iterations between checkpoints.
         resume: continue this run folder from its latest checkpoint (its own config).
@@ -449,8 +449,11 @@ def distill(
         recipe, out = _recipe_of_run(resume), resume
         teachers = tuple(Path(t) for t in stored.get("teachers", [stored.get("teacher")]))
         d = {"student_action": "mean", **stored["distill"]}  # a run from before the field drove by its mean
-        cfg = DistillConfig(**{**{k: v for k, v in d.items() if k != "network"}, "iterations": iterations,
-                               "network": train_config(recipe).network})
+        try:
+            cfg = DistillConfig(**{**{k: v for k, v in d.items() if k != "network"}, "iterations": iterations,
+                                   "network": train_config(recipe).network})
+        except ValueError as err:
+            raise UserError(f"cannot resume {resume}: {err}") from None
     else:
         if (out / "checkpoint").exists():
             raise UserError(f"{out} already holds a run; pass --resume {out} or another --out")

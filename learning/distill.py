@@ -8,15 +8,16 @@ driven by the teacher with
 probability teacher_prob * teacher_decay^iteration, drawn when its episode starts (Robot Parkour
 Learning: 1 and 1 - 1/2000; Extreme Parkour: 0, the student always drives), otherwise by the
 student (a draw of its policy or its mean: student_action); either way the teacher's action on
-that state is the label. The metrics keep the student's own episodes apart (episode_metrics). The student
-is an ActorCritic of its own (MLP or GRU, its own observation groups and normalisers): its actor
+that state is the label. The metrics keep the student's own episodes apart (episode_metrics).
+The student is an ActorCritic of its own (MLP or GRU, its own observation groups and
+normalisers): its actor
 minimises the squared error to the labels over whole sequences (truncated BPTT from the
 rollout's entering hidden state, as PPO's update), its critic regresses the rollout's GAE
 returns, and its exploration noise is the teacher's (or, started from a student, that
 student's), so the result starts PPO as it is
 (`cli pretrain --init`). The run folder and its resume are learning.train's (config.json,
-metrics.jsonl, checkpoint/ with the collector), plus the teacher's hidden state and which worlds
-it drives (distill.msgpack).
+metrics.jsonl, checkpoint/ with the collector), plus the teacher's hidden state, which worlds
+it drives and (aux_coef > 0) the auxiliary head's weights and Adam state (distill.msgpack).
 """
 
 from __future__ import annotations
@@ -72,11 +73,12 @@ class DistillConfig:
     student_action: str = "sample"
     # an auxiliary loss (0: off): a head on the student's actor GRU features regresses these
     # critic groups (normalised), i.e. what the teacher knew and the depth camera must give: the
-    # ground ahead and under the robot, and its velocity. Extreme Parkour's depth encoder
-    # regresses the teacher's scan latent for the same reason (its update_depth_encoder)
+    # ground ahead and under the robot, and its velocity. Extreme Parkour defines the same idea
+    # for its depth encoder, a regression of the teacher's scan latent (update_depth_encoder),
+    # which its released learn_vision leaves off
     aux_coef: float = 0.0
-    aux_groups: tuple[str, ...] = ("height_scan", "explicit_privileged")
-    aux_hidden: tuple[int, ...] = (128,)
+    aux_groups: tuple[str, ...] = ("height_scan", "explicit_privileged")  # vector groups only
+    aux_hidden: tuple[int, ...] = (128,)  # the head's hidden widths (ELU, the student's activation)
 
     def __post_init__(self):
         object.__setattr__(self, "aux_groups", tuple(self.aux_groups))  # a resumed config reads lists
@@ -85,14 +87,16 @@ class DistillConfig:
             raise ValueError(f"aux_coef must be >= 0, got {self.aux_coef}")
         if self.aux_coef and not self.network.gru_size:
             raise ValueError("the auxiliary loss reads the student's GRU features: it needs a GRU student")
-        if self.aux_coef and not set(self.aux_groups) <= set(self.network.critic_obs):
-            raise ValueError(f"aux_groups {self.aux_groups} must be critic groups of the student ({self.network.critic_obs})")
+        if self.aux_coef and not set(self.aux_groups) <= set(networks.vector_groups(self.network.critic_obs)):
+            raise ValueError(f"aux_groups {self.aux_groups} must be vector critic groups of the student "
+                             f"({networks.vector_groups(self.network.critic_obs)})")
         if self.student_action not in STUDENT_ACTIONS:
             raise ValueError(f"student_action must be one of {STUDENT_ACTIONS}, got {self.student_action!r}")
         if self.epochs < 1 or self.minibatches < 1:
             raise ValueError(f"epochs and minibatches must be >= 1, got {self.epochs} and {self.minibatches}")
         if not (0.0 <= self.teacher_prob <= 1.0 and 0.0 <= self.teacher_decay <= 1.0):
-            raise ValueError(f"teacher_prob and teacher_decay must be in [0, 1], got {self.teacher_prob}, {self.teacher_decay}")
+            raise ValueError(f"teacher_prob and teacher_decay must be in [0, 1], "
+                             f"got {self.teacher_prob}, {self.teacher_decay}")
 
     def teacher_share(self, iteration) -> jnp.ndarray:
         return self.teacher_prob * self.teacher_decay ** jnp.asarray(iteration, jnp.float32)
@@ -103,18 +107,20 @@ def _optimizer(cfg: DistillConfig):
 
 
 def _is_actor_rnn(module, method: str) -> bool:
+    """capture_intermediates' filter: the actor GRU's output (ActorCritic.setup names it actor_rnn)."""
     return module.name == "actor_rnn" and method == "__call__"
 
 
 def aux_head(cfg: DistillConfig, out: int) -> networks.MLP:
+    """The auxiliary head: GRU features [N, H] -> [N, out]."""
     return networks.MLP(cfg.aux_hidden, out, cfg.network.activation)
 
 
 def aux_columns(cfg: DistillConfig, obs_dims: dict[str, int]) -> np.ndarray:
-    """The critic input's columns of cfg.aux_groups (networks.inputs: the groups in critic_obs
-    order, each its obs_dims wide)."""
+    """(D_aux,) int32: the critic input's columns of cfg.aux_groups (networks.inputs: the vector
+    groups in critic_obs order, each its obs_dims wide, then the images)."""
     start, cols = 0, []
-    for name in cfg.network.critic_obs:
+    for name in networks.vector_groups(cfg.network.critic_obs):
         if name in cfg.aux_groups:
             cols.extend(range(start, start + obs_dims[name]))
         start += obs_dims[name]
@@ -124,12 +130,13 @@ def aux_columns(cfg: DistillConfig, obs_dims: dict[str, int]) -> np.ndarray:
 def loss(params, aux_params, model: ActorCritic, cfg: DistillConfig, batch: dict, aux_cols=None):
     """(loss, metrics) over a minibatch of whole sequences [T, b]: squared action error to the
     teacher's labels plus value_coef x the critic's squared error to the returns, plus (aux_params
-    given) aux_coef x the auxiliary head's squared error to the critic's aux_cols columns."""
+    given) aux_coef x the auxiliary head's squared error to the critic's aux_cols (D_aux,) columns."""
     args = (batch["actor_x"], batch["critic_x"], batch["prev_done"], batch["h0"])
     if aux_params is None:
         mean, value, _ = model.apply(params, *args)
     else:
-        (mean, value, _), inter = model.apply(params, *args, capture_intermediates=_is_actor_rnn, mutable=["intermediates"])
+        (mean, value, _), inter = model.apply(params, *args, capture_intermediates=_is_actor_rnn,
+                                              mutable=["intermediates"])
         features = inter["intermediates"]["actor_rnn"]["__call__"][0][0]  # Recurrent's (features [T, b, H], h_T)
         target = jnp.take(batch["critic_x"], aux_cols, axis=-1)
         pred = aux_head(cfg, target.shape[-1]).apply(aux_params, features.reshape(-1, features.shape[-1]))
@@ -148,8 +155,8 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
     """Epochs x minibatches over whole sequences (minibatches split the worlds). frames (static):
     a bound on the distinct depth frames of any minibatch (networks.sequence_frames), which the
     student's image encoder then runs on instead of every step's image. aux: the auxiliary head's
-    {"params", "opt_state", "cols"} (cfg.aux_coef > 0; its own Adam), or None. Returns (state,
-    aux, metrics)."""
+    {"params", "opt_state", "cols" (D_aux,)} (cfg.aux_coef > 0; its own Adam), or None. Returns
+    (state, aux, metrics)."""
     model = ActorCritic(cfg.network, sequence_frames=frames)
     optimizer = _optimizer(cfg)
     _, returns = ppo.gae(rollout["reward"], rollout["value"], rollout["done"], rollout["truncated"], last_value,
@@ -158,7 +165,8 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
     batch = data["actor_x"].shape[1]
     mb = batch // cfg.minibatches
     cols = None if aux is None else aux["cols"]
-    grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg, aux_cols=cols), argnums=(0, 1), has_aux=True)
+    grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg, aux_cols=cols), argnums=(0, 1),
+                                 has_aux=True)
     # XLA's CPU backend runs a convolution's gradient ~10x slower inside a rolled loop than as
     # straight-line code (a 16-world minibatch of the depth student: 8.7 s vs 0.7 s): a network
     # with an image encoder loops over its epochs and minibatches in python (the same steps,
@@ -220,7 +228,9 @@ _act = jax.jit(ppo.act, static_argnums=0)
 
 def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, th, drives):
     """One rollout of `unroll` steps; returns (state, rollout, last_value, collector, th, drives, info).
-    th: every teacher's hidden state; a world's label is its own teacher's action (acts[1])."""
+    th: every teacher's hidden state; a world's label is its own teacher's action (acts[1]).
+    info["ends"]: per step, episode_metrics' (done, return, length, success, student, kind), each
+    [nworld], of the episodes that ended at that step."""
     student_act, teacher_act = acts
     net = cfg.network
     env_state, h, prev_done, h0 = c.env_state, c.h, c.prev_done, c.h
@@ -320,8 +330,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
             raw = serialization.msgpack_restore(extra.read_bytes())
             if len(teachers) == 1 and isinstance(raw["th"], dict) and "0" in raw["th"] and not isinstance(raw["th"]["0"], dict):
                 raw["th"] = {"0": raw["th"]}  # written by the one-teacher version: th was one hidden state
-            template = {"th": th, "drives": drives} | ({} if aux is None else {"aux": _aux_saved(aux)})
-            saved = jax.tree.map(jnp.asarray, serialization.from_state_dict(template, raw))
+            saved = jax.tree.map(jnp.asarray, serialization.from_state_dict(_extra_state(th, drives, aux), raw))
             th, drives = saved["th"], saved["drives"]
             if aux is not None:
                 aux = aux | saved["aux"]
@@ -362,8 +371,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
             levels = np.asarray(collector.env_state.level) if hasattr(collector.env_state, "level") else None
             extra = {"collector.msgpack": collector_bytes(env, collector),
-                     "distill.msgpack": serialization.to_bytes(jax.device_get(
-                         {"th": th, "drives": drives} | ({} if aux is None else {"aux": _aux_saved(aux)})))}
+                     "distill.msgpack": serialization.to_bytes(jax.device_get(_extra_state(th, drives, aux)))}
             checkpoint.save(run / "checkpoint", state, net, env.obs_dims, meta or {}, levels, extra)
             plot_curve(run)
         if progress is not None:
@@ -371,8 +379,11 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     return state
 
 
-def _aux_saved(aux: dict) -> dict:
-    return {"params": aux["params"], "opt_state": aux["opt_state"]}  # its columns follow from the config
+def _extra_state(th, drives, aux) -> dict:
+    """What distill.msgpack holds: the teachers' hidden states, who drives, the auxiliary head's
+    weights and Adam state (its columns follow from the config)."""
+    head = {} if aux is None else {"aux": {"params": aux["params"], "opt_state": aux["opt_state"]}}
+    return {"th": th, "drives": drives} | head
 
 
 def episode_metrics(done, returns, lengths, success, student, kind, task: str) -> dict:

@@ -124,8 +124,20 @@ def test_an_auxiliary_head_learns_its_critic_group_shapes_the_student_and_resume
     assert plain["distill/action_loss"] != pytest.approx(straight[0]["distill/action_loss"], rel=1e-6)
     with pytest.raises(ValueError, match="needs a GRU student"):
         DistillConfig(aux_coef=1.0, network=dataclasses.replace(STUDENT, gru_size=0))
-    with pytest.raises(ValueError, match="must be critic groups"):
+    with pytest.raises(ValueError, match="must be vector critic groups"):
         DistillConfig(aux_coef=1.0, aux_groups=("depth",), network=STUDENT)
+
+
+def test_the_auxiliary_targets_are_the_named_groups_columns_of_the_critic_input():
+    """Hand values: critic proprio (2), height_scan (3), explicit_privileged (1), privileged (2),
+    then an image, which networks.inputs puts last whatever its place in critic_obs."""
+    from learning.distill import aux_columns
+    net = NetworkConfig(actor_obs=("proprio",), gru_size=16,
+                        critic_obs=("depth", "proprio", "height_scan", "explicit_privileged", "privileged"))
+    dims = {"depth": 48 * 64, "proprio": 2, "height_scan": 3, "explicit_privileged": 1, "privileged": 2}
+    cfg = DistillConfig(aux_coef=1.0, network=net)
+    assert aux_columns(cfg, dims).tolist() == [2, 3, 4, 5]
+    assert aux_columns(dataclasses.replace(cfg, aux_groups=("privileged",)), dims).tolist() == [6, 7]
 
 
 def test_a_distillation_started_from_a_student_goes_on_from_what_it_learnt(teacher, tmp_path):
