@@ -151,12 +151,13 @@ def loss(params, aux_params, model: ActorCritic, cfg: DistillConfig, batch: dict
     return total, metrics
 
 
-def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value, frames: int | None = None, aux=None):
+def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value, frames: int | None = None, aux=None,
+           aux_cols=None):
     """Epochs x minibatches over whole sequences (minibatches split the worlds). frames (static):
     a bound on the distinct depth frames of any minibatch (networks.sequence_frames), which the
     student's image encoder then runs on instead of every step's image. aux: the auxiliary head's
-    {"params", "opt_state", "cols" (D_aux,)} (cfg.aux_coef > 0; its own Adam), or None. Returns
-    (state, aux, metrics)."""
+    {"params", "opt_state"} (cfg.aux_coef > 0; its own Adam) and aux_cols (D_aux,) its target
+    columns (aux_columns), or None. Returns (state, aux, metrics)."""
     model = ActorCritic(cfg.network, sequence_frames=frames)
     optimizer = _optimizer(cfg)
     _, returns = ppo.gae(rollout["reward"], rollout["value"], rollout["done"], rollout["truncated"], last_value,
@@ -164,8 +165,7 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
     data = {k: rollout[k] for k in ("actor_x", "critic_x", "prev_done", "label")} | {"returns": returns}
     batch = data["actor_x"].shape[1]
     mb = batch // cfg.minibatches
-    cols = None if aux is None else aux["cols"]
-    grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg, aux_cols=cols), argnums=(0, 1),
+    grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg, aux_cols=aux_cols), argnums=(0, 1),
                                  has_aux=True)
     # XLA's CPU backend runs a convolution's gradient ~10x slower inside a rolled loop than as
     # straight-line code (a 16-world minibatch of the depth student: 8.7 s vs 0.7 s): a network
@@ -193,7 +193,7 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
     (params, opt_state, aux_params, aux_opt), metrics = scan(epoch, start, jax.random.split(sub, cfg.epochs))
     metrics = jax.tree.map(jnp.mean, metrics)
     state = state.replace(params=params, opt_state=opt_state, key=key, iteration=state.iteration + 1)
-    return state, (None if aux is None else {"params": aux_params, "opt_state": aux_opt, "cols": cols}), metrics
+    return state, (None if aux is None else {"params": aux_params, "opt_state": aux_opt}), metrics
 
 
 def _python_scan(f, carry, xs):
@@ -313,11 +313,11 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     start_key = jax.random.PRNGKey(cfg.seed + 1)
     th = [networks.initial_hidden(t.network, nworld) for t in teachers]
     drives = jnp.asarray(np.random.default_rng(cfg.seed).uniform(size=nworld) < cfg.teacher_prob)
-    aux = None
+    aux, aux_cols = None, None
     if cfg.aux_coef:  # a fresh head (a started-from student's too), saved beside th and drives
-        cols = aux_columns(cfg, env.obs_dims)
-        aux_params = aux_head(cfg, len(cols)).init(jax.random.PRNGKey(cfg.seed + 2), jnp.zeros((1, net.gru_size)))
-        aux = {"params": aux_params, "opt_state": _optimizer(cfg).init(aux_params), "cols": jnp.asarray(cols)}
+        aux_cols = jnp.asarray(aux_columns(cfg, env.obs_dims))
+        aux_params = aux_head(cfg, len(aux_cols)).init(jax.random.PRNGKey(cfg.seed + 2), jnp.zeros((1, net.gru_size)))
+        aux = {"params": aux_params, "opt_state": _optimizer(cfg).init(aux_params)}
     if resume:
         if not (run / "checkpoint").is_dir():
             raise checkpoint.CheckpointError(f"nothing to resume in {run}: no checkpoint/ folder")
@@ -331,9 +331,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
             if len(teachers) == 1 and isinstance(raw["th"], dict) and "0" in raw["th"] and not isinstance(raw["th"]["0"], dict):
                 raw["th"] = {"0": raw["th"]}  # written by the one-teacher version: th was one hidden state
             saved = jax.tree.map(jnp.asarray, serialization.from_state_dict(_extra_state(th, drives, aux), raw))
-            th, drives = saved["th"], saved["drives"]
-            if aux is not None:
-                aux = aux | saved["aux"]
+            th, drives, aux = saved["th"], saved["drives"], saved.get("aux")
     else:
         if (run / "checkpoint").exists():
             raise checkpoint.CheckpointError(f"{run} already holds a run; resume it or pick another folder")
@@ -355,7 +353,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         frames = (networks.sequence_frames(rollout["actor_x"][..., -n_image:], nworld // cfg.minibatches)
                   if n_image else None)
         t_update = time.perf_counter()
-        state, aux, metrics = step(state, rollout, last_value, frames=frames, aux=aux)
+        state, aux, metrics = step(state, rollout, last_value, frames=frames, aux=aux, aux_cols=aux_cols)
         jax.block_until_ready(state.params)
         t_end = time.perf_counter()
         row = {"iteration": it + 1, "env_steps": (it + 1) * steps_per_iter, **{k: float(v) for k, v in metrics.items()},
@@ -380,10 +378,9 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
 
 
 def _extra_state(th, drives, aux) -> dict:
-    """What distill.msgpack holds: the teachers' hidden states, who drives, the auxiliary head's
-    weights and Adam state (its columns follow from the config)."""
-    head = {} if aux is None else {"aux": {"params": aux["params"], "opt_state": aux["opt_state"]}}
-    return {"th": th, "drives": drives} | head
+    """What distill.msgpack holds: the teachers' hidden states, who drives, and the auxiliary
+    head's weights and Adam state (its columns follow from the config)."""
+    return {"th": th, "drives": drives} | ({} if aux is None else {"aux": aux})
 
 
 def episode_metrics(done, returns, lengths, success, student, kind, task: str) -> dict:
