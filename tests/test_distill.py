@@ -295,3 +295,69 @@ def test_a_depth_students_update_runs_its_minibatches_as_straight_line_code(epoc
     vector = NetworkConfig(actor_obs=("proprio",), critic_obs=("proprio",), actor_hidden=(32,), critic_hidden=(32,))
     # the loops both keep: GAE's backward scan and the minibatch permutation's
     assert loops(vector) - loops(dataclasses.replace(vector, actor_obs=("proprio", "depth"))) == 2
+
+
+def test_a_world_changes_driver_only_where_its_episode_ends_and_its_end_is_the_drivers():
+    """learning.distill.collect on a scripted env (4 worlds x 5 steps; the teacher says +1, the
+    student -1): worlds 0-1 start student-driven, 2-3 teacher-driven; world 0's episode ends at
+    step 1 and world 2's at step 2. The driver is redrawn only at those ends (teacher_prob 1: the
+    teacher takes over, 0: the student), the ended episode is scored as the old driver's, and
+    every step's label is the teacher's, whoever drove it."""
+    import jax
+    import jax.numpy as jnp
+    from flax import struct
+
+    from learning import networks, ppo
+    from learning.distill import collect
+    from learning.train import Collector
+
+    @struct.dataclass
+    class S:
+        t: jnp.ndarray
+        done: jnp.ndarray
+        reward: jnp.ndarray
+        truncated: jnp.ndarray
+        last_return: jnp.ndarray
+        last_length: jnp.ndarray
+
+    ends_at = np.zeros((5, 4), bool)
+    ends_at[1, 0] = ends_at[2, 2] = True
+
+    class Scripted:
+        obs_dims = {"proprio": 2, "privileged": 1}
+
+        def __init__(self):
+            self.applied = []
+
+        def observe(self, s):
+            return {"proprio": jnp.zeros((4, 2)), "privileged": jnp.zeros((4, 1))}
+
+        def step(self, s, action):
+            self.applied.append(np.asarray(action)[:, 0])
+            z = jnp.zeros(4)
+            return S(s.t + 1, jnp.asarray(ends_at[int(s.t)]), z, jnp.zeros(4, bool), z, z)
+
+    def student_act(state, obs, h, key):
+        a = -jnp.ones((4, 1))
+        return state, (a, jnp.zeros(4), jnp.zeros(4), a, h, jnp.zeros((4, 2)), jnp.zeros((4, 3)))
+
+    def teacher_act(obs, th, kinds):
+        return jnp.ones((4, 1)), th
+
+    state = ppo.init_state(ppo.PPOConfig(), STUDENT, Scripted.obs_dims, jax.random.PRNGKey(0))
+    s0 = S(jnp.asarray(0), jnp.zeros(4, bool), jnp.zeros(4), jnp.zeros(4, bool), jnp.zeros(4), jnp.zeros(4))
+    first = jnp.asarray([False, False, True, True])
+    expected = {1.0: [[-1, -1, 1, 1], [-1, -1, 1, 1], [1, -1, 1, 1], [1, -1, 1, 1], [1, -1, 1, 1]],
+                0.0: [[-1, -1, 1, 1], [-1, -1, 1, 1], [-1, -1, 1, 1], [-1, -1, -1, 1], [-1, -1, -1, 1]]}
+    for prob, applied in expected.items():
+        env = Scripted()
+        cfg = DistillConfig(unroll=5, teacher_prob=prob, teacher_decay=1.0, network=STUDENT)
+        c = Collector(s0, networks.initial_hidden(STUDENT, 4), jnp.zeros(4, bool))
+        _, rollout, _, _, _, drives, info = collect(env, cfg, (student_act, teacher_act), state, c, None, first)
+        np.testing.assert_array_equal(np.stack(env.applied), applied, err_msg=f"teacher_prob {prob}")
+        np.testing.assert_array_equal(np.asarray(rollout["label"])[..., 0], np.ones((5, 4)))
+        np.testing.assert_array_equal(np.asarray(drives), np.asarray(applied[-1]) > 0)
+        done, student = (np.stack([np.asarray(e[i]) for e in info["ends"]]) for i in (0, 4))
+        np.testing.assert_array_equal(done, ends_at)
+        assert student[1, 0] and not student[2, 2]  # world 0's episode was the student's, world 2's the teacher's
+        assert info["teacher_share"] == pytest.approx(np.mean(np.asarray(applied) > 0))
