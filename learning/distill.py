@@ -226,8 +226,58 @@ def teacher_table(tasks: list[str]) -> np.ndarray:
 _act = jax.jit(ppo.act, static_argnums=0)
 
 
+def student_actor(net: NetworkConfig) -> Callable:
+    """The student's training-time act (ppo.observe_and_act's values) with a cache of its depth
+    latent: (state, obs, h, key, cache) -> (state, act's outputs, cache); cache None: none yet.
+    The camera refreshes at 10 Hz, so a world's image changes every 5th policy step; the image
+    encoder runs only on the worlds whose image changed since the cache's step (every world
+    without a cache), in a batch rounded up to a power of two (one compile per size), and the
+    others keep their latent. Encoding 256 images was ~85 % of a 256-world depth student's act
+    (~0.27 of 0.31 s, 2 busy cores, session 30). A student without an image acts as
+    ppo.observe_and_act, its cache None."""
+    plain = jax.jit(functools.partial(ppo.observe_and_act, net))
+    if not networks.image_groups(net.actor_obs):
+        return lambda state, obs, h, key, cache: (*plain(state, obs, h, key), None)
+    n_image = len(networks.image_groups(net.actor_obs)) * net.image_hw[0] * net.image_hw[1]
+    # the same parameters without the encoder: its GRU reads the latent where the image was
+    core = ActorCritic(dataclasses.replace(net, actor_obs=networks.vector_groups(net.actor_obs)))
+
+    @jax.jit
+    def inputs(state, obs):
+        state = ppo.follow_inputs(net, state, obs)
+        return state, networks.inputs(obs, net.actor_obs, state.actor_stats), networks.inputs(obs, net.critic_obs, state.critic_stats)
+
+    encode = jax.jit(lambda params, img: ActorCritic(net).apply(params, img, method=lambda m, x: m.actor_image(x)))
+
+    @jax.jit
+    def act(state, actor_x, critic_x, latent, h, key):
+        x = jnp.concatenate([actor_x[:, :-n_image], latent], axis=-1)
+        mean, value, h = core.apply(state.params, x[None], critic_x[None], jnp.zeros((1, x.shape[0]), bool), h)
+        mean, value, log_std = mean[0], value[0], state.params["params"]["log_std"]
+        action = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)  # ppo.act's draw
+        return action, networks.gaussian_log_prob(mean, log_std, action), value, mean, h
+
+    def step(state, obs, h, key, cache):
+        state, actor_x, critic_x = inputs(state, obs)
+        img = actor_x[:, -n_image:]
+        if cache is None:
+            latent = encode(state.params, img)
+        else:
+            old, latent = cache
+            idx = np.flatnonzero(np.asarray(jnp.any(img != old, axis=-1)))
+            if len(idx):
+                size = min(len(img), 1 << max(int(np.ceil(np.log2(len(idx)))), 4))
+                idx = np.concatenate([idx, np.full(size - len(idx), idx[-1])])  # repeats write the same latent
+                latent = latent.at[idx].set(encode(state.params, img[idx]))
+        action, log_prob, value, mean, h = act(state, actor_x, critic_x, latent, h, key)
+        return state, (action, log_prob, value, mean, h, actor_x, critic_x), (img, latent)
+
+    return step
+
+
 def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, th, drives):
     """One rollout of `unroll` steps; returns (state, rollout, last_value, collector, th, drives, info).
+    acts: the student's act (student_actor) and the teachers' (obs, th, kinds) -> (labels, th).
     th: every teacher's hidden state; a world's label is its own teacher's action (acts[1]).
     info["ends"]: per step, episode_metrics' (done, return, length, success, student, kind), each
     [nworld], of the episodes that ended at that step."""
@@ -241,12 +291,14 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
     # where the time goes (s, summed over the steps): the env (observe incl. rendering, step), the
     # student's and the teachers' forward passes, each waited for before the next starts
     times = {"env": 0.0, "student": 0.0, "teachers": 0.0}
+    cache = None  # the student's depth latent (student_actor)
     for _ in range(cfg.unroll):
         key, k_act, k_draw = jax.random.split(key, 3)
         t = time.perf_counter()
         obs = jax.block_until_ready(env.observe(env_state))
         t_obs = time.perf_counter()
-        state, (sample, _, value, mean, h, actor_x, critic_x) = jax.block_until_ready(student_act(state, obs, h, k_act))
+        state, (sample, _, value, mean, h, actor_x, critic_x), cache = student_act(state, obs, h, k_act, cache)
+        jax.block_until_ready(sample)
         t_student = time.perf_counter()
         obstacle = getattr(env_state, "obstacle", None)
         kinds = jnp.zeros(h[0].shape[0], jnp.int32) if obstacle is None else obstacle
@@ -342,7 +394,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         truncate_metrics(run, 0)
         collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, 0))
 
-    acts = (jax.jit(functools.partial(ppo.observe_and_act, net)),
+    acts = (student_actor(net),
             jax.jit(functools.partial(_teachers_act, [t.network for t in teachers], teacher_states, jnp.asarray(table))))
     step = jax.jit(functools.partial(update, cfg), static_argnames="frames")
     n_image = len(networks.image_groups(net.actor_obs)) * net.image_hw[0] * net.image_hw[1]

@@ -337,9 +337,9 @@ def test_a_world_changes_driver_only_where_its_episode_ends_and_its_end_is_the_d
             z = jnp.zeros(4)
             return S(s.t + 1, jnp.asarray(ends_at[int(s.t)]), z, jnp.zeros(4, bool), z, z)
 
-    def student_act(state, obs, h, key):
+    def student_act(state, obs, h, key, cache):
         a = -jnp.ones((4, 1))
-        return state, (a, jnp.zeros(4), jnp.zeros(4), a, h, jnp.zeros((4, 2)), jnp.zeros((4, 3)))
+        return state, (a, jnp.zeros(4), jnp.zeros(4), a, h, jnp.zeros((4, 2)), jnp.zeros((4, 3))), None
 
     def teacher_act(obs, th, kinds):
         return jnp.ones((4, 1)), th
@@ -361,3 +361,45 @@ def test_a_world_changes_driver_only_where_its_episode_ends_and_its_end_is_the_d
         np.testing.assert_array_equal(done, ends_at)
         assert student[1, 0] and not student[2, 2]  # world 0's episode was the student's, world 2's the teacher's
         assert info["teacher_share"] == pytest.approx(np.mean(np.asarray(applied) > 0))
+
+
+def test_the_students_act_encodes_only_the_changed_depth_images_with_the_same_outputs():
+    """learning.distill.student_actor over 12 steps of 6 worlds whose images change at staggered
+    steps (a 10 Hz camera at 50 Hz), one world never: its actions, values, hidden states and
+    normalisers equal ppo.observe_and_act's at every step, and a latent is encoded again only
+    where the image changed."""
+    import jax
+    import jax.numpy as jnp
+
+    from learning import networks, ppo
+    from learning.distill import student_actor
+    from learning.networks import NetworkConfig
+
+    rng = np.random.default_rng(0)
+    dims = {"proprio": 45, "depth": 48 * 64, "privileged": 3}
+    net = NetworkConfig(actor_obs=("proprio", "depth"), critic_obs=("proprio", "privileged"), gru_size=16,
+                        actor_hidden=(32,), critic_hidden=(32,))
+    t, b = 12, 6
+    held = np.take_along_axis(rng.random((4, b, 48 * 64)), ((np.arange(t)[:, None] + np.arange(b)[None] % 5) // 5)[..., None], 0)
+    held[:, 5] = held[0, 5]  # never changes
+    state = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(0))
+    cached, plain = student_actor(net), jax.jit(lambda s, o, h, k: ppo.observe_and_act(net, s, o, h, k))
+    s1, s2, h1, h2, cache = state, state, networks.initial_hidden(net, b), networks.initial_hidden(net, b), None
+    for k in range(t):
+        obs = {"proprio": jnp.asarray(rng.random((b, 45)), jnp.float32), "depth": jnp.asarray(held[k], jnp.float32),
+               "privileged": jnp.asarray(rng.random((b, 3)), jnp.float32)}
+        key = jax.random.PRNGKey(k)
+        s1, out1, cache = cached(s1, obs, h1, key, cache)
+        s2, out2 = plain(s2, obs, h2, key)
+        for a, c in zip(jax.tree.leaves(out1), jax.tree.leaves(out2)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-5, atol=1e-6, err_msg=f"step {k}")
+        h1, h2 = out1[4], out2[4]
+    np.testing.assert_allclose(np.asarray(s1.actor_stats.mean), np.asarray(s2.actor_stats.mean), rtol=1e-6)
+    # an unchanged image keeps its cached latent, a changed one is encoded again: with world 0's
+    # and 5's cached latents spoilt and only world 0's image new, world 5 alone acts otherwise
+    img, latent = cache
+    obs["depth"] = obs["depth"].at[0].set(jnp.asarray(rng.random(48 * 64), jnp.float32))
+    _, out1, _ = cached(s1, obs, h1, key, (img, latent.at[jnp.asarray([0, 5])].set(0.0)))
+    _, out2 = plain(s1, obs, h1, key)
+    gap = np.abs(np.asarray(out1[3]) - np.asarray(out2[3])).max(axis=-1)
+    assert gap[5] > 1e-4 and np.all(gap[:5] < 1e-6), gap
