@@ -227,14 +227,16 @@ _act = jax.jit(ppo.act, static_argnums=0)
 
 
 def student_actor(net: NetworkConfig) -> Callable:
-    """The student's training-time act (ppo.observe_and_act's values) with a cache of its depth
-    latent: (state, obs, h, key, cache) -> (state, act's outputs, cache); cache None: none yet.
-    The camera refreshes at 10 Hz, so a world's image changes every 5th policy step; the image
-    encoder runs only on the worlds whose image changed since the cache's step (every world
-    without a cache), in a batch rounded up to a power of two (one compile per size), and the
-    others keep their latent. Encoding 256 images was ~85 % of a 256-world depth student's act
-    (~0.27 of 0.31 s, 2 busy cores, session 30). A student without an image acts as
-    ppo.observe_and_act, its cache None."""
+    """The student's training-time act (ppo.observe_and_act's values, to float rounding) with a
+    cache of its depth latent: (state, obs, h, key, cache) -> (state, act's outputs, cache),
+    cache = (image [B, P], latent [B, L]) of the last step, or None. The camera refreshes at
+    10 Hz, so a world's image changes every 5th policy step; the image encoder runs only on the
+    worlds whose image changed since the cache's step (every world without a cache), in a batch
+    of a power of two from 16 up to B (one compile per size), and the others keep their latent.
+    A cache holds the latents of the params that built it: start from None whenever they change
+    (collect does at every rollout). Encoding 256 images was ~85 % of a 256-world depth
+    student's act (~0.27 of 0.31 s, 2 busy cores, session 30). A student without an image acts
+    as ppo.observe_and_act, its cache None."""
     plain = jax.jit(functools.partial(ppo.observe_and_act, net))
     if not networks.image_groups(net.actor_obs):
         return lambda state, obs, h, key, cache: (*plain(state, obs, h, key), None)
@@ -267,8 +269,8 @@ def student_actor(net: NetworkConfig) -> Callable:
             idx = np.flatnonzero(np.asarray(jnp.any(img != old, axis=-1)))
             if len(idx):
                 size = min(len(img), 1 << max(int(np.ceil(np.log2(len(idx)))), 4))
-                idx = np.concatenate([idx, np.full(size - len(idx), idx[-1])])  # repeats write the same latent
-                latent = latent.at[idx].set(encode(state.params, img[idx]))
+                idx = np.concatenate([idx, np.full(size - len(idx), len(img))])  # padding: out of range, dropped
+                latent = latent.at[idx].set(encode(state.params, img[np.minimum(idx, len(img) - 1)]), mode="drop")
         action, log_prob, value, mean, h = act(state, actor_x, critic_x, latent, h, key)
         return state, (action, log_prob, value, mean, h, actor_x, critic_x), (img, latent)
 
@@ -291,7 +293,7 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
     # where the time goes (s, summed over the steps): the env (observe incl. rendering, step), the
     # student's and the teachers' forward passes, each waited for before the next starts
     times = {"env": 0.0, "student": 0.0, "teachers": 0.0}
-    cache = None  # the student's depth latent (student_actor)
+    cache = None  # the student's depth latents (student_actor): the update before changed the encoder
     for _ in range(cfg.unroll):
         key, k_act, k_draw = jax.random.split(key, 3)
         t = time.perf_counter()

@@ -337,9 +337,12 @@ def test_a_world_changes_driver_only_where_its_episode_ends_and_its_end_is_the_d
             z = jnp.zeros(4)
             return S(s.t + 1, jnp.asarray(ends_at[int(s.t)]), z, jnp.zeros(4, bool), z, z)
 
+    caches = []  # what each call is given: None at a rollout's start, then the call before's
+
     def student_act(state, obs, h, key, cache):
+        caches.append(cache)
         a = -jnp.ones((4, 1))
-        return state, (a, jnp.zeros(4), jnp.zeros(4), a, h, jnp.zeros((4, 2)), jnp.zeros((4, 3))), None
+        return state, (a, jnp.zeros(4), jnp.zeros(4), a, h, jnp.zeros((4, 2)), jnp.zeros((4, 3))), len(caches)
 
     def teacher_act(obs, th, kinds):
         return jnp.ones((4, 1)), th
@@ -361,25 +364,26 @@ def test_a_world_changes_driver_only_where_its_episode_ends_and_its_end_is_the_d
         np.testing.assert_array_equal(done, ends_at)
         assert student[1, 0] and not student[2, 2]  # world 0's episode was the student's, world 2's the teacher's
         assert info["teacher_share"] == pytest.approx(np.mean(np.asarray(applied) > 0))
+        n = len(caches)  # the rollout starts without a cache, then each step gets the one before's
+        assert caches[-5:] == [None, n - 4, n - 3, n - 2, n - 1]
 
 
 def test_the_students_act_encodes_only_the_changed_depth_images_with_the_same_outputs():
-    """learning.distill.student_actor over 12 steps of 6 worlds whose images change at staggered
+    """learning.distill.student_actor over 12 steps of 20 worlds whose images change at staggered
     steps (a 10 Hz camera at 50 Hz), one world never: its actions, values, hidden states and
-    normalisers equal ppo.observe_and_act's at every step, and a latent is encoded again only
-    where the image changed."""
+    normalisers equal ppo.observe_and_act's at every step (to float rounding: the encoder's
+    batches differ), and a latent is encoded again only where the image changed."""
     import jax
     import jax.numpy as jnp
 
     from learning import networks, ppo
     from learning.distill import student_actor
-    from learning.networks import NetworkConfig
 
     rng = np.random.default_rng(0)
     dims = {"proprio": 45, "depth": 48 * 64, "privileged": 3}
     net = NetworkConfig(actor_obs=("proprio", "depth"), critic_obs=("proprio", "privileged"), gru_size=16,
                         actor_hidden=(32,), critic_hidden=(32,))
-    t, b = 12, 6
+    t, b = 12, 20  # 20 worlds: 4 change per step, encoded as a batch of 16 (< 20)
     held = np.take_along_axis(rng.random((4, b, 48 * 64)), ((np.arange(t)[:, None] + np.arange(b)[None] % 5) // 5)[..., None], 0)
     held[:, 5] = held[0, 5]  # never changes
     state = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(0))
@@ -402,4 +406,4 @@ def test_the_students_act_encodes_only_the_changed_depth_images_with_the_same_ou
     _, out1, _ = cached(s1, obs, h1, key, (img, latent.at[jnp.asarray([0, 5])].set(0.0)))
     _, out2 = plain(s1, obs, h1, key)
     gap = np.abs(np.asarray(out1[3]) - np.asarray(out2[3])).max(axis=-1)
-    assert gap[5] > 1e-4 and np.all(gap[:5] < 1e-6), gap
+    assert gap[5] > 1e-4 and np.all(np.delete(gap, 5) < 1e-5), gap
