@@ -226,6 +226,11 @@ def teacher_table(tasks: list[str]) -> np.ndarray:
 _act = jax.jit(ppo.act, static_argnums=0)
 
 
+def _image_columns(net: NetworkConfig) -> int:
+    """How many trailing columns of the actor's input are image pixels (networks.inputs); 0: none."""
+    return len(networks.image_groups(net.actor_obs)) * net.image_hw[0] * net.image_hw[1]
+
+
 def student_actor(net: NetworkConfig) -> Callable:
     """The student's training-time act (ppo.observe_and_act's values, to float rounding) with a
     cache of its depth latent: (state, obs, h, key, cache) -> (state, act's outputs, cache),
@@ -240,7 +245,7 @@ def student_actor(net: NetworkConfig) -> Callable:
     plain = jax.jit(functools.partial(ppo.observe_and_act, net))
     if not networks.image_groups(net.actor_obs):
         return lambda state, obs, h, key, cache: (*plain(state, obs, h, key), None)
-    n_image = len(networks.image_groups(net.actor_obs)) * net.image_hw[0] * net.image_hw[1]
+    n_image = _image_columns(net)
     # the same parameters without the encoder: its GRU reads the latent where the image was
     core = ActorCritic(dataclasses.replace(net, actor_obs=networks.vector_groups(net.actor_obs)))
 
@@ -399,7 +404,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     acts = (student_actor(net),
             jax.jit(functools.partial(_teachers_act, [t.network for t in teachers], teacher_states, jnp.asarray(table))))
     step = jax.jit(functools.partial(update, cfg), static_argnames="frames")
-    n_image = len(networks.image_groups(net.actor_obs)) * net.image_hw[0] * net.image_hw[1]
+    n_image = _image_columns(net)
     steps_per_iter = nworld * cfg.unroll
     for it in range(int(state.iteration), cfg.iterations):
         t0 = time.perf_counter()
