@@ -394,6 +394,9 @@ def distill(
     minibatches: int = 4,
     student_action: Literal["sample", "mean"] = "sample",
     aux_coef: float = 0.0,
+    scan_eyes: bool = False,
+    from_scan: Path | None = None,
+    latent_coef: float = 0.0,
     seed: int = 0,
     checkpoint_every: int = 10,
     resume: Path | None = None,
@@ -426,6 +429,12 @@ def distill(
         aux_coef: weight of an auxiliary loss (0: off): a head on the student's GRU features
             regresses the critic's height scan and base velocity, the geometry the depth camera
             must give (Extreme Parkour defines a scan-latent regression for its depth encoder).
+        scan_eyes: phase 1 of a two-phase depth student: the --vision student's network with the
+            height scan in place of the depth image, trained without a camera.
+        from_scan: phase 2: a --vision student that starts from this scan-eyed student (its
+            GRU, heads, noise and normalisers; its image latent as wide as the scan, standing
+            for it), so that only its image encoder starts fresh.
+        latent_coef: with --from-scan, weight of the image latent's regression to the height scan.
         seed: RNG seed.
         checkpoint_every: iterations between checkpoints.
         resume: continue this run folder from its latest checkpoint (its own config).
@@ -435,13 +444,19 @@ def distill(
     """
     from eval.report import init_chain
     from learning.checkpoint import load_policy
-    from learning.distill import DistillConfig, distill as run_distill
+    from learning.distill import DistillConfig, distill as run_distill, scan_eyes as scan_eyes_of
     from learning.recipes import Recipe, env_config, train_config
     from learning.train import to_jsonable
     from physics.env import BatchedEnv
 
-    if resume is not None and init is not None:
-        raise UserError("--init starts a new distillation, --resume continues one: pass one of them")
+    if resume is not None and (init is not None or from_scan is not None):
+        raise UserError("--init and --from-scan start a new distillation, --resume continues one: pass one of them")
+    if init is not None and from_scan is not None:
+        raise UserError("a student starts from --init or from --from-scan, not both")
+    if scan_eyes and vision:
+        raise UserError("--scan-eyes is the student without a camera (phase 1): drop --vision")
+    if from_scan is not None and not vision:
+        raise UserError("--from-scan starts a depth student (phase 2): add --vision")
     if resume is not None:
         stored = json.loads((resume / "config.json").read_text()) if (resume / "config.json").is_file() else None
         if stored is None or "distill" not in stored:
@@ -449,9 +464,11 @@ def distill(
         recipe, out = _recipe_of_run(resume), resume
         teachers = tuple(Path(t) for t in stored.get("teachers", [stored.get("teacher")]))
         d = {"student_action": "mean", **stored["distill"]}  # a run from before the field drove by its mean
+        # the run's own network (a scan-eyed or phase-2 student's is not its recipe's)
+        net = load_policy(resume / "checkpoint").network if (resume / "checkpoint").is_dir() else train_config(recipe).network
         try:
             cfg = DistillConfig(**{**{k: v for k, v in d.items() if k != "network"}, "iterations": iterations,
-                                   "network": train_config(recipe).network})
+                                   "network": net})
         except ValueError as err:
             raise UserError(f"cannot resume {resume}: {err}") from None
     else:
@@ -463,6 +480,9 @@ def distill(
         for t in teachers[1:]:
             load_policy(t)  # a missing or corrupt checkpoint fails before any world is built
         start = load_policy(init) if init is not None else None  # the same, for the student's start
+        scan = load_policy(from_scan) if from_scan is not None else None
+        if scan is not None and "height_scan" not in scan.obs_dims:
+            raise UserError(f"--from-scan {from_scan} has no height scan: not a scan-eyed student")
         base = Recipe.from_record(policy.meta.get("recipe", {}))
         try:
             recipe = dataclasses.replace(base, task=task or base.task, network=network, gru_size=gru_size, nworld=nworld,
@@ -471,11 +491,16 @@ def distill(
                                          device=device, nshards=None).validate()
         except ValueError as err:
             raise UserError(str(err)) from None
+        net = train_config(recipe).network
+        if scan_eyes:
+            net = scan_eyes_of(train_config(dataclasses.replace(recipe, vision=True)).network)
+        if scan is not None:
+            net = dataclasses.replace(net, image_latent=scan.obs_dims["height_scan"])
         try:  # DistillConfig checks its own fields (epochs, minibatches, the teacher's share)
             cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
-                                teacher_decay=teacher_decay, learning_rate=learning_rate, network=train_config(recipe).network,
+                                teacher_decay=teacher_decay, learning_rate=learning_rate, network=net,
                                 student_action=student_action, epochs=epochs, minibatches=minibatches,
-                                aux_coef=aux_coef)
+                                aux_coef=aux_coef, latent_coef=latent_coef)
         except ValueError as err:
             raise UserError(str(err)) from None
         if nworld % minibatches:
@@ -487,9 +512,10 @@ def distill(
             # each teacher's chain as it is now (cli pretrain's "init"): a teacher re-shipped under
             # its name by this student leaves the student's card naming what it learnt from
             chains = {"teacher_chains": [init_chain(["--init", str(t)]) for t in teachers]} if resume is None else {}
-            if init is not None and resume is None:
-                chains["init"] = init_chain(["--init", str(init)])
+            if resume is None and (init or from_scan) is not None:  # a scan student's training counts as a start's
+                chains["init"] = init_chain(["--init", str(init or from_scan)])
             state = run_distill(env, recipe.nworld, cfg, teachers, out, resume=resume is not None, init_policy=init,
+                                scan_start=from_scan if resume is None else None,
                                 config_record={"recipe": to_jsonable(recipe), **chains}, meta={"recipe": to_jsonable(recipe)},
                                 progress=lambda it, row: print(json.dumps({k: row[k] for k in row if not k.startswith("loss")}),
                                                                flush=True))

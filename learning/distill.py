@@ -18,6 +18,13 @@ student's), so the result starts PPO as it is
 (`cli pretrain --init`). The run folder and its resume are learning.train's (config.json,
 metrics.jsonl, checkpoint/ with the collector), plus the teacher's hidden state, which worlds
 it drives and (aux_coef > 0) the auxiliary head's weights and Adam state (distill.msgpack).
+
+A depth student can be made in two phases (Extreme Parkour's: a policy that reads the height
+scan, then a depth encoder learnt in the scan's place). Phase 1 distils the teacher into the
+depth student's network with the scan for eyes (scan_eyes), cheap: no camera, no CNN. Phase 2
+starts the depth student from it (start_from_scan_student): its image latent is as wide as the
+scan and stands for it, so every weight but the encoder's is the scan student's, and the
+encoder regresses the normalised scan of the frames it sees (latent_coef) beside the DAgger loss.
 """
 
 from __future__ import annotations
@@ -79,12 +86,19 @@ class DistillConfig:
     aux_coef: float = 0.0
     aux_groups: tuple[str, ...] = ("height_scan", "explicit_privileged")  # vector groups only
     aux_hidden: tuple[int, ...] = (128,)  # the head's hidden widths (ELU, the student's activation)
+    # phase 2 of a two-phase depth student (0: off): the image latent of each distinct frame
+    # regresses the critic's normalised height scan at the step the frame first shows, plus
+    # SCAN_LATENT_OFFSET (start_from_scan_student); the latent must be as wide as the scan
+    latent_coef: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "aux_groups", tuple(self.aux_groups))  # a resumed config reads lists
         object.__setattr__(self, "aux_hidden", tuple(self.aux_hidden))
-        if self.aux_coef < 0:
-            raise ValueError(f"aux_coef must be >= 0, got {self.aux_coef}")
+        if self.aux_coef < 0 or self.latent_coef < 0:
+            raise ValueError(f"aux_coef and latent_coef must be >= 0, got {self.aux_coef} and {self.latent_coef}")
+        if self.latent_coef and not (networks.image_groups(self.network.actor_obs)
+                                     and "height_scan" in networks.vector_groups(self.network.critic_obs)):
+            raise ValueError("the latent loss needs a student whose actor sees an image and whose critic reads the height scan")
         if self.aux_coef and not self.network.gru_size:
             raise ValueError("the auxiliary loss reads the student's GRU features: it needs a GRU student")
         if self.aux_coef and not set(self.aux_groups) <= set(networks.vector_groups(self.network.critic_obs)):
@@ -106,9 +120,61 @@ def _optimizer(cfg: DistillConfig):
     return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.learning_rate))
 
 
-def _is_actor_rnn(module, method: str) -> bool:
-    """capture_intermediates' filter: the actor GRU's output (ActorCritic.setup names it actor_rnn)."""
-    return module.name == "actor_rnn" and method == "__call__"
+# the latent's reading of the normalised scan (>= -NORMALIZE_CLIP): latent = scan + offset >= 0,
+# what a LeakyReLU latent gives
+SCAN_LATENT_OFFSET = ppo.NORMALIZE_CLIP
+
+
+def _captures(names: tuple[str, ...]):
+    """capture_intermediates' filter: the outputs of ActorCritic's submodules of these names
+    (setup's: actor_rnn, the actor GRU's features; actor_image, the image latent)."""
+    return lambda module, method: module.name in names and method == "__call__"
+
+
+def scan_eyes(net: NetworkConfig) -> NetworkConfig:
+    """Phase 1's student: the depth student's network `net` with the height scan where its image
+    was (the image comes last in the actor's input, so the scan is its last vector group)."""
+    return dataclasses.replace(net, actor_obs=tuple("height_scan" if g in networks.IMAGE_GROUPS else g for g in net.actor_obs))
+
+
+def _gru_cell(tree: dict) -> dict:
+    """The GRUCell's parameters (ir, iz, in: the input's; hr, hz, hn: the carry's) inside a
+    networks.Recurrent's parameter tree."""
+    while "ir" not in tree:
+        (tree,) = tree.values()
+    return tree
+
+
+def start_from_scan_student(template: ppo.TrainState, net: NetworkConfig, scan: checkpoint.Policy) -> ppo.TrainState:
+    """Phase 2's start: the depth student (`net`, template its fresh state) with every weight but
+    its image encoder's, its noise and its normalisers the scan-eyed student's (scan_eyes(net),
+    any image_latent), so that it acts as that student does where its latent [B, S] equals the
+    normalised scan + SCAN_LATENT_OFFSET: the offset is folded into the actor GRU's input biases,
+    and the actor's normaliser drops the scan's columns (the image is not normalised)."""
+    if dataclasses.replace(scan_eyes(net), image_latent=scan.network.image_latent) != scan.network:
+        raise ValueError(f"the scan student's network {scan.network} is not this depth student's with the scan "
+                         f"for eyes: {scan_eyes(net)}")
+    if net.actor_obs[-1] not in networks.IMAGE_GROUPS or net.image_latent != scan.obs_dims["height_scan"]:
+        raise ValueError(f"the depth student's image must come last and its latent be the scan's width "
+                         f"({scan.obs_dims['height_scan']}), got {net.actor_obs} and {net.image_latent}")
+    params = jax.tree.map(jnp.asarray, scan.params)
+    encoder = template.params["params"]["actor_image"]
+    # a fresh encoder's latent is ~0.1 +- 0.2, a scan 5 sigma below its mean (a pit everywhere):
+    # its last layer's bias at the offset makes it read about the mean scan
+    last = max((k for k in encoder if k.startswith("Dense_")), key=lambda k: int(k.split("_")[1]))
+    params["params"]["actor_image"] = {**encoder, last: {**encoder[last], "bias": jnp.full_like(encoder[last]["bias"],
+                                                                                                 SCAN_LATENT_OFFSET)}}
+    shapes = lambda p: jax.tree.map(jnp.shape, p)  # noqa: E731
+    if shapes(params) != shapes(template.params):
+        raise ValueError("the scan student's weights do not fit the depth student's")
+    n = net.image_latent
+    cell = _gru_cell(params["params"]["actor_rnn"])
+    for gate in ("ir", "iz", "in"):  # scan = latent - offset: W [x, scan] + b = W [x, latent] + (b - offset W's latent rows)
+        cell[gate] = {**cell[gate], "bias": cell[gate]["bias"] - SCAN_LATENT_OFFSET * cell[gate]["kernel"][-n:].sum(axis=0)}
+    a = scan.actor_stats
+    return template.replace(params=params, actor_stats=ppo.RunningStats(jnp.asarray(a.mean[:-n]), jnp.asarray(a.var[:-n]),
+                                                                         jnp.asarray(a.count)),
+                            critic_stats=jax.tree.map(jnp.asarray, scan.critic_stats))
 
 
 def aux_head(cfg: DistillConfig, out: int) -> networks.MLP:
@@ -116,28 +182,32 @@ def aux_head(cfg: DistillConfig, out: int) -> networks.MLP:
     return networks.MLP(cfg.aux_hidden, out, cfg.network.activation)
 
 
-def aux_columns(cfg: DistillConfig, obs_dims: dict[str, int]) -> np.ndarray:
-    """(D_aux,) int32: the critic input's columns of cfg.aux_groups (networks.inputs: the vector
-    groups in critic_obs order, each its obs_dims wide, then the images)."""
+def aux_columns(cfg: DistillConfig, obs_dims: dict[str, int], groups: tuple[str, ...] | None = None) -> np.ndarray:
+    """(D_aux,) int32: the critic input's columns of `groups` (default cfg.aux_groups;
+    networks.inputs: the vector groups in critic_obs order, each its obs_dims wide, then the images)."""
+    groups = cfg.aux_groups if groups is None else groups
     start, cols = 0, []
     for name in networks.vector_groups(cfg.network.critic_obs):
-        if name in cfg.aux_groups:
+        if name in groups:
             cols.extend(range(start, start + obs_dims[name]))
         start += obs_dims[name]
     return np.asarray(cols, np.int32)
 
 
-def loss(params, aux_params, model: ActorCritic, cfg: DistillConfig, batch: dict, aux_cols=None):
+def loss(params, aux_params, model: ActorCritic, cfg: DistillConfig, batch: dict, aux_cols=None, latent_cols=None):
     """(loss, metrics) over a minibatch of whole sequences [T, b]: squared action error to the
     teacher's labels plus value_coef x the critic's squared error to the returns, plus (aux_params
-    given) aux_coef x the auxiliary head's squared error to the critic's aux_cols (D_aux,) columns."""
+    given) aux_coef x the auxiliary head's squared error to the critic's aux_cols (D_aux,) columns,
+    plus (latent_cols given: the scan's columns) latent_coef x latent_loss."""
     args = (batch["actor_x"], batch["critic_x"], batch["prev_done"], batch["h0"])
-    if aux_params is None:
-        mean, value, _ = model.apply(params, *args)
+    names = (("actor_rnn",) if aux_params is not None else ()) + (("actor_image",) if latent_cols is not None else ())
+    if names:
+        (mean, value, _), inter = model.apply(params, *args, capture_intermediates=_captures(names), mutable=["intermediates"])
+        inter = inter["intermediates"]
     else:
-        (mean, value, _), inter = model.apply(params, *args, capture_intermediates=_is_actor_rnn,
-                                              mutable=["intermediates"])
-        features = inter["intermediates"]["actor_rnn"]["__call__"][0][0]  # Recurrent's (features [T, b, H], h_T)
+        mean, value, _ = model.apply(params, *args)
+    if aux_params is not None:
+        features = inter["actor_rnn"]["__call__"][0][0]  # Recurrent's (features [T, b, H], h_T)
         target = jnp.take(batch["critic_x"], aux_cols, axis=-1)
         pred = aux_head(cfg, target.shape[-1]).apply(aux_params, features.reshape(-1, features.shape[-1]))
         aux_loss = jnp.mean((pred.reshape(target.shape) - target) ** 2)
@@ -148,16 +218,41 @@ def loss(params, aux_params, model: ActorCritic, cfg: DistillConfig, batch: dict
     if aux_params is not None:
         metrics["distill/aux_loss"] = aux_loss
         total = total + cfg.aux_coef * aux_loss
+    if latent_cols is not None:
+        img = batch["actor_x"][..., -_image_columns(cfg.network):]
+        metrics["distill/latent_loss"] = latent_loss(inter["actor_image"]["__call__"][0], img,
+                                                     jnp.take(batch["critic_x"], latent_cols, axis=-1), model.sequence_frames)
+        total = total + cfg.latent_coef * metrics["distill/latent_loss"]
     return total, metrics
 
 
+def latent_loss(latent, img, scan, max_frames: int | None):
+    """The image latent's mean squared error to scan + SCAN_LATENT_OFFSET over the distinct
+    frames of a sequence batch: img [T, b, P], scan [T, b, S] (normalised), latent the image
+    encoder's output in ActorCritic, [T * b, S] of every step time-major, or (max_frames set,
+    networks._encode_sequence) [max_frames, S] of the frames in world-major order of first
+    showing, padded. A frame's target is the scan at the step it first shows, i.e. its latency
+    after it was taken: the latent reads the ground where the robot is now."""
+    new = networks.frame_starts(img)  # [T, b]
+    target = scan + SCAN_LATENT_OFFSET
+    if max_frames is None:
+        err, weight = jnp.sum((latent - target.reshape(latent.shape)) ** 2, axis=-1), new.reshape(-1)
+    else:  # the rows of networks._encode_sequence's encoder batch
+        new = jnp.swapaxes(new, 0, 1).reshape(-1)
+        starts = jnp.nonzero(new, size=max_frames, fill_value=0)[0]
+        err = jnp.sum((latent - jnp.swapaxes(target, 0, 1).reshape(-1, target.shape[-1])[starts]) ** 2, axis=-1)
+        weight = jnp.arange(max_frames) < jnp.sum(new)
+    return jnp.sum(err * weight) / (jnp.maximum(jnp.sum(weight), 1) * target.shape[-1])
+
+
 def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value, frames: int | None = None, aux=None,
-           aux_cols=None):
+           aux_cols=None, latent_cols=None):
     """Epochs x minibatches over whole sequences (minibatches split the worlds). frames (static):
     a bound on the distinct depth frames of any minibatch (networks.sequence_frames), which the
     student's image encoder then runs on instead of every step's image. aux: the auxiliary head's
     {"params", "opt_state"} (cfg.aux_coef > 0; its own Adam) and aux_cols (D_aux,) its target
-    columns (aux_columns), or None. Returns (state, aux, metrics)."""
+    columns (aux_columns), or None. latent_cols: the scan's columns of the critic input (cfg.latent_coef > 0).
+    Returns (state, aux, metrics)."""
     model = ActorCritic(cfg.network, sequence_frames=frames)
     optimizer = _optimizer(cfg)
     _, returns = ppo.gae(rollout["reward"], rollout["value"], rollout["done"], rollout["truncated"], last_value,
@@ -165,7 +260,7 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
     data = {k: rollout[k] for k in ("actor_x", "critic_x", "prev_done", "label")} | {"returns": returns}
     batch = data["actor_x"].shape[1]
     mb = batch // cfg.minibatches
-    grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg, aux_cols=aux_cols), argnums=(0, 1),
+    grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg, aux_cols=aux_cols, latent_cols=latent_cols), argnums=(0, 1),
                                  has_aux=True)
     # XLA's CPU backend runs a convolution's gradient ~10x slower inside a rolled loop than as
     # straight-line code (a 16-world minibatch of the depth student: 8.7 s vs 0.7 s): a network
@@ -337,13 +432,15 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
 
 def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, run_dir: str | Path,
             resume: bool = False, config_record: dict | None = None, meta: dict | None = None,
-            progress: Callable[[int, dict], None] | None = None, init_policy: str | Path | None = None) -> ppo.TrainState:
+            progress: Callable[[int, dict], None] | None = None, init_policy: str | Path | None = None,
+            scan_start: str | Path | None = None) -> ppo.TrainState:
     """Distils the teacher(s) at `teacher_dirs` (a folder or a list; several: one per skill, see
     teacher_table) into cfg.network for cfg.iterations iterations in total (resuming counts the
     ones done). init_policy: the student starts from this checkpoint's weights, noise and
     normalisers (a shipped student distilled on; cfg.network's architecture), fresh optimiser,
-    iteration 0 (the teacher's share restarts at cfg.teacher_prob). Returns the student's final
-    state."""
+    iteration 0 (the teacher's share restarts at cfg.teacher_prob). scan_start: a depth student's
+    phase 2 starts from this scan-eyed student's checkpoint (start_from_scan_student), fresh
+    optimiser, iteration 0. Returns the student's final state."""
     run = Path(run_dir)
     teacher_dirs = [teacher_dirs] if isinstance(teacher_dirs, (str, Path)) else list(teacher_dirs)
     teachers = [checkpoint.load_policy(d) for d in teacher_dirs]
@@ -368,7 +465,20 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         params = jax.tree.map(jnp.asarray, start.params)
         template = template.replace(actor_stats=jax.tree.map(jnp.asarray, start.actor_stats),
                                     critic_stats=jax.tree.map(jnp.asarray, start.critic_stats))
+    if scan_start is not None and not resume:
+        if init_policy is not None:
+            raise ValueError("a student starts from an earlier student (init_policy) or from a scan student, not both")
+        scan = checkpoint.load_policy(scan_start)
+        checkpoint.check_inputs(scan, env.obs_dims)
+        template = start_from_scan_student(template, net, scan)
+        params = template.params
     state = template.replace(params=params, opt_state=_optimizer(cfg).init(params))
+    latent_cols = None
+    if cfg.latent_coef:
+        if net.image_latent != env.obs_dims.get("height_scan"):
+            raise ValueError(f"the latent loss regresses the height scan: the image latent ({net.image_latent}) must be "
+                             f"as wide ({env.obs_dims.get('height_scan')})")
+        latent_cols = jnp.asarray(aux_columns(cfg, env.obs_dims, ("height_scan",)))
     start_key = jax.random.PRNGKey(cfg.seed + 1)
     th = [networks.initial_hidden(t.network, nworld) for t in teachers]
     drives = jnp.asarray(np.random.default_rng(cfg.seed).uniform(size=nworld) < cfg.teacher_prob)
@@ -412,7 +522,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         frames = (networks.sequence_frames(rollout["actor_x"][..., -n_image:], nworld // cfg.minibatches)
                   if n_image else None)
         t_update = time.perf_counter()
-        state, aux, metrics = step(state, rollout, last_value, frames=frames, aux=aux, aux_cols=aux_cols)
+        state, aux, metrics = step(state, rollout, last_value, frames=frames, aux=aux, aux_cols=aux_cols, latent_cols=latent_cols)
         jax.block_until_ready(state.params)
         t_end = time.perf_counter()
         row = {"iteration": it + 1, "env_steps": (it + 1) * steps_per_iter, **{k: float(v) for k, v in metrics.items()},

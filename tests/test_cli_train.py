@@ -113,6 +113,11 @@ def test_bad_input_exits_nonzero(tmp_path):
     assert "is another network than the student's" in _refused("distill", "--teacher", "assets/policies/walk-pretrained",
                                                                "--init", "assets/policies/walk-pretrained", "--network",
                                                                "gru", "--out", str(tmp_path / "d"))
+    w = "assets/policies/walk-pretrained"
+    assert "drop --vision" in _refused("distill", "--teacher", w, "--scan-eyes", "--vision", "--out", str(tmp_path / "d"))
+    assert "add --vision" in _refused("distill", "--teacher", w, "--from-scan", w, "--out", str(tmp_path / "d"))
+    assert "not both" in _refused("distill", "--teacher", w, "--from-scan", w, "--init", w, "--vision", "--out",
+                                  str(tmp_path / "d"))
     assert "latency must be a multiple of 0.005 s" in _refused("eval", "--checkpoint",
                                                                "assets/policies/walk-pretrained", "--latency",
                                                                "0.003", "--json")

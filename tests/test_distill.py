@@ -407,3 +407,105 @@ def test_the_students_act_encodes_only_the_changed_depth_images_with_the_same_ou
     _, out2 = plain(s1, obs, h1, key)
     gap = np.abs(np.asarray(out1[3]) - np.asarray(out2[3])).max(axis=-1)
     assert gap[5] > 1e-4 and np.all(np.delete(gap, 5) < 1e-5), gap
+
+
+def _scan_and_depth_students(tmp_path):
+    """A random scan-eyed student (normalisers of random mean and spread, saved and loaded as a
+    checkpoint) and the depth student's network it fits: the scan 20 wide, so its latent too."""
+    import jax
+    import jax.numpy as jnp
+
+    from learning import checkpoint, ppo
+    from learning.distill import scan_eyes
+
+    dims = {"proprio": 45, "height_scan": 20, "privileged": 13, "depth": 48 * 64}
+    net = NetworkConfig(actor_obs=("proprio", "depth"), critic_obs=("proprio", "height_scan", "privileged"), gru_size=16,
+                        actor_hidden=(32,), critic_hidden=(32,), image_latent=20)
+    scan_net = dataclasses.replace(scan_eyes(net), image_latent=128)  # its latent width is unused: no image
+    assert scan_net.actor_obs == ("proprio", "height_scan")
+    rng = np.random.default_rng(0)
+    state = ppo.init_state(ppo.PPOConfig(), scan_net, dims, jax.random.PRNGKey(3))
+    stats = lambda n: ppo.RunningStats(jnp.asarray(rng.normal(size=n), jnp.float32),  # noqa: E731
+                                       jnp.asarray(rng.uniform(0.5, 2.0, n), jnp.float32), jnp.asarray(100.0))
+    state = state.replace(actor_stats=stats(65), critic_stats=stats(78))
+    checkpoint.save(tmp_path / "scan", state, scan_net, dims, {})
+    return net, dims, checkpoint.load_policy(tmp_path / "scan")
+
+
+def test_a_depth_student_started_from_a_scan_student_acts_as_it_where_its_latent_reads_the_scan(tmp_path):
+    """Phase 2 of the two-phase student: every weight but the image encoder's is the scan
+    student's, the offset folded into the GRU's input biases, so that fed the normalised scan +
+    SCAN_LATENT_OFFSET where its image latent goes, the depth student's GRU, actions and values
+    are the scan student's over several steps; the actor's normaliser is the scan student's less
+    the scan columns. A student of another network is refused."""
+    import jax
+    import jax.numpy as jnp
+
+    from learning import networks, ppo
+    from learning.distill import SCAN_LATENT_OFFSET, start_from_scan_student
+    from learning.networks import ActorCritic
+
+    net, dims, scan = _scan_and_depth_students(tmp_path)
+    template = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(5))
+    state = start_from_scan_student(template, net, scan)
+    np.testing.assert_array_equal(state.actor_stats.mean, scan.actor_stats.mean[:45])
+    encoder, fresh = state.params["params"]["actor_image"], template.params["params"]["actor_image"]
+    np.testing.assert_array_equal(encoder["Conv_0"]["kernel"], fresh["Conv_0"]["kernel"])
+    np.testing.assert_array_equal(encoder["Dense_0"]["kernel"], fresh["Dense_0"]["kernel"])
+    assert np.all(np.asarray(encoder["Dense_0"]["bias"]) == SCAN_LATENT_OFFSET)  # a fresh latent reads about the mean scan
+    core = ActorCritic(dataclasses.replace(net, actor_obs=("proprio",)))  # as distill.student_actor runs it
+    rng = np.random.default_rng(1)
+    h_scan = h_depth = networks.initial_hidden(net, 8)
+    first = jnp.zeros((1, 8), bool)
+    for _ in range(4):
+        obs = {k: jnp.asarray(rng.normal(size=(8, d)), jnp.float32) for k, d in dims.items() if k != "depth"}
+        xs = networks.inputs(obs, scan.network.actor_obs, scan.actor_stats)
+        xc = networks.inputs(obs, net.critic_obs, state.critic_stats)
+        xd = jnp.concatenate([networks.inputs(obs, ("proprio",), state.actor_stats), xs[:, 45:] + SCAN_LATENT_OFFSET], -1)
+        mean_s, value_s, h_scan = ActorCritic(scan.network).apply(scan.params, xs[None], xc[None], first, h_scan)
+        mean_d, value_d, h_depth = core.apply(state.params, xd[None], xc[None], first, h_depth)
+        np.testing.assert_allclose(mean_d, mean_s, atol=1e-5)
+        np.testing.assert_allclose(value_d, value_s, atol=1e-5)
+        np.testing.assert_allclose(h_depth[0], h_scan[0], atol=1e-5)
+    assert np.abs(np.asarray(h_scan[0])).max() > 0.1  # the GRU's state is not trivially equal
+    with pytest.raises(ValueError, match="not this depth student's"):
+        start_from_scan_student(template, dataclasses.replace(net, gru_size=8), scan)
+
+
+def test_the_latent_loss_reads_each_distinct_frame_once_against_the_scan_where_it_first_shows():
+    """latent_loss: the squared error of each distinct frame's latent to the normalised scan +
+    offset at the step the frame first shows, the same whether the update encodes every step's
+    image or the distinct frames only (networks.sequence_frames), and equal to the hand sum."""
+    import functools
+
+    import jax
+    import jax.numpy as jnp
+
+    from learning import distill as dagger
+    from learning.distill import SCAN_LATENT_OFFSET
+    from learning.networks import ActorCritic
+
+    rng = np.random.default_rng(2)
+    t, b, p, s = 12, 4, 48 * 64, 20
+    held = np.take_along_axis(rng.random((4, b, p)), ((np.arange(t)[:, None] + np.arange(b)[None]) // 5)[..., None], 0)
+    held[7, 1] = rng.random(p)  # an episode start's frame between two refreshes
+    net = NetworkConfig(actor_obs=("proprio", "depth"), critic_obs=("proprio", "height_scan"), gru_size=16,
+                        actor_hidden=(32,), critic_hidden=(32,), image_latent=s)
+    cfg = DistillConfig(network=net, latent_coef=1.0)
+    scan = rng.normal(size=(t, b, s))
+    batch = {"actor_x": jnp.asarray(np.concatenate([rng.random((t, b, 45)), held], -1), jnp.float32),
+             "critic_x": jnp.asarray(np.concatenate([rng.random((t, b, 45)), scan], -1), jnp.float32),
+             "prev_done": jnp.zeros((t, b), bool), "label": jnp.zeros((t, b, 12)), "returns": jnp.zeros((t, b))}
+    batch["h0"] = (jnp.zeros((b, 16)), jnp.zeros((b, 16)))
+    params = ActorCritic(net).init(jax.random.PRNGKey(0), batch["actor_x"], batch["critic_x"], batch["prev_done"], batch["h0"])
+    latent_cols = jnp.arange(45, 45 + s)
+    frames = dagger.networks.sequence_frames(held, worlds=b, multiple=4)
+    assert frames == 16  # 14 distinct frames, padded
+    got = {f: float(dagger.loss(params, None, ActorCritic(net, sequence_frames=f), cfg, batch, latent_cols=latent_cols)[1]
+                    ["distill/latent_loss"]) for f in (None, frames)}
+    encode = functools.partial(ActorCritic(net).apply, params, method=lambda m, x: m.actor_image(x))
+    errors = [np.sum((np.asarray(encode(jnp.asarray(held[i, w][None], jnp.float32)))[0] - scan[i, w] - SCAN_LATENT_OFFSET) ** 2)
+              for i in range(t) for w in range(b) if i == 0 or np.any(held[i, w] != held[i - 1, w])]
+    assert len(errors) == 3 + 5 + 3 + 3  # world 1: its 3 frames, the odd one and the held one again after it
+    hand = np.sum(errors) / (len(errors) * s)
+    assert got[None] == pytest.approx(hand, rel=1e-5) and got[frames] == pytest.approx(hand, rel=1e-5)
