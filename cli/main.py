@@ -444,7 +444,7 @@ def distill(
     """
     from eval.report import init_chain
     from learning.checkpoint import load_policy
-    from learning.distill import DistillConfig, distill as run_distill, scan_eyes as scan_eyes_of
+    from learning.distill import DistillConfig, check_scan_student, distill as run_distill, scan_eyes as scan_eyes_of
     from learning.recipes import Recipe, env_config, train_config
     from learning.train import to_jsonable
     from physics.env import BatchedEnv
@@ -457,6 +457,8 @@ def distill(
         raise UserError("--scan-eyes is the student without a camera (phase 1): drop --vision")
     if from_scan is not None and not vision:
         raise UserError("--from-scan starts a depth student (phase 2): add --vision")
+    if latent_coef and from_scan is None and resume is None:
+        raise UserError("--latent-coef regresses the latent of a student started --from-scan: add it")
     if resume is not None:
         stored = json.loads((resume / "config.json").read_text()) if (resume / "config.json").is_file() else None
         if stored is None or "distill" not in stored:
@@ -481,8 +483,6 @@ def distill(
             load_policy(t)  # a missing or corrupt checkpoint fails before any world is built
         start = load_policy(init) if init is not None else None  # the same, for the student's start
         scan = load_policy(from_scan) if from_scan is not None else None
-        if scan is not None and "height_scan" not in scan.obs_dims:
-            raise UserError(f"--from-scan {from_scan} has no height scan: not a scan-eyed student")
         base = Recipe.from_record(policy.meta.get("recipe", {}))
         try:
             recipe = dataclasses.replace(base, task=task or base.task, network=network, gru_size=gru_size, nworld=nworld,
@@ -492,10 +492,14 @@ def distill(
         except ValueError as err:
             raise UserError(str(err)) from None
         net = train_config(recipe).network
-        if scan_eyes:
-            net = scan_eyes_of(train_config(dataclasses.replace(recipe, vision=True)).network)
-        if scan is not None:
-            net = dataclasses.replace(net, image_latent=scan.obs_dims["height_scan"])
+        try:  # the two-phase student's networks (learning.distill.scan_eyes), checked before any world is built
+            if scan_eyes:
+                net = scan_eyes_of(train_config(dataclasses.replace(recipe, vision=True)).network)
+            if scan is not None:
+                net = dataclasses.replace(net, image_latent=scan.obs_dims.get("height_scan", 0))
+                check_scan_student(net, scan)
+        except ValueError as err:
+            raise UserError(f"{err}" if scan is None else f"--from-scan {from_scan}: {err}") from None
         try:  # DistillConfig checks its own fields (epochs, minibatches, the teacher's share)
             cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
                                 teacher_decay=teacher_decay, learning_rate=learning_rate, network=net,

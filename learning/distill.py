@@ -132,9 +132,22 @@ def _captures(names: tuple[str, ...]):
 
 
 def scan_eyes(net: NetworkConfig) -> NetworkConfig:
-    """Phase 1's student: the depth student's network `net` with the height scan where its image
-    was (the image comes last in the actor's input, so the scan is its last vector group)."""
-    return dataclasses.replace(net, actor_obs=tuple("height_scan" if g in networks.IMAGE_GROUPS else g for g in net.actor_obs))
+    """Phase 1's student: the depth student's GRU network `net` with the height scan where its
+    image's latent goes, i.e. its last vector group (networks.inputs puts the image last)."""
+    if not net.gru_size or not networks.image_groups(net.actor_obs):
+        raise ValueError("a two-phase student is a GRU student whose actor sees an image (--network gru --vision)")
+    return dataclasses.replace(net, actor_obs=networks.vector_groups(net.actor_obs) + ("height_scan",))
+
+
+def check_scan_student(net: NetworkConfig, scan: checkpoint.Policy) -> None:
+    """Refuses (ValueError) a phase-2 start unless `scan` is the depth student `net` with the scan
+    for eyes (any image_latent: it reads no image) and net's latent is as wide as the scan."""
+    if dataclasses.replace(scan_eyes(net), image_latent=scan.network.image_latent) != scan.network:
+        raise ValueError(f"the scan student's network {scan.network} is not this depth student's with the scan "
+                         f"for eyes: {scan_eyes(net)}")
+    if net.image_latent != scan.obs_dims.get("height_scan"):
+        raise ValueError(f"the depth student's image latent ({net.image_latent}) must be as wide as the scan "
+                         f"({scan.obs_dims.get('height_scan')})")
 
 
 def _gru_cell(tree: dict) -> dict:
@@ -150,13 +163,17 @@ def start_from_scan_student(template: ppo.TrainState, net: NetworkConfig, scan: 
     its image encoder's, its noise and its normalisers the scan-eyed student's (scan_eyes(net),
     any image_latent), so that it acts as that student does where its latent [B, S] equals the
     normalised scan + SCAN_LATENT_OFFSET: the offset is folded into the actor GRU's input biases,
-    and the actor's normaliser drops the scan's columns (the image is not normalised)."""
-    if dataclasses.replace(scan_eyes(net), image_latent=scan.network.image_latent) != scan.network:
-        raise ValueError(f"the scan student's network {scan.network} is not this depth student's with the scan "
-                         f"for eyes: {scan_eyes(net)}")
-    if net.actor_obs[-1] not in networks.IMAGE_GROUPS or net.image_latent != scan.obs_dims["height_scan"]:
-        raise ValueError(f"the depth student's image must come last and its latent be the scan's width "
-                         f"({scan.obs_dims['height_scan']}), got {net.actor_obs} and {net.image_latent}")
+    and the actor's normaliser drops the scan's columns (the image is not normalised). The latent
+    loss's targets are the scan normalised by the critic's stats, which equal the actor's where
+    both followed the same observations (asserted); phase 2 goes on updating them, a drift of
+    the scan's statistics between the phases' data that the GRU's weights do not follow."""
+    check_scan_student(net, scan)
+    n = net.image_latent
+    scan_cols = aux_columns(DistillConfig(network=scan.network), scan.obs_dims, ("height_scan",))
+    if not (np.allclose(scan.actor_stats.mean[-n:], scan.critic_stats.mean[scan_cols], atol=1e-5)
+            and np.allclose(scan.actor_stats.var[-n:], scan.critic_stats.var[scan_cols], rtol=1e-4)):
+        raise ValueError("the scan student's actor and critic normalise the scan differently: the latent's targets "
+                         "would not be what its GRU read")
     params = jax.tree.map(jnp.asarray, scan.params)
     encoder = template.params["params"]["actor_image"]
     # a fresh encoder's latent is ~0.1 +- 0.2, a scan 5 sigma below its mean (a pit everywhere):
@@ -167,7 +184,6 @@ def start_from_scan_student(template: ppo.TrainState, net: NetworkConfig, scan: 
     shapes = lambda p: jax.tree.map(jnp.shape, p)  # noqa: E731
     if shapes(params) != shapes(template.params):
         raise ValueError("the scan student's weights do not fit the depth student's")
-    n = net.image_latent
     cell = _gru_cell(params["params"]["actor_rnn"])
     for gate in ("ir", "iz", "in"):  # scan = latent - offset: W [x, scan] + b = W [x, latent] + (b - offset W's latent rows)
         cell[gate] = {**cell[gate], "bias": cell[gate]["bias"] - SCAN_LATENT_OFFSET * cell[gate]["kernel"][-n:].sum(axis=0)}
@@ -232,7 +248,9 @@ def latent_loss(latent, img, scan, max_frames: int | None):
     encoder's output in ActorCritic, [T * b, S] of every step time-major, or (max_frames set,
     networks._encode_sequence) [max_frames, S] of the frames in world-major order of first
     showing, padded. A frame's target is the scan at the step it first shows, i.e. its latency
-    after it was taken: the latent reads the ground where the robot is now."""
+    after it was taken: the latent reads the ground where the robot is now. (A frame carried
+    over from the rollout before counts again, against a later step's scan: frame_starts marks
+    every sequence's first step.)"""
     new = networks.frame_starts(img)  # [T, b]
     target = scan + SCAN_LATENT_OFFSET
     if max_frames is None:
@@ -476,8 +494,8 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     latent_cols = None
     if cfg.latent_coef:
         if net.image_latent != env.obs_dims.get("height_scan"):
-            raise ValueError(f"the latent loss regresses the height scan: the image latent ({net.image_latent}) must be "
-                             f"as wide ({env.obs_dims.get('height_scan')})")
+            raise ValueError(f"the latent loss regresses the height scan: the image latent ({net.image_latent}) "
+                             f"must be as wide ({env.obs_dims.get('height_scan')})")
         latent_cols = jnp.asarray(aux_columns(cfg, env.obs_dims, ("height_scan",)))
     start_key = jax.random.PRNGKey(cfg.seed + 1)
     th = [networks.initial_hidden(t.network, nworld) for t in teachers]

@@ -118,6 +118,11 @@ def test_bad_input_exits_nonzero(tmp_path):
     assert "add --vision" in _refused("distill", "--teacher", w, "--from-scan", w, "--out", str(tmp_path / "d"))
     assert "not both" in _refused("distill", "--teacher", w, "--from-scan", w, "--init", w, "--vision", "--out",
                                   str(tmp_path / "d"))
+    assert "add it" in _refused("distill", "--teacher", w, "--vision", "--latent-coef", "1", "--out", str(tmp_path / "d"))
+    assert "a GRU student" in _refused("distill", "--teacher", w, "--scan-eyes", "--network", "mlp", "--out", str(tmp_path / "d"))
+    # a teacher is no scan student: refused before any world is built
+    assert f"--from-scan {w}: the scan student's network" in _refused("distill", "--teacher", w, "--from-scan", w, "--vision",
+                                                                       "--out", str(tmp_path / "d"))
     assert "latency must be a multiple of 0.005 s" in _refused("eval", "--checkpoint",
                                                                "assets/policies/walk-pretrained", "--latency",
                                                                "0.003", "--json")

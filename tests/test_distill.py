@@ -427,7 +427,9 @@ def _scan_and_depth_students(tmp_path):
     state = ppo.init_state(ppo.PPOConfig(), scan_net, dims, jax.random.PRNGKey(3))
     stats = lambda n: ppo.RunningStats(jnp.asarray(rng.normal(size=n), jnp.float32),  # noqa: E731
                                        jnp.asarray(rng.uniform(0.5, 2.0, n), jnp.float32), jnp.asarray(100.0))
-    state = state.replace(actor_stats=stats(65), critic_stats=stats(78))
+    actor, critic = stats(65), stats(78)  # both follow the same scan: its columns alike
+    critic = critic.replace(mean=critic.mean.at[45:65].set(actor.mean[45:]), var=critic.var.at[45:65].set(actor.var[45:]))
+    state = state.replace(actor_stats=actor, critic_stats=critic)
     checkpoint.save(tmp_path / "scan", state, scan_net, dims, {})
     return net, dims, checkpoint.load_policy(tmp_path / "scan")
 
@@ -442,13 +444,14 @@ def test_a_depth_student_started_from_a_scan_student_acts_as_it_where_its_latent
     import jax.numpy as jnp
 
     from learning import networks, ppo
-    from learning.distill import SCAN_LATENT_OFFSET, start_from_scan_student
+    from learning.distill import SCAN_LATENT_OFFSET, scan_eyes, start_from_scan_student
     from learning.networks import ActorCritic
 
     net, dims, scan = _scan_and_depth_students(tmp_path)
     template = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(5))
     state = start_from_scan_student(template, net, scan)
     np.testing.assert_array_equal(state.actor_stats.mean, scan.actor_stats.mean[:45])
+    np.testing.assert_array_equal(state.params["params"]["log_std"], scan.params["params"]["log_std"])
     encoder, fresh = state.params["params"]["actor_image"], template.params["params"]["actor_image"]
     np.testing.assert_array_equal(encoder["Conv_0"]["kernel"], fresh["Conv_0"]["kernel"])
     np.testing.assert_array_equal(encoder["Dense_0"]["kernel"], fresh["Dense_0"]["kernel"])
@@ -460,9 +463,10 @@ def test_a_depth_student_started_from_a_scan_student_acts_as_it_where_its_latent
     for _ in range(4):
         obs = {k: jnp.asarray(rng.normal(size=(8, d)), jnp.float32) for k, d in dims.items() if k != "depth"}
         xs = networks.inputs(obs, scan.network.actor_obs, scan.actor_stats)
-        xc = networks.inputs(obs, net.critic_obs, state.critic_stats)
+        xc = networks.inputs(obs, net.critic_obs, scan.critic_stats)
         xd = jnp.concatenate([networks.inputs(obs, ("proprio",), state.actor_stats), xs[:, 45:] + SCAN_LATENT_OFFSET], -1)
         mean_s, value_s, h_scan = ActorCritic(scan.network).apply(scan.params, xs[None], xc[None], first, h_scan)
+        xc = networks.inputs(obs, net.critic_obs, state.critic_stats)
         mean_d, value_d, h_depth = core.apply(state.params, xd[None], xc[None], first, h_depth)
         np.testing.assert_allclose(mean_d, mean_s, atol=1e-5)
         np.testing.assert_allclose(value_d, value_s, atol=1e-5)
@@ -470,6 +474,14 @@ def test_a_depth_student_started_from_a_scan_student_acts_as_it_where_its_latent
     assert np.abs(np.asarray(h_scan[0])).max() > 0.1  # the GRU's state is not trivially equal
     with pytest.raises(ValueError, match="not this depth student's"):
         start_from_scan_student(template, dataclasses.replace(net, gru_size=8), scan)
+    with pytest.raises(ValueError, match="as wide as the scan"):
+        start_from_scan_student(template, dataclasses.replace(net, image_latent=128), scan)
+    with pytest.raises(ValueError, match="normalise the scan differently"):
+        start_from_scan_student(template, net, scan.replace(critic_stats=scan.critic_stats.replace(
+            mean=scan.critic_stats.mean + 0.1)))
+    # the image's latent goes last whatever follows it in the actor's groups
+    ftg = dataclasses.replace(net, actor_obs=("proprio", "depth", "ftg"))
+    assert scan_eyes(ftg).actor_obs == ("proprio", "ftg", "height_scan")
 
 
 def test_the_latent_loss_reads_each_distinct_frame_once_against_the_scan_where_it_first_shows():
@@ -509,3 +521,7 @@ def test_the_latent_loss_reads_each_distinct_frame_once_against_the_scan_where_i
     assert len(errors) == 3 + 5 + 3 + 3  # world 1: its 3 frames, the odd one and the held one again after it
     hand = np.sum(errors) / (len(errors) * s)
     assert got[None] == pytest.approx(hand, rel=1e-5) and got[frames] == pytest.approx(hand, rel=1e-5)
+    # it enters the loss by latent_coef: the total moves by the coefficient's share of it
+    total = {c: float(dagger.loss(params, None, ActorCritic(net, sequence_frames=frames), dataclasses.replace(cfg, latent_coef=c),
+                                  batch, latent_cols=latent_cols)[0]) for c in (1.0, 3.0)}
+    assert total[3.0] - total[1.0] == pytest.approx(2 * hand, rel=1e-4)
