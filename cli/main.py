@@ -397,6 +397,7 @@ def distill(
     scan_eyes: bool = False,
     from_scan: Path | None = None,
     latent_coef: float = 0.0,
+    scan_view: Literal["full", "camera"] = "full",
     seed: int = 0,
     checkpoint_every: int = 10,
     resume: Path | None = None,
@@ -435,6 +436,9 @@ def distill(
             GRU, heads, noise and normalisers; its image latent as wide as the scan, standing
             for it), so that only its image encoder starts fresh.
         latent_coef: with --from-scan, weight of the image latent's regression to the height scan.
+        scan_view: the height scan the student and its critic read: full, the env's; camera, as the
+            depth camera would show it (the scan of the time its frame was taken, the rows out of
+            its view zeroed; the env renders the camera for the frames' times). Give both phases the same.
         seed: RNG seed.
         checkpoint_every: iterations between checkpoints.
         resume: continue this run folder from its latest checkpoint (its own config).
@@ -486,7 +490,7 @@ def distill(
         base = Recipe.from_record(policy.meta.get("recipe", {}))
         try:
             recipe = dataclasses.replace(base, task=task or base.task, network=network, gru_size=gru_size, nworld=nworld,
-                                         vision=vision, init_std=None,
+                                         vision=vision or (scan_eyes and scan_view == "camera"), init_std=None,
                                          iterations=iterations, seed=seed, checkpoint_every=checkpoint_every,
                                          device=device, nshards=None).validate()
         except ValueError as err:
@@ -504,7 +508,7 @@ def distill(
             cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
                                 teacher_decay=teacher_decay, learning_rate=learning_rate, network=net,
                                 student_action=student_action, epochs=epochs, minibatches=minibatches,
-                                aux_coef=aux_coef, latent_coef=latent_coef)
+                                aux_coef=aux_coef, latent_coef=latent_coef, scan_view=scan_view)
         except ValueError as err:
             raise UserError(str(err)) from None
         if nworld % minibatches:

@@ -46,6 +46,7 @@ from flax import serialization
 from learning import checkpoint, networks, ppo
 from learning.networks import ActorCritic, NetworkConfig
 from learning.run_folder import git_state
+from physics import depth as depth_camera
 from learning.train import (BatchedEnvLike, Collector, collector_bytes, plot_curve, record_resume, resume_collector, start_collector,
                             to_jsonable, truncate_metrics)
 from physics.env_config import TASK_OBSTACLES
@@ -53,6 +54,7 @@ from physics.terrain import Obstacle
 
 
 STUDENT_ACTIONS = ("sample", "mean")  # DistillConfig.student_action
+SCAN_VIEWS = ("full", "camera")  # DistillConfig.scan_view
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,6 +92,15 @@ class DistillConfig:
     # regresses the critic's normalised height scan at the step the frame first shows, plus
     # SCAN_LATENT_OFFSET (start_from_scan_student); the latent must be as wide as the scan
     latent_coef: float = 0.0
+    # the height scan the student (and its critic) reads: "full", the env's; "camera", as the
+    # depth camera would show it (camera_view): the scan of the time the depth frame it sees was
+    # taken (10 Hz, 0.20-0.26 s latency), the rows nearer than camera_scan_x m zeroed, out of its
+    # view (the floor shows from ~0.46 m ahead of the camera, 0.19 m ahead of the base, at the
+    # default design). A scan student that reads it has to remember the gap it saw, as a depth
+    # student has, and the latent of a depth student started from it regresses a scan each frame
+    # shows. The teachers read the env's.
+    scan_view: str = "full"
+    camera_scan_x: float = 0.75
 
     def __post_init__(self):
         object.__setattr__(self, "aux_groups", tuple(self.aux_groups))  # a resumed config reads lists
@@ -104,6 +115,8 @@ class DistillConfig:
         if self.aux_coef and not set(self.aux_groups) <= set(networks.vector_groups(self.network.critic_obs)):
             raise ValueError(f"aux_groups {self.aux_groups} must be vector critic groups of the student "
                              f"({networks.vector_groups(self.network.critic_obs)})")
+        if self.scan_view not in SCAN_VIEWS:
+            raise ValueError(f"scan_view must be one of {SCAN_VIEWS}, got {self.scan_view!r}")
         if self.student_action not in STUDENT_ACTIONS:
             raise ValueError(f"student_action must be one of {STUDENT_ACTIONS}, got {self.student_action!r}")
         if self.epochs < 1 or self.minibatches < 1:
@@ -395,13 +408,43 @@ def student_actor(net: NetworkConfig) -> Callable:
     return step
 
 
-def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, th, drives):
+def camera_view(cfg: DistillConfig, env: BatchedEnvLike) -> Callable:
+    """The student's height scan as the camera would show it (cfg.scan_view "camera"): a function
+    (step, stream, obs, scans) -> (scans, obs with that scan) of the env state's episode steps
+    (N,) and depth stream (physics.depth.DepthStream), scans [N, K, S] the raw scans of the
+    last K policy steps, newest first (None: none yet, every world as at its episode start). The
+    frame a world's image shows was taken at its episode time physics.depth.observe picks (the
+    stream's own rule, run on the frames' times): its scan is the one of that step."""
+    cam, dt = env.cfg.depth, env.dt
+    if cam is None:
+        raise ValueError("the camera's view of the scan needs the env's camera (a --vision recipe)")
+    k = int(np.ceil((cam.latency_s[1] + cam.period_s) / dt - 1e-9)) + 1  # the oldest frame a world may show, in steps
+    near = jnp.asarray(env.cfg.scan.points()[:, 0] < cfg.camera_scan_x)
+
+    @jax.jit
+    def view(step, stream, obs, scans):
+        scan = obs["height_scan"]
+        fresh = jnp.repeat(scan[:, None], k, axis=1)
+        if scans is not None:  # an episode's first step: nothing older exists (depth.start: nor in the camera)
+            fresh = jnp.where((step == 0)[:, None, None], fresh, jnp.concatenate([scan[:, None], scans[:, :-1]], axis=1))
+        t = step * dt
+        taken = depth_camera.observe(stream.replace(frames=stream.time[:, :, None, None]), t)[:, 0, 0]
+        age = jnp.clip(jnp.round((t - taken) / dt).astype(jnp.int32), 0, k - 1)
+        seen = jnp.take_along_axis(fresh, age[:, None, None], axis=1)[:, 0]
+        return fresh, {**obs, "height_scan": jnp.where(near, 0.0, seen)}
+
+    return view
+
+
+def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, th, drives, scans=None):
     """One rollout of `unroll` steps; returns (state, rollout, last_value, collector, th, drives, info).
     acts: the student's act (student_actor) and the teachers' (obs, th, kinds) -> (labels, th).
     th: every teacher's hidden state; a world's label is its own teacher's action (acts[1]).
     info["ends"]: per step, episode_metrics' (done, return, length, success, student, kind), each
-    [nworld], of the episodes that ended at that step."""
-    student_act, teacher_act = acts
+    [nworld], of the episodes that ended at that step. cfg.scan_view "camera": the student reads
+    camera_view's scan (acts[2]), scans its history (None at the start), info["scans"] the next's."""
+    student_act, teacher_act = acts[:2]
+    view = acts[2] if len(acts) > 2 else None
     net = cfg.network
     env_state, h, prev_done, h0 = c.env_state, c.h, c.prev_done, c.h
     key = state.key
@@ -416,8 +459,11 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         key, k_act, k_draw = jax.random.split(key, 3)
         t = time.perf_counter()
         obs = jax.block_until_ready(env.observe(env_state))
+        seen = obs
+        if view is not None:
+            scans, seen = view(env_state.step, env_state.depth, obs, scans)
         t_obs = time.perf_counter()
-        state, (sample, _, value, mean, h, actor_x, critic_x), cache = student_act(state, obs, h, k_act, cache)
+        state, (sample, _, value, mean, h, actor_x, critic_x), cache = student_act(state, seen, h, k_act, cache)
         jax.block_until_ready(sample)
         t_student = time.perf_counter()
         obstacle = getattr(env_state, "obstacle", None)
@@ -442,9 +488,10 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         prev_done = done
         ends.append((done, env_state.last_return, env_state.last_length, getattr(env_state, "last_success", jnp.zeros_like(done)),
                      student, kinds))
-    _, _, last_value, _, _, _, _ = _act(net, state, env.observe(env_state), h, key)
+    obs = env.observe(env_state)
+    _, _, last_value, _, _, _, _ = _act(net, state, obs if view is None else view(env_state.step, env_state.depth, obs, scans)[1], h, key)
     rollout = {k: jnp.stack(v) for k, v in cols.items()} | {"h0": h0}
-    info = {"ends": ends, "teacher_share": float(jnp.mean(jnp.stack(driven))), "times": times}
+    info = {"ends": ends, "teacher_share": float(jnp.mean(jnp.stack(driven))), "times": times, "scans": scans}
     return state.replace(key=key), rollout, last_value, Collector(env_state, h, prev_done), th, drives, info
 
 
@@ -500,7 +547,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     start_key = jax.random.PRNGKey(cfg.seed + 1)
     th = [networks.initial_hidden(t.network, nworld) for t in teachers]
     drives = jnp.asarray(np.random.default_rng(cfg.seed).uniform(size=nworld) < cfg.teacher_prob)
-    aux, aux_cols = None, None
+    aux, aux_cols, scans = None, None, None
     if cfg.aux_coef:  # a fresh head (a started-from student's too), saved beside th and drives
         aux_cols = jnp.asarray(aux_columns(cfg, env.obs_dims))
         aux_params = aux_head(cfg, len(aux_cols)).init(jax.random.PRNGKey(cfg.seed + 2), jnp.zeros((1, net.gru_size)))
@@ -517,6 +564,8 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
             raw = serialization.msgpack_restore(extra.read_bytes())
             if len(teachers) == 1 and isinstance(raw["th"], dict) and "0" in raw["th"] and not isinstance(raw["th"]["0"], dict):
                 raw["th"] = {"0": raw["th"]}  # written by the one-teacher version: th was one hidden state
+            if "scans" in raw:  # the camera view's scan history
+                scans = jnp.asarray(raw.pop("scans"))
             saved = jax.tree.map(jnp.asarray, serialization.from_state_dict(_extra_state(th, drives, aux), raw))
             th, drives, aux = saved["th"], saved["drives"], saved.get("aux")
     else:
@@ -531,12 +580,15 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
 
     acts = (student_actor(net),
             jax.jit(functools.partial(_teachers_act, [t.network for t in teachers], teacher_states, jnp.asarray(table))))
+    if cfg.scan_view == "camera":
+        acts += (camera_view(cfg, env),)
     step = jax.jit(functools.partial(update, cfg), static_argnames="frames")
     n_image = _image_columns(net)
     steps_per_iter = nworld * cfg.unroll
     for it in range(int(state.iteration), cfg.iterations):
         t0 = time.perf_counter()
-        state, rollout, last_value, collector, th, drives, info = collect(env, cfg, acts, state, collector, th, drives)
+        state, rollout, last_value, collector, th, drives, info = collect(env, cfg, acts, state, collector, th, drives, scans)
+        scans = info["scans"]
         frames = (networks.sequence_frames(rollout["actor_x"][..., -n_image:], nworld // cfg.minibatches)
                   if n_image else None)
         t_update = time.perf_counter()
@@ -556,7 +608,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
             levels = np.asarray(collector.env_state.level) if hasattr(collector.env_state, "level") else None
             extra = {"collector.msgpack": collector_bytes(env, collector),
-                     "distill.msgpack": serialization.to_bytes(jax.device_get(_extra_state(th, drives, aux)))}
+                     "distill.msgpack": serialization.to_bytes(jax.device_get(_extra_state(th, drives, aux, scans)))}
             checkpoint.save(run / "checkpoint", state, net, env.obs_dims, meta or {}, levels, extra)
             plot_curve(run)
         if progress is not None:
@@ -564,10 +616,10 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     return state
 
 
-def _extra_state(th, drives, aux) -> dict:
-    """What distill.msgpack holds: the teachers' hidden states, who drives, and the auxiliary
-    head's weights and Adam state (its columns follow from the config)."""
-    return {"th": th, "drives": drives} | ({} if aux is None else {"aux": aux})
+def _extra_state(th, drives, aux, scans=None) -> dict:
+    """What distill.msgpack holds: the teachers' hidden states, who drives, the auxiliary head's
+    weights and Adam state (its columns follow from the config) and the camera view's scans."""
+    return {"th": th, "drives": drives} | ({} if aux is None else {"aux": aux}) | ({} if scans is None else {"scans": scans})
 
 
 def episode_metrics(done, returns, lengths, success, student, kind, task: str) -> dict:

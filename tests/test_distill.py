@@ -27,6 +27,12 @@ def teacher(tmp_path_factory):
     return root / "run" / "checkpoint"
 
 
+def jax_key(seed: int):
+    import jax
+
+    return jax.random.PRNGKey(seed)
+
+
 def _distill(teacher, run, iterations, resume=False, **kw):
     env = PointMassEnv()
     cfg = DistillConfig(iterations=iterations, checkpoint_every=5, unroll=50, minibatches=2, learning_rate=3e-3,
@@ -525,3 +531,45 @@ def test_the_latent_loss_reads_each_distinct_frame_once_against_the_scan_where_i
     total = {c: float(dagger.loss(params, None, ActorCritic(net, sequence_frames=frames), dataclasses.replace(cfg, latent_coef=c),
                                   batch, latent_cols=latent_cols)[0]) for c in (1.0, 3.0)}
     assert total[3.0] - total[1.0] == pytest.approx(2 * hand, rel=1e-4)
+
+
+def test_the_camera_view_of_the_scan_is_the_scan_of_the_time_the_shown_frame_was_taken():
+    """scan_view "camera": a world reads the scan of the step its depth image's frame was taken
+    (10 Hz frames, the newest at least its latency old: physics.depth's rule), the rows nearer
+    than camera_scan_x zeroed; an episode start has only its first step's scan. Hand values with
+    a scan that reads the number of the step it was taken at."""
+    import types
+
+    import jax.numpy as jnp
+
+    from learning.distill import camera_view
+    from physics import depth
+    from physics.depth import DepthConfig, DepthStream
+    from physics.sim import ScanConfig
+
+    cam, scan_cfg = DepthConfig(size=(2, 2)), ScanConfig()
+    env = types.SimpleNamespace(cfg=types.SimpleNamespace(depth=cam, scan=scan_cfg), dt=0.02)
+    view = camera_view(DistillConfig(scan_view="camera"), env)
+    near = scan_cfg.points()[:, 0] < 0.75
+    assert near.sum() == 8 * 11  # rows -0.45 .. 0.6 m
+    n, frame = 2, jnp.zeros((2, 2, 2))
+    stream = depth.start(DepthStream.zeros(n, cam), jnp.ones(n, bool), frame, jax_key(0), cam)
+    stream = stream.replace(latency=jnp.asarray([0.22, 0.20]))
+    steps, scans, seen = np.zeros(n, int), None, {}
+    for g in range(37):
+        if g == 20:  # world 1's episode ends: it starts again, its camera too
+            steps[1] = 0
+            stream = depth.start(stream, jnp.asarray([False, True]), frame, jax_key(1), cam)
+            stream = stream.replace(latency=jnp.asarray([0.22, 0.20]))
+        elif g and g % 5 == 0:  # the env renders every 5th step, at the worlds' episode times
+            stream = depth.push(stream, frame, jnp.asarray(steps * 0.02, jnp.float32))
+        obs = {"height_scan": jnp.full((n, len(near)), float(g))}
+        scans, out = view(jnp.asarray(steps), stream, obs, scans)
+        seen[g] = np.asarray(out["height_scan"])
+        steps = steps + 1
+    assert np.all(seen[7][:, near] == 0)
+    # world 0 (latency 0.22 s): at step 11 the newest frame >= 0.22 s old is step 0's; 16: step 5's; 25: step 10's
+    assert [seen[g][0, -1] for g in (0, 10, 11, 15, 16, 25, 30)] == [0, 0, 0, 0, 5, 10, 15]
+    # world 1 (0.20 s): steps 15-19 show step 5's frame; its new episode (from step 20) shows its first step's
+    # until a frame is 0.2 s old (step 30 shows step 20's, 10 steps in), then step 25's at 36
+    assert [seen[g][1, -1] for g in (15, 19, 20, 29, 30, 35, 36)] == [5, 5, 20, 20, 20, 25, 25]
