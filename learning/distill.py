@@ -21,7 +21,8 @@ it drives and (aux_coef > 0) the auxiliary head's weights and Adam state (distil
 
 A depth student can be made in two phases (Extreme Parkour's: a policy that reads the height
 scan, then a depth encoder learnt in the scan's place). Phase 1 distils the teacher into the
-depth student's network with the scan for eyes (scan_eyes), cheap: no camera, no CNN. Phase 2
+depth student's network with the scan for eyes (scan_eyes), cheap: no CNN (and no camera, but
+for the camera's view of the scan: DistillConfig.scan_view). Phase 2
 starts the depth student from it (start_from_scan_student): its image latent is as wide as the
 scan and stands for it, so every weight but the encoder's is the scan student's, and the
 encoder regresses the normalised scan of the frames it sees (latent_coef) beside the DAgger loss.
@@ -199,7 +200,8 @@ def start_from_scan_student(template: ppo.TrainState, net: NetworkConfig, scan: 
         raise ValueError("the scan student's weights do not fit the depth student's")
     cell = _gru_cell(params["params"]["actor_rnn"])
     for gate in ("ir", "iz", "in"):  # scan = latent - offset: W [x, scan] + b = W [x, latent] + (b - offset W's latent rows)
-        cell[gate] = {**cell[gate], "bias": cell[gate]["bias"] - SCAN_LATENT_OFFSET * cell[gate]["kernel"][-n:].sum(axis=0)}
+        kernel, bias = cell[gate]["kernel"], cell[gate]["bias"]
+        cell[gate] = {**cell[gate], "bias": bias - SCAN_LATENT_OFFSET * kernel[-n:].sum(axis=0)}
     a = scan.actor_stats
     return template.replace(params=params, actor_stats=ppo.RunningStats(jnp.asarray(a.mean[:-n]), jnp.asarray(a.var[:-n]),
                                                                          jnp.asarray(a.count)),
@@ -260,8 +262,9 @@ def latent_loss(latent, img, scan, max_frames: int | None):
     frames of a sequence batch: img [T, b, P], scan [T, b, S] (normalised), latent the image
     encoder's output in ActorCritic, [T * b, S] of every step time-major, or (max_frames set,
     networks._encode_sequence) [max_frames, S] of the frames in world-major order of first
-    showing, padded. A frame's target is the scan at the step it first shows, i.e. its latency
-    after it was taken: the latent reads the ground where the robot is now. (A frame carried
+    showing, padded. A frame's target is the scan at the step it first shows: with the env's
+    scan, its latency after the frame was taken (the ground where the robot is now); with the
+    camera's view (DistillConfig.scan_view), the frame's own. (A frame carried
     over from the rollout before counts again, against a later step's scan: frame_starts marks
     every sequence's first step.)"""
     new = networks.frame_starts(img)  # [T, b]
@@ -291,8 +294,8 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
     data = {k: rollout[k] for k in ("actor_x", "critic_x", "prev_done", "label")} | {"returns": returns}
     batch = data["actor_x"].shape[1]
     mb = batch // cfg.minibatches
-    grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg, aux_cols=aux_cols, latent_cols=latent_cols), argnums=(0, 1),
-                                 has_aux=True)
+    grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg, aux_cols=aux_cols, latent_cols=latent_cols),
+                                 argnums=(0, 1), has_aux=True)
     # XLA's CPU backend runs a convolution's gradient ~10x slower inside a rolled loop than as
     # straight-line code (a 16-world minibatch of the depth student: 8.7 s vs 0.7 s): a network
     # with an image encoder loops over its epochs and minibatches in python (the same steps,
@@ -489,7 +492,9 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         ends.append((done, env_state.last_return, env_state.last_length, getattr(env_state, "last_success", jnp.zeros_like(done)),
                      student, kinds))
     obs = env.observe(env_state)
-    _, _, last_value, _, _, _, _ = _act(net, state, obs if view is None else view(env_state.step, env_state.depth, obs, scans)[1], h, key)
+    if view is not None:
+        obs = view(env_state.step, env_state.depth, obs, scans)[1]
+    _, _, last_value, _, _, _, _ = _act(net, state, obs, h, key)
     rollout = {k: jnp.stack(v) for k, v in cols.items()} | {"h0": h0}
     info = {"ends": ends, "teacher_share": float(jnp.mean(jnp.stack(driven))), "times": times, "scans": scans}
     return state.replace(key=key), rollout, last_value, Collector(env_state, h, prev_done), th, drives, info
@@ -587,12 +592,14 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     steps_per_iter = nworld * cfg.unroll
     for it in range(int(state.iteration), cfg.iterations):
         t0 = time.perf_counter()
-        state, rollout, last_value, collector, th, drives, info = collect(env, cfg, acts, state, collector, th, drives, scans)
+        state, rollout, last_value, collector, th, drives, info = collect(env, cfg, acts, state, collector, th, drives,
+                                                                          scans)
         scans = info["scans"]
         frames = (networks.sequence_frames(rollout["actor_x"][..., -n_image:], nworld // cfg.minibatches)
                   if n_image else None)
         t_update = time.perf_counter()
-        state, aux, metrics = step(state, rollout, last_value, frames=frames, aux=aux, aux_cols=aux_cols, latent_cols=latent_cols)
+        state, aux, metrics = step(state, rollout, last_value, frames=frames, aux=aux, aux_cols=aux_cols,
+                                   latent_cols=latent_cols)
         jax.block_until_ready(state.params)
         t_end = time.perf_counter()
         row = {"iteration": it + 1, "env_steps": (it + 1) * steps_per_iter, **{k: float(v) for k, v in metrics.items()},
