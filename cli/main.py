@@ -398,6 +398,7 @@ def distill(
     from_scan: Path | None = None,
     latent_coef: float = 0.0,
     scan_view: Literal["full", "camera"] = "full",
+    encoder_warmup: int = 0,
     seed: int = 0,
     checkpoint_every: int = 10,
     resume: Path | None = None,
@@ -439,6 +440,8 @@ def distill(
         scan_view: the height scan the student and its critic read: full, the env's; camera, as the
             depth camera would show it (the scan of the time its frame was taken, the rows out of
             its view zeroed; the env renders the camera for the frames' times). Give both phases the same.
+        encoder_warmup: the first iterations move only the image encoder (with --from-scan: the
+            scan student's weights wait for a latent that reads the scan).
         seed: RNG seed.
         checkpoint_every: iterations between checkpoints.
         resume: continue this run folder from its latest checkpoint (its own config).
@@ -508,7 +511,8 @@ def distill(
             cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
                                 teacher_decay=teacher_decay, learning_rate=learning_rate, network=net,
                                 student_action=student_action, epochs=epochs, minibatches=minibatches,
-                                aux_coef=aux_coef, latent_coef=latent_coef, scan_view=scan_view)
+                                aux_coef=aux_coef, latent_coef=latent_coef, scan_view=scan_view,
+                                encoder_warmup=encoder_warmup)
         except ValueError as err:
             raise UserError(str(err)) from None
         if nworld % minibatches:

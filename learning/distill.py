@@ -93,6 +93,10 @@ class DistillConfig:
     # regresses the critic's normalised height scan at the step the frame first shows, plus
     # SCAN_LATENT_OFFSET (start_from_scan_student); the latent must be as wide as the scan
     latent_coef: float = 0.0
+    # the run's first iterations whose updates move only the image encoder: a phase-2 student's
+    # other weights are the scan student's, and the action error of a latent that does not read
+    # the scan yet would pull them away from what they learnt
+    encoder_warmup: int = 0
     # the height scan the student (and its critic) reads: "full", the env's; "camera", as the
     # depth camera would show it (camera_view): the scan of the time the depth frame it sees was
     # taken (10 Hz, 0.20-0.26 s latency), the rows nearer than camera_scan_x m zeroed, out of its
@@ -116,6 +120,8 @@ class DistillConfig:
         if self.aux_coef and not set(self.aux_groups) <= set(networks.vector_groups(self.network.critic_obs)):
             raise ValueError(f"aux_groups {self.aux_groups} must be vector critic groups of the student "
                              f"({networks.vector_groups(self.network.critic_obs)})")
+        if self.encoder_warmup and not networks.image_groups(self.network.actor_obs):
+            raise ValueError("encoder_warmup trains the image encoder alone: the student's actor sees no image")
         if self.scan_view not in SCAN_VIEWS:
             raise ValueError(f"scan_view must be one of {SCAN_VIEWS}, got {self.scan_view!r}")
         if self.student_action not in STUDENT_ACTIONS:
@@ -307,6 +313,10 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
         sub = {k: jnp.take(v, idx, axis=1) for k, v in data.items()}
         sub["h0"] = tuple(jnp.take(h, idx, axis=0) for h in rollout["h0"])
         (_, metrics), (grads, aux_grads) = grad_fn(params, aux_params, batch=sub)
+        if cfg.encoder_warmup:  # a fresh Adam's moments stay zero under zero gradients: those weights stay put
+            warm = state.iteration < cfg.encoder_warmup
+            grads = jax.tree_util.tree_map_with_path(
+                lambda path, g: g if "actor_image" in jax.tree_util.keystr(path) else jnp.where(warm, 0.0, g), grads)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         if aux_params is not None:
             aux_updates, aux_opt = optimizer.update(aux_grads, aux_opt, aux_params)

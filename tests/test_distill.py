@@ -573,3 +573,44 @@ def test_the_camera_view_of_the_scan_is_the_scan_of_the_time_the_shown_frame_was
     # world 1 (0.20 s): steps 15-19 show step 5's frame; its new episode (from step 20) shows its first step's
     # until a frame is 0.2 s old (step 30 shows step 20's, 10 steps in), then step 25's at 36
     assert [seen[g][1, -1] for g in (15, 19, 20, 29, 30, 35, 36)] == [5, 5, 20, 20, 20, 25, 25]
+
+
+def test_an_encoder_warmup_moves_only_the_image_encoder_until_it_ends():
+    """encoder_warmup: an update before the warm-up's end moves the image encoder's weights and
+    no other (the GRU, the heads, the critic); the first after it moves them all."""
+    import functools
+
+    import jax
+    import jax.numpy as jnp
+
+    from learning import distill as dagger
+    from learning import networks, ppo
+
+    t, b = 6, 4
+    dims = {"proprio": 45, "depth": 48 * 64}
+    net = NetworkConfig(actor_obs=("proprio", "depth"), critic_obs=("proprio",), gru_size=8, actor_hidden=(16,),
+                        critic_hidden=(16,))
+    cfg = DistillConfig(network=net, epochs=1, minibatches=1, encoder_warmup=2)
+    state = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(0))
+    state = state.replace(opt_state=dagger._optimizer(cfg).init(state.params))
+    rng = np.random.default_rng(0)
+    z = functools.partial(jnp.zeros, (t, b))
+    rollout = {"actor_x": jnp.asarray(rng.random((t, b, 45 + 48 * 64)), jnp.float32),
+               "critic_x": jnp.asarray(rng.random((t, b, 45)), jnp.float32),
+               "label": jnp.asarray(rng.normal(size=(t, b, 12)), jnp.float32), "prev_done": z(bool), "done": z(bool),
+               "truncated": z(bool), "value": z(), "reward": jnp.asarray(rng.random((t, b)), jnp.float32),
+               "h0": networks.initial_hidden(net, b)}
+    update = jax.jit(functools.partial(dagger.update, cfg))
+
+    def moved(before, after):
+        return {k: bool(any(np.any(np.asarray(x) != np.asarray(y)) for x, y in zip(jax.tree.leaves(before["params"][k]),
+                                                                                   jax.tree.leaves(after["params"][k]))))
+                for k in before["params"]}
+
+    for it in range(3):
+        new, _, _ = update(state, rollout, jnp.zeros(b))
+        change = moved(state.params, new.params)
+        assert change["actor_image"]
+        assert not change["log_std"]  # the teacher's noise: no loss reads it
+        assert all(change[k] == (it >= 2) for k in change if k not in ("actor_image", "log_std")), (it, change)
+        state = new
