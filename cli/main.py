@@ -392,6 +392,7 @@ def distill(
     learning_rate: float = 1e-3,
     epochs: int = 5,
     minibatches: int = 4,
+    unroll: int = 24,
     student_action: Literal["sample", "mean"] = "sample",
     aux_coef: float = 0.0,
     scan_eyes: bool = False,
@@ -426,6 +427,8 @@ def distill(
         epochs: passes over each rollout (the update's share of a depth student's wall time
             grows with it: ~75 % at 5, session 28).
         minibatches: minibatches per pass (they split the worlds; nworld must divide evenly).
+        unroll: steps per world per iteration, the GRU's backpropagation window (Robot Parkour
+            Learning's distillation: 48).
         student_action: where the student drives, it acts by a sample of its Gaussian policy (the
             teacher's std; Robot Parkour Learning), so PPO can continue it, or by its mean.
         aux_coef: weight of an auxiliary loss (0: off): a head on the student's GRU features
@@ -510,7 +513,7 @@ def distill(
         try:  # DistillConfig checks its own fields (epochs, minibatches, the teacher's share)
             cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
                                 teacher_decay=teacher_decay, learning_rate=learning_rate, network=net,
-                                student_action=student_action, epochs=epochs, minibatches=minibatches,
+                                student_action=student_action, epochs=epochs, minibatches=minibatches, unroll=unroll,
                                 aux_coef=aux_coef, latent_coef=latent_coef, scan_view=scan_view,
                                 encoder_warmup=encoder_warmup)
         except ValueError as err:

@@ -126,6 +126,8 @@ class DistillConfig:
             raise ValueError(f"scan_view must be one of {SCAN_VIEWS}, got {self.scan_view!r}")
         if self.student_action not in STUDENT_ACTIONS:
             raise ValueError(f"student_action must be one of {STUDENT_ACTIONS}, got {self.student_action!r}")
+        if self.unroll < 1:
+            raise ValueError(f"unroll must be >= 1, got {self.unroll}")
         if self.epochs < 1 or self.minibatches < 1:
             raise ValueError(f"epochs and minibatches must be >= 1, got {self.epochs} and {self.minibatches}")
         if not (0.0 <= self.teacher_prob <= 1.0 and 0.0 <= self.teacher_decay <= 1.0):
