@@ -462,7 +462,8 @@ def test_a_depth_student_started_from_a_scan_student_acts_as_it_where_its_latent
     np.testing.assert_array_equal(encoder["Conv_0"]["kernel"], fresh["Conv_0"]["kernel"])
     np.testing.assert_array_equal(encoder["Dense_0"]["kernel"], fresh["Dense_0"]["kernel"])
     assert np.all(np.asarray(encoder["Dense_0"]["bias"]) == SCAN_LATENT_OFFSET)  # a fresh latent reads about the mean scan
-    core = ActorCritic(dataclasses.replace(net, actor_obs=("proprio",)))  # as distill.student_actor runs it
+    core = jax.jit(ActorCritic(dataclasses.replace(net, actor_obs=("proprio",))).apply)  # as distill.student_actor runs it
+    scan_apply = jax.jit(ActorCritic(scan.network).apply)
     rng = np.random.default_rng(1)
     h_scan = h_depth = networks.initial_hidden(net, 8)
     first = jnp.zeros((1, 8), bool)
@@ -471,9 +472,9 @@ def test_a_depth_student_started_from_a_scan_student_acts_as_it_where_its_latent
         xs = networks.inputs(obs, scan.network.actor_obs, scan.actor_stats)
         xc = networks.inputs(obs, net.critic_obs, scan.critic_stats)
         xd = jnp.concatenate([networks.inputs(obs, ("proprio",), state.actor_stats), xs[:, 45:] + SCAN_LATENT_OFFSET], -1)
-        mean_s, value_s, h_scan = ActorCritic(scan.network).apply(scan.params, xs[None], xc[None], first, h_scan)
+        mean_s, value_s, h_scan = scan_apply(scan.params, xs[None], xc[None], first, h_scan)
         xc = networks.inputs(obs, net.critic_obs, state.critic_stats)
-        mean_d, value_d, h_depth = core.apply(state.params, xd[None], xc[None], first, h_depth)
+        mean_d, value_d, h_depth = core(state.params, xd[None], xc[None], first, h_depth)
         np.testing.assert_allclose(mean_d, mean_s, atol=1e-5)
         np.testing.assert_allclose(value_d, value_s, atol=1e-5)
         np.testing.assert_allclose(h_depth[0], h_scan[0], atol=1e-5)
