@@ -399,6 +399,7 @@ def distill(
     from_scan: Path | None = None,
     latent_coef: float = 0.0,
     scan_view: Literal["full", "camera"] = "full",
+    camera_scan_x: float = 0.75,
     encoder_warmup: int = 0,
     seed: int = 0,
     checkpoint_every: int = 10,
@@ -443,6 +444,8 @@ def distill(
         scan_view: the height scan the student and its critic read: full, the env's; camera, as the
             depth camera would show it (the scan of the time its frame was taken, the rows out of
             its view zeroed; the env renders the camera for the frames' times). Give both phases the same.
+        camera_scan_x: with --scan-view camera, the rows nearer than this (m ahead of the base) are
+            out of view (the floor shows from ~0.65 m at the default design; below -0.45: every row).
         encoder_warmup: the first iterations move only the image encoder (with --from-scan: the
             scan student's weights wait for a latent that reads the scan).
         seed: RNG seed.
@@ -514,7 +517,7 @@ def distill(
             cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
                                 teacher_decay=teacher_decay, learning_rate=learning_rate, network=net,
                                 student_action=student_action, epochs=epochs, minibatches=minibatches, unroll=unroll,
-                                aux_coef=aux_coef, latent_coef=latent_coef, scan_view=scan_view,
+                                aux_coef=aux_coef, latent_coef=latent_coef, scan_view=scan_view, camera_scan_x=camera_scan_x,
                                 encoder_warmup=encoder_warmup)
         except ValueError as err:
             raise UserError(str(err)) from None
