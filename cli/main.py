@@ -400,6 +400,7 @@ def distill(
     latent_coef: float = 0.0,
     scan_view: Literal["full", "camera"] = "full",
     camera_scan_x: float = 0.75,
+    latency_ramp: int = 0,
     encoder_warmup: int = 0,
     seed: int = 0,
     checkpoint_every: int = 10,
@@ -446,6 +447,8 @@ def distill(
             its view zeroed; the env renders the camera for the frames' times). Give both phases the same.
         camera_scan_x: with --scan-view camera, the rows nearer than this (m ahead of the base) are
             out of view (the floor shows from ~0.65 m at the default design; below -0.45: every row).
+        latency_ramp: with --scan-view camera, a curriculum: the view's latency grows from 0 to the
+            camera's over the run's first N iterations.
         encoder_warmup: the first iterations move only the image encoder (with --from-scan: the
             scan student's weights wait for a latent that reads the scan).
         seed: RNG seed.
@@ -518,6 +521,7 @@ def distill(
                                 teacher_decay=teacher_decay, learning_rate=learning_rate, network=net,
                                 student_action=student_action, epochs=epochs, minibatches=minibatches, unroll=unroll,
                                 aux_coef=aux_coef, latent_coef=latent_coef, scan_view=scan_view, camera_scan_x=camera_scan_x,
+                                latency_ramp=latency_ramp,
                                 encoder_warmup=encoder_warmup)
         except ValueError as err:
             raise UserError(str(err)) from None

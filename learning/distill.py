@@ -106,6 +106,9 @@ class DistillConfig:
     # shows. The teachers read the env's.
     scan_view: str = "full"
     camera_scan_x: float = 0.75
+    # a curriculum on the camera view's latency: over the run's first latency_ramp iterations it
+    # grows from 0 (the newest frame's scan) to each world's camera latency (0: from the start)
+    latency_ramp: int = 0
 
     def __post_init__(self):
         object.__setattr__(self, "aux_groups", tuple(self.aux_groups))  # a resumed config reads lists
@@ -122,6 +125,9 @@ class DistillConfig:
                              f"({networks.vector_groups(self.network.critic_obs)})")
         if self.encoder_warmup and not networks.image_groups(self.network.actor_obs):
             raise ValueError("encoder_warmup trains the image encoder alone: the student's actor sees no image")
+        if self.latency_ramp < 0 or (self.latency_ramp and self.scan_view != "camera"):
+            raise ValueError(f"latency_ramp (>= 0) ramps the camera view's latency: it needs scan_view 'camera', "
+                             f"got {self.latency_ramp} with {self.scan_view!r}")
         if self.scan_view not in SCAN_VIEWS:
             raise ValueError(f"scan_view must be one of {SCAN_VIEWS}, got {self.scan_view!r}")
         if self.student_action not in STUDENT_ACTIONS:
@@ -425,8 +431,9 @@ def student_actor(net: NetworkConfig) -> Callable:
 
 def camera_view(cfg: DistillConfig, env: BatchedEnvLike) -> Callable:
     """The student's height scan as the camera would show it (cfg.scan_view "camera"): a function
-    (step, stream, obs, scans) -> (scans, obs with that scan) of the env state's episode steps
-    (N,) and depth stream (physics.depth.DepthStream), scans [N, K, S] the raw scans of the
+    (step, stream, obs, scans, ramp) -> (scans, obs with that scan) of the env state's episode
+    steps (N,) and depth stream (physics.depth.DepthStream), ramp the share of each world's
+    latency the view keeps (DistillConfig.latency_ramp), scans [N, K, S] the raw scans of the
     last K policy steps, newest first (None: none yet, every world as at its episode start). The
     frame a world's image shows was taken at its episode time physics.depth.observe picks (the
     stream's own rule, run on the frames' times): its scan is the one of that step."""
@@ -437,13 +444,13 @@ def camera_view(cfg: DistillConfig, env: BatchedEnvLike) -> Callable:
     near = jnp.asarray(env.cfg.scan.points()[:, 0] < cfg.camera_scan_x)
 
     @jax.jit
-    def view(step, stream, obs, scans):
+    def view(step, stream, obs, scans, ramp=1.0):
         scan = obs["height_scan"]
         fresh = jnp.repeat(scan[:, None], k, axis=1)
         if scans is not None:  # an episode's first step: nothing older exists (depth.start: nor in the camera)
             fresh = jnp.where((step == 0)[:, None, None], fresh, jnp.concatenate([scan[:, None], scans[:, :-1]], axis=1))
         t = step * dt
-        taken = depth_camera.observe(stream.replace(frames=stream.time[:, :, None, None]), t)[:, 0, 0]
+        taken = depth_camera.observe(stream.replace(frames=stream.time[:, :, None, None], latency=stream.latency * ramp), t)[:, 0, 0]
         age = jnp.clip(jnp.round((t - taken) / dt).astype(jnp.int32), 0, k - 1)
         seen = jnp.take_along_axis(fresh, age[:, None, None], axis=1)[:, 0]
         return fresh, {**obs, "height_scan": jnp.where(near, 0.0, seen)}
@@ -460,6 +467,7 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
     camera_view's scan (acts[2]), scans its history (None at the start), info["scans"] the next's."""
     student_act, teacher_act = acts[:2]
     view = acts[2] if len(acts) > 2 else None
+    ramp = jnp.minimum(1.0, state.iteration / cfg.latency_ramp) if cfg.latency_ramp else 1.0
     net = cfg.network
     env_state, h, prev_done, h0 = c.env_state, c.h, c.prev_done, c.h
     key = state.key
@@ -476,7 +484,7 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         obs = jax.block_until_ready(env.observe(env_state))
         seen = obs
         if view is not None:
-            scans, seen = view(env_state.step, env_state.depth, obs, scans)
+            scans, seen = view(env_state.step, env_state.depth, obs, scans, ramp)
         t_obs = time.perf_counter()
         state, (sample, _, value, mean, h, actor_x, critic_x), cache = student_act(state, seen, h, k_act, cache)
         jax.block_until_ready(sample)
@@ -505,7 +513,7 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
                      student, kinds))
     obs = env.observe(env_state)
     if view is not None:
-        obs = view(env_state.step, env_state.depth, obs, scans)[1]
+        obs = view(env_state.step, env_state.depth, obs, scans, ramp)[1]
     _, _, last_value, _, _, _, _ = _act(net, state, obs, h, key)
     rollout = {k: jnp.stack(v) for k, v in cols.items()} | {"h0": h0}
     info = {"ends": ends, "teacher_share": float(jnp.mean(jnp.stack(driven))), "times": times, "scans": scans}

@@ -565,6 +565,8 @@ def test_the_camera_view_of_the_scan_is_the_scan_of_the_time_the_shown_frame_was
         elif g and g % 5 == 0:  # the env renders every 5th step, at the worlds' episode times
             stream = depth.push(stream, frame, jnp.asarray(steps * 0.02, jnp.float32))
         obs = {"height_scan": jnp.full((n, len(near)), float(g))}
+        if g == 36:  # a latency ramp at 0: the newest frame's scan, step 35's
+            newest = np.asarray(view(jnp.asarray(steps), stream, obs, scans, 0.0)[1]["height_scan"])
         scans, out = view(jnp.asarray(steps), stream, obs, scans)
         seen[g] = np.asarray(out["height_scan"])
         steps = steps + 1
@@ -574,6 +576,7 @@ def test_the_camera_view_of_the_scan_is_the_scan_of_the_time_the_shown_frame_was
     # world 1 (0.20 s): steps 15-19 show step 5's frame; its new episode (from step 20) shows its first step's
     # until a frame is 0.2 s old (step 30 shows step 20's, 10 steps in), then step 25's at 36
     assert [seen[g][1, -1] for g in (15, 19, 20, 29, 30, 35, 36)] == [5, 5, 20, 20, 20, 25, 25]
+    assert newest[:, -1].tolist() == [35, 35]
 
 
 def test_an_encoder_warmup_moves_only_the_image_encoder_until_it_ends():
