@@ -437,7 +437,8 @@ def distill(
             regresses the critic's height scan and base velocity, the geometry the depth camera
             must give (Extreme Parkour defines a scan-latent regression for its depth encoder).
         scan_eyes: phase 1 of a two-phase depth student: the --vision student's network with the
-            height scan in place of the depth image, trained without a camera.
+            height scan in place of the depth image, trained without the CNN (and without a camera
+            but for --scan-view camera).
         from_scan: phase 2: a --vision student that starts from this scan-eyed student (its
             GRU, heads, noise and normalisers; its image latent as wide as the scan, standing
             for it), so that only its image encoder starts fresh.
