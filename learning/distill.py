@@ -197,7 +197,7 @@ def start_from_scan_student(template: ppo.TrainState, net: NetworkConfig, scan: 
     the scan's statistics between the phases' data that the GRU's weights do not follow."""
     check_scan_student(net, scan)
     n = net.image_latent
-    scan_cols = aux_columns(DistillConfig(network=scan.network), scan.obs_dims, ("height_scan",))
+    scan_cols = critic_columns(scan.network, scan.obs_dims, ("height_scan",))
     if not (np.allclose(scan.actor_stats.mean[-n:], scan.critic_stats.mean[scan_cols], atol=1e-5)
             and np.allclose(scan.actor_stats.var[-n:], scan.critic_stats.var[scan_cols], rtol=1e-4)):
         raise ValueError("the scan student's actor and critic normalise the scan differently: the latent's targets "
@@ -227,12 +227,16 @@ def aux_head(cfg: DistillConfig, out: int) -> networks.MLP:
     return networks.MLP(cfg.aux_hidden, out, cfg.network.activation)
 
 
-def aux_columns(cfg: DistillConfig, obs_dims: dict[str, int], groups: tuple[str, ...] | None = None) -> np.ndarray:
-    """(D_aux,) int32: the critic input's columns of `groups` (default cfg.aux_groups;
-    networks.inputs: the vector groups in critic_obs order, each its obs_dims wide, then the images)."""
-    groups = cfg.aux_groups if groups is None else groups
+def aux_columns(cfg: DistillConfig, obs_dims: dict[str, int]) -> np.ndarray:
+    """(D_aux,) int32: the critic input's columns of cfg.aux_groups."""
+    return critic_columns(cfg.network, obs_dims, cfg.aux_groups)
+
+
+def critic_columns(net: NetworkConfig, obs_dims: dict[str, int], groups: tuple[str, ...]) -> np.ndarray:
+    """(D,) int32: the columns of `groups` in net's critic input (networks.inputs: the vector
+    groups in critic_obs order, each its obs_dims wide, then the images)."""
     start, cols = 0, []
-    for name in networks.vector_groups(cfg.network.critic_obs):
+    for name in networks.vector_groups(net.critic_obs):
         if name in groups:
             cols.extend(range(start, start + obs_dims[name]))
         start += obs_dims[name]
@@ -299,7 +303,8 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
     a bound on the distinct depth frames of any minibatch (networks.sequence_frames), which the
     student's image encoder then runs on instead of every step's image. aux: the auxiliary head's
     {"params", "opt_state"} (cfg.aux_coef > 0; its own Adam) and aux_cols (D_aux,) its target
-    columns (aux_columns), or None. latent_cols: the scan's columns of the critic input (cfg.latent_coef > 0).
+    columns (aux_columns), or None. latent_cols: the scan's columns of the critic input (critic_columns;
+    cfg.latent_coef > 0).
     Returns (state, aux, metrics)."""
     model = ActorCritic(cfg.network, sequence_frames=frames)
     optimizer = _optimizer(cfg)
@@ -568,7 +573,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         if net.image_latent != env.obs_dims.get("height_scan"):
             raise ValueError(f"the latent loss regresses the height scan: the image latent ({net.image_latent}) "
                              f"must be as wide ({env.obs_dims.get('height_scan')})")
-        latent_cols = jnp.asarray(aux_columns(cfg, env.obs_dims, ("height_scan",)))
+        latent_cols = jnp.asarray(critic_columns(net, env.obs_dims, ("height_scan",)))
     start_key = jax.random.PRNGKey(cfg.seed + 1)
     th = [networks.initial_hidden(t.network, nworld) for t in teachers]
     drives = jnp.asarray(np.random.default_rng(cfg.seed).uniform(size=nworld) < cfg.teacher_prob)
