@@ -14,6 +14,7 @@ import os
 import platform
 import re
 import shlex
+import tomllib
 from pathlib import Path
 
 from learning.run_folder import REPO, changed_files, commits_since, file_at, git_state, last_change
@@ -22,8 +23,8 @@ from learning.run_folder import REPO, changed_files, commits_since, file_at, git
 # here can move a figure (the search's fitness and the tables live in design/ and eval/)
 CODE_PATHS = ("physics", "learning", "design", "eval")
 
-# What a figure can depend on besides the code the command imports: the dependency pins and the
-# robot descriptions. What it cannot: the code that records results and their provenance.
+# What a figure can depend on besides the code the command imports: the dependency pins (by the
+# versions they admit: _pins_met) and the robot descriptions. What it cannot: the code that records results and their provenance.
 # (and the shipped policies' weights, which commands load by default: bench train, the search)
 ALWAYS = ("pyproject.toml", "assets/robots")
 OUTPUTS = ("--out", "--result")  # flags whose value is what the command writes, not what it reads
@@ -144,17 +145,43 @@ def _main_slice(source: str | None, subcommand: str) -> str | None:
     return "\n".join(keep)
 
 
-def _runs_change(commit: str, paths, command: str, repo) -> bool:
-    """Whether `commit` changed code the command runs: any of `paths` other than cli/main.py, or
-    cli/main.py's part that the subcommand runs (_main_slice: another subcommand's edits do not
-    count)."""
-    changed = changed_files(commit, paths, repo)
-    if changed != ["cli/main.py"]:
+def _runs_change(commit: str, paths, record: dict, repo) -> bool:
+    """Whether `commit` changed what the record's command runs: any of `paths` other than
+    cli/main.py and pyproject.toml; cli/main.py's part that the subcommand runs (_main_slice:
+    another subcommand's edits do not count); pyproject.toml where the versions the record ran
+    with no longer meet its pins (_pins_met: a new dependency or a narrower range that still
+    holds them moves no figure)."""
+    changed = set(changed_files(commit, paths, repo))
+    if not changed or changed - {"cli/main.py", "pyproject.toml"}:
         return True  # (a merge's diff may list nothing: it counts)
-    words = shlex.split(command)
+    if "pyproject.toml" in changed and not _pins_met(record, file_at(commit, "pyproject.toml", repo)):
+        return True
+    if "cli/main.py" not in changed:
+        return False
+    words = shlex.split(record["command"])
     before = _main_slice(file_at(f"{commit}^", "cli/main.py", repo), words[1])
     after = _main_slice(file_at(commit, "cli/main.py", repo), words[1])
     return before is None or after is None or before != after
+
+
+def _pins_met(record: dict, pyproject: str | None) -> bool:
+    """Whether the STACK versions `record` ran with (write_result's "packages") meet the
+    dependency pins of `pyproject` (the file's text): then a clean install under those pins
+    may run what the record ran. False where the record lacks a pinned package's version or
+    the file cannot be read."""
+    from packaging.requirements import InvalidRequirement, Requirement
+    from packaging.utils import canonicalize_name
+
+    ran = {canonicalize_name(k): v for k, v in (record.get("packages") or {}).items()}
+    try:
+        pins = [Requirement(d) for d in tomllib.loads(pyproject or "")["project"]["dependencies"]]
+    except (KeyError, TypeError, InvalidRequirement, tomllib.TOMLDecodeError):
+        return False
+    for pin in pins:
+        name = canonicalize_name(pin.name)
+        if name in STACK and (name not in ran or not pin.specifier.contains(ran[name], prereleases=True)):
+            return False
+    return True
 
 
 def _commands(tree: ast.Module) -> dict[str, str]:
@@ -276,8 +303,8 @@ def stale_note(record: dict, repo: str | Path | None = None) -> str | None:
     since = commits_since(commit, paths, repo)
     if since is None:
         return f"**Stale:** measured at {commit[:7]}, a commit this repository does not have; re-run the command."
-    if paths is not FALLBACK_PATHS:  # cli/main.py counts by the part the subcommand runs
-        since = [c for c in since if _runs_change(c, paths, record["command"], repo)]
+    if paths is not FALLBACK_PATHS:  # cli/main.py and pyproject.toml count by the part the figure depends on
+        since = [c for c in since if _runs_change(c, paths, record, repo)]
     if since:
         return (f"**Stale:** measured at {commit[:7]}, before the last change of the code it runs "
                 f"({_where(since[0], paths, repo)}); re-run the command.")

@@ -393,3 +393,30 @@ def test_cli_main_counts_only_by_the_part_a_subcommand_runs(tmp_path, monkeypatc
     result = json.loads(write_result(tmp_path / "c.json", {"x": 1.0}, "cli bench sim", repo=repo).read_text())
     _commit(repo, "cli/main.py", "import os\n" + edits[-1])  # module level: every subcommand
     assert "cli/main.py at" in stale_note(result, repo)
+
+
+def test_a_pin_edit_stales_a_result_only_where_its_versions_fall_outside(tmp_path, monkeypatch):
+    """pyproject.toml counts by the versions it admits: a new dependency or a narrower range that
+    still holds the recorded versions leaves a result current; a range that excludes one stales it."""
+    repo = _repo(tmp_path, monkeypatch)
+    _commit(repo, "cli/main.py", CLI)
+    _commit(repo, "eval/bench.py", "")
+
+    def pyproject(*deps):
+        return "[project]\nname = 'x'\ndependencies = [\n" + "".join(f"  {d!r},\n" for d in deps) + "]\n"
+
+    _commit(repo, "pyproject.toml", pyproject("mujoco-warp>=3", "numpy"))
+    result = json.loads(write_result(tmp_path / "b.json", {"x": 1.0}, "cli bench sim", repo=repo).read_text())
+    ran = result["packages"]["mujoco-warp"]
+    major, minor = (int(p) for p in ran.split(".")[:2])
+    for deps in [("mujoco-warp>=3", "numpy", "packaging>=23"),  # a dependency no figure moves with
+                 (f"mujoco_warp>={ran},<{major}.{minor + 1}", "numpy", "packaging>=23")]:  # narrower, still holds it
+        _commit(repo, "pyproject.toml", pyproject(*deps))
+        assert stale_note(result, repo) is None, deps
+    _commit(repo, "pyproject.toml", pyproject(f"mujoco-warp>={major}.{minor + 1}", "numpy"))
+    assert "pyproject.toml at" in stale_note(result, repo)
+    _commit(repo, "pyproject.toml", pyproject("mujoco-warp>=3", "numpy"))  # back in range: the excluding commit still counts
+    assert "pyproject.toml at" in stale_note(result, repo)
+    older = {**result, "packages": {}}  # a record that does not say what it ran with
+    _commit(repo, "pyproject.toml", pyproject("mujoco-warp>=3", "numpy", "rich"))
+    assert "pyproject.toml at" in stale_note(older, repo)
