@@ -57,6 +57,7 @@ def command_code(command: str, repo: str | Path | None = None) -> tuple[str, ...
     top = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
     modules = _imported(top, "cli.main") + [m for f in reached for m in _imported(ast.walk(functions[f]), "cli.main")]
     files, todo = {"cli/main.py"}, [f for m in modules for f in _files(root, m)]
+    dispatch = DISPATCH.get(words[1])
     while todo:
         path = todo.pop()
         if path in files:
@@ -64,9 +65,35 @@ def command_code(command: str, repo: str | Path | None = None) -> tuple[str, ...
         files.add(path)
         source = (root / path).read_text()
         module = path[:-3].replace("/", ".")  # a package's __init__ too: level-1 imports resolve to the package
-        todo += [f for m in _imported(ast.walk(ast.parse(source)), module) for f in _files(root, m)]
+        nodes = ast.walk(ast.parse(source))
+        if dispatch is not None and path == dispatch[0] and len(words) > 2:
+            nodes = _dispatched(ast.parse(source), dispatch[1], words[2])
+        todo += [f for m in _imported(nodes, module) for f in _files(root, m)]
         todo += [str(p.relative_to(root)) for p in (root / path).parent.glob("*.py") if f'"{p.name}"' in source]
     return tuple(sorted((files | set(ALWAYS) | _inputs(root, words) | _default_policies(root, files)) - set(RECORDING)))
+
+
+# Subcommands that pick their code by their first argument through a function of a module that
+# returns {name: function}, importing each in its body (`cli ablate NAME`: eval.ablate.ablations()):
+# of that function's imports only the chosen name's counts, so one ablation's edits leave the
+# others' results current. subcommand -> (the module's path, the function).
+DISPATCH = {"ablate": ("eval/ablate/__init__.py", "ablations")}
+
+
+def _dispatched(tree: ast.Module, function: str, name: str) -> list:
+    """The nodes of `tree` less the body of `function`, plus the imports in that body that bind
+    what its returned dict maps `name` to; every node where the dict does not map `name`."""
+    every = list(ast.walk(tree))
+    body = next((n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == function), None)
+    returned = [n.value for n in ast.walk(body) if isinstance(n, ast.Return) and isinstance(n.value, ast.Dict)] if body else []
+    chosen = {v.id for d in returned for k, v in zip(d.keys, d.values)
+              if isinstance(k, ast.Constant) and k.value == name and isinstance(v, ast.Name)}
+    if not chosen:
+        return every
+    inside = {id(n) for n in ast.walk(body)}
+    imports = [n for n in ast.walk(body) if isinstance(n, (ast.Import, ast.ImportFrom))
+               and any((a.asname or a.name) in chosen for a in n.names)]
+    return [n for n in every if id(n) not in inside] + imports
 
 
 def _default_policies(root: Path, files: set[str]) -> set[str]:

@@ -420,3 +420,44 @@ def test_a_pin_edit_stales_a_result_only_where_its_versions_fall_outside(tmp_pat
     older = {**result, "packages": {}}  # a record that does not say what it ran with
     _commit(repo, "pyproject.toml", pyproject("mujoco-warp>=3", "numpy", "rich"))
     assert "pyproject.toml at" in stale_note(older, repo)
+
+
+ABLATE_CLI = """
+def ablate(name):
+    from eval.ablate import ablations
+    ablations()[name]()
+
+COMMANDS = {"ablate": ablate}
+"""
+
+ABLATIONS = """
+from eval.ablate.common import PRESETS
+
+
+def ablations():
+    from eval.ablate.first import one
+    from eval.ablate.second import two, three
+
+    return {"one": one, "two": two, "three": three}
+"""
+
+
+def test_an_ablation_counts_only_its_own_module_of_the_dispatch(tmp_path, monkeypatch):
+    """`cli ablate NAME` runs eval.ablate.ablations()[NAME]: an edit to another ablation's module
+    leaves the result current; its own module, the shared one or the dispatching file stale it."""
+    repo = _repo(tmp_path, monkeypatch)
+    _commit(repo, "cli/main.py", ABLATE_CLI)
+    _commit(repo, "eval/ablate/__init__.py", ABLATIONS)
+    for name in ("common", "first", "second"):
+        _commit(repo, f"eval/ablate/{name}.py", "")
+    assert {"eval/ablate/first.py", "eval/ablate/common.py"} <= set(command_code("cli ablate one", repo))
+    assert "eval/ablate/second.py" not in command_code("cli ablate one", repo)
+    assert "eval/ablate/second.py" in command_code("cli ablate three", repo)
+    assert "eval/ablate/second.py" in command_code("cli ablate unknown", repo)  # not in the dict: all of them
+    result = json.loads(write_result(tmp_path / "a.json", {"x": 1.0}, "cli ablate one --preset cpu", repo=repo).read_text())
+    _commit(repo, "eval/ablate/second.py", "changed\n")
+    assert stale_note(result, repo) is None
+    for path in ("eval/ablate/first.py", "eval/ablate/common.py"):
+        fresh = json.loads(write_result(tmp_path / "a.json", {"x": 1.0}, "cli ablate one", repo=repo).read_text())
+        _commit(repo, path, "changed\n")
+        assert f"{path} at" in stale_note(fresh, repo), path
