@@ -51,13 +51,18 @@ def _arms(result: dict) -> list[str]:
 
 
 def _finetune(result: dict) -> list[str]:
-    lines = ["| xi | zero-shot | fine-tuned | scratch | env steps to 90 %: fine-tune | scratch | ratio |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| xi | zero-shot | fine-tuned | scratch | env steps to 90 %: fine-tune | scratch | ratio | ratio at most |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in result["designs"]:
         lines.append(f"| {', '.join(f'{v:.2f}' for v in r['xi'])} | {_fmt(r['zero_shot_score'])} | {_fmt(r['finetune_score'])} | "
                      f"{_fmt(r['scratch_score'])} | {_fmt(r['finetune_steps_to_target'])} | {_fmt(r['scratch_steps_to_target'])} | "
-                     f"{_fmt(r['ratio'])} |")
-    return lines + ["", f"Mean ratio {_fmt(result['mean_ratio'])} (paper: {result['paper']['ratio']})."]
+                     f"{_fmt(r['ratio'])} | {_fmt(r.get('ratio_at_most'))} |")
+    curve = result.get("curve", "training episode return")
+    return lines + ["", f"Scores: mean return of 20 s episodes at the design (the search's scorer). Steps to 90 % of the way "
+                        f"from the lower first to the better final value of the {curve}; where scratch never gets there, "
+                        f"the ratio is at most fine-tuning's steps over scratch's whole run. Mean ratio "
+                        f"{_fmt(result['mean_ratio'])}, at most {_fmt(result.get('ratio_at_most'))} "
+                        f"(paper: {result['paper']['ratio']})."]
 
 
 def _xi(xi) -> str:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from eval.ablate import PRESETS
-from eval.ablate.finetune import finetune, steps_to
+from eval.ablate.finetune import finetune, rate_curve, steps_to
 from eval.ablate import pretrain_arms
 from eval.ablate.pretrain_arms import gamma
 from learning.train import read_metrics
@@ -57,9 +57,20 @@ def test_dr_ablation_has_seed_000s_three_arms(monkeypatch, tmp_path):
 def test_finetune_ablation_counts_steps_to_the_target(tmp_path):
     assert steps_to([(100, 1.0), (200, 5.0), (300, 9.5)], 9.0) == 300
     assert steps_to([(100, 1.0)], 9.0) is None
+    folder = tmp_path / "m"
+    folder.mkdir()
+    rows = [{"iteration": 1, "env_steps": 96, "reward/alive": 0.5, "reward/energy": -0.25, "train/episode_return": 9.0},
+            {"iteration": 2, "env_steps": 192, "reward/alive": 0.75, "reward/energy": -0.125}]
+    (folder / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert rate_curve(folder) == [(96, 0.25), (192, 0.625)]  # every iteration, whether an episode ended or not
     res = finetune(tmp_path / "ft", PRESETS["smoke"])
     (row,) = res["designs"]
     assert len(row["xi"]) == 4 and np.isfinite(row["zero_shot_score"]) and np.isfinite(row["finetune_score"])
+    f, s = row["curves"]["finetune"], row["curves"]["scratch"]
+    low, best = min(f[0][1], s[0][1]), max(f[-1][1], s[-1][1])
+    assert row["target_reward_per_step"] == round(low + 0.9 * (best - low), 6)
+    if row["finetune_steps_to_target"] is not None:  # the bound: over scratch's steps, or its whole run
+        assert row["ratio_at_most"] == round(row["finetune_steps_to_target"] / (row["scratch_steps_to_target"] or s[-1][0]), 4)
     assert os.path.isdir(tmp_path / "ft" / "design0-finetune" / "checkpoint")
     json.dumps(res)  # a result file
 
