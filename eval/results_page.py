@@ -230,7 +230,8 @@ def _plot(name: str, result: dict, path: Path) -> bool:
         if len(curves) > 1:
             ax.fill_between(steps, values.min(0), values.max(0), alpha=0.2)
     ax.set_xlabel("env steps (M)")
-    ax.set_ylabel("training success rate" if "columns" in result else "training episode return")
+    ax.set_ylabel("training success rate" if "columns" in result else
+                  "reward per policy step" if result.get("curve", "").startswith("reward per") else "training episode return")
     ax.legend(fontsize=7)
     return _save(fig, path)
 
