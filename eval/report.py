@@ -88,12 +88,12 @@ def _dispatched(tree: ast.Module, function: str, name: str) -> list:
     returned = [n.value for n in ast.walk(body) if isinstance(n, ast.Return) and isinstance(n.value, ast.Dict)] if body else []
     chosen = {v.id for d in returned for k, v in zip(d.keys, d.values)
               if isinstance(k, ast.Constant) and k.value == name and isinstance(v, ast.Name)}
-    if not chosen:
+    imports = [n for n in ast.walk(body) if isinstance(n, (ast.Import, ast.ImportFrom))] if body else []
+    bound = {(a.asname or a.name) for n in imports for a in n.names}
+    if not chosen or not chosen <= bound:  # a name bound otherwise (a partial, an attribute): all of it
         return every
     inside = {id(n) for n in ast.walk(body)}
-    imports = [n for n in ast.walk(body) if isinstance(n, (ast.Import, ast.ImportFrom))
-               and any((a.asname or a.name) in chosen for a in n.names)]
-    return [n for n in every if id(n) not in inside] + imports
+    return [n for n in every if id(n) not in inside] + [n for n in imports if any((a.asname or a.name) in chosen for a in n.names)]
 
 
 def _default_policies(root: Path, files: set[str]) -> set[str]:
@@ -181,7 +181,8 @@ def _runs_change(commit: str, paths, record: dict, repo) -> bool:
     changed = set(changed_files(commit, paths, repo))
     if not changed or changed - {"cli/main.py", "pyproject.toml"}:
         return True  # (a merge's diff may list nothing: it counts)
-    if "pyproject.toml" in changed and not _pins_met(record, file_at(commit, "pyproject.toml", repo)):
+    if "pyproject.toml" in changed and not _pins_met(record, file_at(f"{commit}^", "pyproject.toml", repo),
+                                                      file_at(commit, "pyproject.toml", repo)):
         return True
     if "cli/main.py" not in changed:
         return False
@@ -191,22 +192,30 @@ def _runs_change(commit: str, paths, record: dict, repo) -> bool:
     return before is None or after is None or before != after
 
 
-def _pins_met(record: dict, pyproject: str | None) -> bool:
-    """Whether the STACK versions `record` ran with (write_result's "packages") meet the
-    dependency pins of `pyproject` (the file's text): then a clean install under those pins
-    may run what the record ran. False where the record lacks a pinned package's version or
-    the file cannot be read."""
+def _pins_met(record: dict, before: str | None, after: str | None) -> bool:
+    """Whether a pyproject.toml edit (the file's text before and after) leaves `record` as a clean
+    install would run it: nothing but [project].dependencies differs (comments and layout aside),
+    no requirement went or changed its extras, marker or URL, and a changed range is a STACK
+    package's that admits the version the record ran with (write_result's "packages"). A new
+    requirement is free: it changes no version of what ran. False where a file cannot be read."""
     from packaging.requirements import InvalidRequirement, Requirement
     from packaging.utils import canonicalize_name
 
-    ran = {canonicalize_name(k): v for k, v in (record.get("packages") or {}).items()}
     try:
-        pins = [Requirement(d) for d in tomllib.loads(pyproject or "")["project"]["dependencies"]]
-    except (KeyError, TypeError, InvalidRequirement, tomllib.TOMLDecodeError):
+        old, new = tomllib.loads(before or ""), tomllib.loads(after or "")
+        pins = [{canonicalize_name(r.name): r for r in map(Requirement, t.get("project", {}).pop("dependencies", []))}
+                for t in (old, new)]
+    except (TypeError, AttributeError, InvalidRequirement, tomllib.TOMLDecodeError):
         return False
-    for pin in pins:
-        name = canonicalize_name(pin.name)
-        if name in STACK and (name not in ran or not pin.specifier.contains(ran[name], prereleases=True)):
+    if before is None or after is None or old != new:
+        return False
+    ran = {canonicalize_name(k): v for k, v in (record.get("packages") or {}).items()}
+    for name, was in pins[0].items():
+        now = pins[1].get(name)
+        if now is None or (now.extras, str(now.marker), now.url) != (was.extras, str(was.marker), was.url):
+            return False
+        if now.specifier != was.specifier and (name not in STACK or name not in ran
+                                                or not now.specifier.contains(ran[name], prereleases=True)):
             return False
     return True
 
@@ -253,7 +262,8 @@ def machine() -> str:
 
 # the installed packages a figure can move with (the simulators, the learning and search stack):
 # pyproject.toml pins ranges, so two clean installs a month apart can differ (mujoco 4.0.1 vs 4.1.0)
-STACK = ("mujoco", "mujoco-warp", "warp-lang", "jax", "jaxlib", "flax", "optax", "numpy", "torch", "gpytorch", "botorch")
+STACK = ("mujoco", "mujoco-warp", "warp-lang", "jax", "jaxlib", "flax", "optax", "numpy", "torch", "gpytorch", "botorch",
+         "scipy", "yourdfpy", "trimesh")  # (the search's Sobol start and the Welch tests; the robot files)
 SHOWN = {"mujoco": "MuJoCo", "mujoco-warp": "MuJoCo-Warp", "warp-lang": "Warp", "jax": "JAX"}  # in the rendered line
 
 

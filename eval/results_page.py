@@ -58,11 +58,12 @@ def _finetune(result: dict) -> list[str]:
                      f"{_fmt(r['scratch_score'])} | {_fmt(r['finetune_steps_to_target'])} | {_fmt(r['scratch_steps_to_target'])} | "
                      f"{_fmt(r['ratio'])} | {_fmt(r.get('ratio_at_most'))} |")
     curve = result.get("curve", "training episode return")
-    return lines + ["", f"Scores: mean return of 20 s episodes at the design (the search's scorer). Steps to 90 % of the way "
-                        f"from the lower first to the better final value of the {curve}; where scratch never gets there, "
-                        f"the ratio is at most fine-tuning's steps over scratch's whole run. Mean ratio "
-                        f"{_fmt(result['mean_ratio'])}, at most {_fmt(result.get('ratio_at_most'))} "
-                        f"(paper: {result['paper']['ratio']})."]
+    seconds = result["preset"].get("score_episode_s")
+    return lines + ["", f"Scores: mean return of {seconds:g} s episodes at the design (the search's scorer). Steps to 90 % of "
+                        f"the way from the lower first to the better final value of the {curve}, at the resolution of one "
+                        f"iteration; where scratch never gets there, the ratio is at most fine-tuning's steps over scratch's "
+                        f"whole run: a bound its budget sets, not a measured ratio. Mean ratio {_fmt(result['mean_ratio'])}, at "
+                        f"most {_fmt(result.get('ratio_at_most'))} (paper: {result['paper']['ratio']})."]
 
 
 def _xi(xi) -> str:
@@ -231,7 +232,7 @@ def _plot(name: str, result: dict, path: Path) -> bool:
             ax.fill_between(steps, values.min(0), values.max(0), alpha=0.2)
     ax.set_xlabel("env steps (M)")
     ax.set_ylabel("training success rate" if "columns" in result else
-                  "reward per policy step" if result.get("curve", "").startswith("reward per") else "training episode return")
+                  "reward terms per policy step" if "per policy step" in result.get("curve", "") else "training episode return")
     ax.legend(fontsize=7)
     return _save(fig, path)
 

@@ -396,30 +396,44 @@ def test_cli_main_counts_only_by_the_part_a_subcommand_runs(tmp_path, monkeypatc
 
 
 def test_a_pin_edit_stales_a_result_only_where_its_versions_fall_outside(tmp_path, monkeypatch):
-    """pyproject.toml counts by the versions it admits: a new dependency or a narrower range that
-    still holds the recorded versions leaves a result current; a range that excludes one stales it."""
+    """pyproject.toml counts by what a clean install would run: a new dependency, or a narrower
+    range that still holds the recorded version, leaves a result current; a range that excludes
+    it, a removed pin, new extras, a changed range of a package the record does not name, or any
+    edit outside the dependencies (the Python range, the entry point) stales it."""
     repo = _repo(tmp_path, monkeypatch)
     _commit(repo, "cli/main.py", CLI)
     _commit(repo, "eval/bench.py", "")
 
-    def pyproject(*deps):
-        return "[project]\nname = 'x'\ndependencies = [\n" + "".join(f"  {d!r},\n" for d in deps) + "]\n"
+    def pyproject(*deps, python=">=3.11", script="cli.main:main"):
+        return (f"[project]\nname = 'x'\nrequires-python = '{python}'\ndependencies = [\n"
+                + "".join(f"  {d!r},\n" for d in deps) + f"]\n[project.scripts]\ncli = '{script}'\n")
 
-    _commit(repo, "pyproject.toml", pyproject("mujoco-warp>=3", "numpy"))
+    base = ("mujoco-warp>=3", "numpy", "rich>=13")
+    _commit(repo, "pyproject.toml", pyproject(*base))
     result = json.loads(write_result(tmp_path / "b.json", {"x": 1.0}, "cli bench sim", repo=repo).read_text())
     ran = result["packages"]["mujoco-warp"]
     major, minor = (int(p) for p in ran.split(".")[:2])
-    for deps in [("mujoco-warp>=3", "numpy", "packaging>=23"),  # a dependency no figure moves with
-                 (f"mujoco_warp>={ran},<{major}.{minor + 1}", "numpy", "packaging>=23")]:  # narrower, still holds it
-        _commit(repo, "pyproject.toml", pyproject(*deps))
+    current = [(*base, "packaging>=23"),  # a dependency: no version of what ran changes
+               (f"mujoco_warp>={ran},<{major}.{minor + 1}", "numpy", "rich>=13", "packaging>=23")]  # narrower, holds it
+    for deps in current:
+        _commit(repo, "pyproject.toml", pyproject(*deps) + "# a comment\n")
         assert stale_note(result, repo) is None, deps
-    _commit(repo, "pyproject.toml", pyproject(f"mujoco-warp>={major}.{minor + 1}", "numpy"))
-    assert "pyproject.toml at" in stale_note(result, repo)
-    _commit(repo, "pyproject.toml", pyproject("mujoco-warp>=3", "numpy"))  # back in range: the excluding commit still counts
-    assert "pyproject.toml at" in stale_note(result, repo)
-    older = {**result, "packages": {}}  # a record that does not say what it ran with
-    _commit(repo, "pyproject.toml", pyproject("mujoco-warp>=3", "numpy", "rich"))
-    assert "pyproject.toml at" in stale_note(older, repo)
+    stale = [pyproject(f"mujoco-warp>={major}.{minor + 1}", "numpy", "rich>=13", "packaging>=23"),  # excludes it
+             pyproject("mujoco-warp>=3", "rich>=13", "packaging>=23"),  # numpy's pin went
+             pyproject("mujoco-warp[viewer]>=3", "numpy", "rich>=13", "packaging>=23"),  # extras pull in more
+             pyproject("mujoco-warp>=3", "numpy", "rich>=14", "packaging>=23"),  # a package the record does not name
+             pyproject("mujoco-warp>=3", "numpy", "rich>=13", "packaging>=23", python=">=3.12"),
+             pyproject("mujoco-warp>=3", "numpy", "rich>=13", "packaging>=23", script="cli.other:main")]
+    for text in stale:
+        fresh = json.loads(write_result(tmp_path / "f.json", {"x": 1.0}, "cli bench sim", repo=repo).read_text())
+        _commit(repo, "pyproject.toml", text)
+        assert "pyproject.toml at" in stale_note(fresh, repo), text
+        _commit(repo, "pyproject.toml", pyproject(*base, "packaging>=23"))  # back: the edit still counts
+        assert "pyproject.toml at" in stale_note(fresh, repo), text
+    fresh = json.loads(write_result(tmp_path / "f.json", {"x": 1.0}, "cli bench sim", repo=repo).read_text())
+    older = {**fresh, "packages": {}}  # a record that does not say what it ran with
+    _commit(repo, "pyproject.toml", pyproject("mujoco-warp>=3,<99", "numpy", "rich>=13", "packaging>=23"))
+    assert "pyproject.toml at" in stale_note(older, repo) and stale_note(fresh, repo) is None
 
 
 ABLATE_CLI = """
@@ -454,6 +468,10 @@ def test_an_ablation_counts_only_its_own_module_of_the_dispatch(tmp_path, monkey
     assert "eval/ablate/second.py" not in command_code("cli ablate one", repo)
     assert "eval/ablate/second.py" in command_code("cli ablate three", repo)
     assert "eval/ablate/second.py" in command_code("cli ablate unknown", repo)  # not in the dict: all of them
+    wrapped = ABLATIONS.replace('return {"one": one,', 'import functools\n    one_ = functools.partial(one)\n    return {"one": one_,')
+    _commit(repo, "eval/ablate/__init__.py", wrapped)  # bound by no import: every module counts
+    assert {"eval/ablate/first.py", "eval/ablate/second.py"} <= set(command_code("cli ablate one", repo))
+    _commit(repo, "eval/ablate/__init__.py", ABLATIONS)
     result = json.loads(write_result(tmp_path / "a.json", {"x": 1.0}, "cli ablate one --preset cpu", repo=repo).read_text())
     _commit(repo, "eval/ablate/second.py", "changed\n")
     assert stale_note(result, repo) is None

@@ -5,11 +5,15 @@ ratio (paper: fine-tuning needs ~6.67 % of scratch's; where scratch never gets t
 is at most fine-tuning's steps over scratch's whole run), and the zero-shot score of the
 pre-trained policy (0 iterations).
 
-The curves are the reward per step of each iteration's rollout (rate_curve), not the training
+The curves are the sum of the scaled reward terms per policy step of each iteration's rollout
+(rate_curve; before the walking reward's clip at zero, which PPO's reward has), not the training
 episodes' returns: a return is logged only when an episode ends, and a 20 s episode of a policy
 that does not fall ends ~42 iterations into the run, so the pre-trained arm's return curve began
 with its few falls and "reached" the target when its first whole episodes did, at the same
-4.13M env steps at every design (this ablation's first result, df415ae)."""
+4.13M env steps at every design (this ablation's first result, df415ae). The resolution is one
+iteration, and every world starts at its spawn in the first (a lower rate for a while): a
+fine-tune at the target from its second iteration and a scratch run short of it at the end say
+the ratio is at most 2 / iterations, a bound the budget sets, not a measured ratio."""
 
 from __future__ import annotations
 
@@ -32,8 +36,8 @@ def steps_to(points: list[tuple[int, float]], target: float) -> int | None:
 
 
 def rate_curve(folder: Path) -> list[tuple[int, float]]:
-    """(env steps, mean reward per policy step of the iteration's rollout: the sum of its logged
-    reward terms) per iteration of a run folder."""
+    """(env steps, the sum of the iteration's logged reward terms: each the mean per policy step of
+    one scaled term over its rollout) per iteration of a run folder."""
     return [(r["env_steps"], round(sum(v for k, v in r.items() if k.startswith("reward/")), 6)) for r in read_metrics(folder)]
 
 
@@ -52,6 +56,8 @@ def finetune(out: Path, preset: Preset, policy: Path = Path("assets/policies/wal
         f_ckpt = train_arm(tuned, f_dir, init=Path(policy))
         s_ckpt = train_arm(scratch, s_dir)
         f_curve, s_curve = rate_curve(f_dir), rate_curve(s_dir)
+        if not f_curve or not s_curve:
+            raise ValueError(f"{f_dir} or {s_dir} logged no iteration: a preset of at least one fine-tune iteration")
         low, best = min(f_curve[0][1], s_curve[0][1]), max(f_curve[-1][1], s_curve[-1][1])
         target = low + 0.9 * (best - low)
         f_steps, s_steps = steps_to(f_curve, target), steps_to(s_curve, target)
@@ -71,7 +77,7 @@ def finetune(out: Path, preset: Preset, policy: Path = Path("assets/policies/wal
     ratios = [r["ratio"] for r in rows if r["ratio"] is not None]
     bounds = [r["ratio_at_most"] for r in rows]
     return {"ablation": "finetune", "preset": dataclasses.asdict(preset), "budget": preset.budget(), "policy": str(policy),
-            "gamma": FINETUNE_GAMMA, "curve": "reward per policy step of each iteration's rollout", "designs": rows,
+            "gamma": FINETUNE_GAMMA, "curve": "sum of the scaled reward terms per policy step of each iteration's rollout", "designs": rows,
             "mean_ratio": round(float(np.mean(ratios)), 4) if ratios else None,
             # the largest over designs (None where a fine-tune never reached the target)
             "ratio_at_most": None if None in bounds or not bounds else max(bounds),
