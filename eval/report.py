@@ -65,9 +65,8 @@ def command_code(command: str, repo: str | Path | None = None) -> tuple[str, ...
         files.add(path)
         source = (root / path).read_text()
         module = path[:-3].replace("/", ".")  # a package's __init__ too: level-1 imports resolve to the package
-        nodes = ast.walk(ast.parse(source))
-        if dispatch is not None and path == dispatch[0] and len(words) > 2:
-            nodes = _dispatched(ast.parse(source), dispatch[1], words[2])
+        parsed = ast.parse(source)
+        nodes = _dispatched(parsed, dispatch[1], words[2]) if dispatch and path == dispatch[0] and len(words) > 2 else ast.walk(parsed)
         todo += [f for m in _imported(nodes, module) for f in _files(root, m)]
         todo += [str(p.relative_to(root)) for p in (root / path).parent.glob("*.py") if f'"{p.name}"' in source]
     return tuple(sorted((files | set(ALWAYS) | _inputs(root, words) | _default_policies(root, files)) - set(RECORDING)))
@@ -201,13 +200,16 @@ def _pins_met(record: dict, before: str | None, after: str | None) -> bool:
     from packaging.requirements import InvalidRequirement, Requirement
     from packaging.utils import canonicalize_name
 
+    if before is None or after is None:
+        return False
     try:
-        old, new = tomllib.loads(before or ""), tomllib.loads(after or "")
+        old, new = tomllib.loads(before), tomllib.loads(after)
+        # each side's requirements by name, taken out of its table so that the rest compares whole
         pins = [{canonicalize_name(r.name): r for r in map(Requirement, t.get("project", {}).pop("dependencies", []))}
                 for t in (old, new)]
     except (TypeError, AttributeError, InvalidRequirement, tomllib.TOMLDecodeError):
         return False
-    if before is None or after is None or old != new:
+    if old != new:
         return False
     ran = {canonicalize_name(k): v for k, v in (record.get("packages") or {}).items()}
     for name, was in pins[0].items():
