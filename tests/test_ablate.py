@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from eval.ablate import PRESETS
-from eval.ablate.finetune import finetune, rate_curve, steps_to
+from eval.ablate.common import curve, reward_rate
+from eval.ablate.finetune import finetune, steps_to
 from eval.ablate import pretrain_arms
 from eval.ablate.pretrain_arms import gamma
 from learning.train import read_metrics
@@ -33,6 +34,8 @@ def test_pretraining_ablation_runs_end_to_end_and_resumes(tmp_path):
         assert [r["iteration"] for r in rows] == [1, 2]  # resumed from iteration 1, or trained from scratch
         assert len(a["per_design"]) == preset.designs and np.isfinite(a["mean"])
         assert a["mean"] == pytest.approx(np.mean(a["per_design"]), abs=1e-4)
+        # the curve is the reward rate: one point per iteration, ended episodes or not
+        assert a["curves"]["0"] == [(r["env_steps"], round(reward_rate(r), 6)) for r in rows]
     assert (out / "0.98-seed0" / "metrics.jsonl").read_text().splitlines()[0] == first_row
     assert set(result["welch_p_vs_0.98"]) == set(result["paired_p_vs_0.98"]) == {"0.99"}
     assert result["budget"]["env_steps_per_arm_and_seed"] == preset.nworld * preset.iterations * 24
@@ -62,7 +65,9 @@ def test_finetune_ablation_counts_steps_to_the_target(tmp_path):
     rows = [{"iteration": 1, "env_steps": 96, "reward/alive": 0.5, "reward/energy": -0.25, "train/episode_return": 9.0},
             {"iteration": 2, "env_steps": 192, "reward/alive": 0.75, "reward/energy": -0.125}]
     (folder / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    assert rate_curve(folder) == [(96, 0.25), (192, 0.625)]  # every iteration, whether an episode ended or not
+    assert curve(folder) == [(96, 0.25), (192, 0.625)]  # every iteration, whether an episode ended or not
+    assert curve(folder, "train/episode_return") == [(96, 9.0)]  # a key: the rows that log it
+    assert reward_rate({"env_steps": 1, "train/episode_return": 9.0}) is None
     res = finetune(tmp_path / "ft", PRESETS["smoke"])
     (row,) = res["designs"]
     assert len(row["xi"]) == 4 and np.isfinite(row["zero_shot_score"]) and np.isfinite(row["finetune_score"])

@@ -12,6 +12,7 @@ import dataclasses
 import hashlib
 import json
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -224,6 +225,21 @@ def paired_p(a, b) -> float | None:
     return None if np.isnan(p) else p  # differences without spread: no test (NaN is not JSON)
 
 
-def curve(folder: Path, key: str = "train/episode_return") -> list[tuple[int, float]]:
-    """(env steps, a training metric: by default the episode return) per iteration of a run folder."""
-    return [(r["env_steps"], round(r[key], 4)) for r in read_metrics(folder) if key in r]
+REWARD_RATE = "sum of the scaled reward terms per policy step of each iteration's rollout"
+
+
+def reward_rate(row: dict) -> float | None:
+    """The sum of an iteration's logged reward terms (each the mean per policy step of one scaled
+    term over its rollout), None where the row logs none. Every iteration has one, unlike the
+    training episodes' return, which is logged only when episodes end: a 20 s episode of a policy
+    that does not fall ends ~42 iterations into a run. It is the reward before the walking
+    reward's clip at zero, which PPO's reward has."""
+    terms = [v for k, v in row.items() if k.startswith("reward/")]
+    return sum(terms) if terms else None
+
+
+def curve(folder: Path, metric: str | Callable[[dict], float | None] = reward_rate) -> list[tuple[int, float]]:
+    """(env steps, a training metric) per iteration of a run folder that logs it: a metrics key or
+    a function of the row; by default the reward rate."""
+    read = metric if callable(metric) else (lambda row: row.get(metric))
+    return [(r["env_steps"], round(v, 6)) for r in read_metrics(folder) if (v := read(r)) is not None]

@@ -5,10 +5,8 @@ ratio (paper: fine-tuning needs ~6.67 % of scratch's; where scratch never gets t
 is at most fine-tuning's steps over scratch's whole run), and the zero-shot score of the
 pre-trained policy (0 iterations).
 
-The curves are the sum of the scaled reward terms per policy step of each iteration's rollout
-(rate_curve; before the walking reward's clip at zero, which PPO's reward has), not the training
-episodes' returns: a return is logged only when an episode ends, and a 20 s episode of a policy
-that does not fall ends ~42 iterations into the run, so the pre-trained arm's return curve began
+The curves are the reward rate (common.reward_rate), not the training episodes' returns: a
+return is logged only when an episode ends, so the pre-trained arm's return curve began
 with its few falls and "reached" the target when its first whole episodes did, at the same
 4.13M env steps at every design (this ablation's first result, df415ae). The resolution is one
 iteration, and every world starts at its spawn in the first (a lower rate for a while): a
@@ -22,10 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.ablate.common import Preset, random_designs, score, train_arm
+from eval.ablate.common import REWARD_RATE, Preset, curve, random_designs, score, train_arm
 from learning.checkpoint import load_policy
 from learning.recipes import FINETUNE_GAMMA, Recipe, finetune_recipe
-from learning.train import read_metrics
 
 DESIGN_SEED = 7  # the fine-tune designs (a draw of their own)
 
@@ -33,12 +30,6 @@ DESIGN_SEED = 7  # the fine-tune designs (a draw of their own)
 def steps_to(points: list[tuple[int, float]], target: float) -> int | None:
     """Env steps of the first iteration whose value reaches target (None: never)."""
     return next((s for s, r in points if r >= target), None)
-
-
-def rate_curve(folder: Path) -> list[tuple[int, float]]:
-    """(env steps, the sum of the iteration's logged reward terms: each the mean per policy step of
-    one scaled term over its rollout) per iteration of a run folder."""
-    return [(r["env_steps"], round(sum(v for k, v in r.items() if k.startswith("reward/")), 6)) for r in read_metrics(folder)]
 
 
 def finetune(out: Path, preset: Preset, policy: Path = Path("assets/policies/walk-pretrained"), progress=None) -> dict:
@@ -55,7 +46,7 @@ def finetune(out: Path, preset: Preset, policy: Path = Path("assets/policies/wal
         zero = float(score(Path(policy), tuned, xi[None], preset.episodes, out, episode_s=preset.score_episode_s)[0])
         f_ckpt = train_arm(tuned, f_dir, init=Path(policy))
         s_ckpt = train_arm(scratch, s_dir)
-        f_curve, s_curve = rate_curve(f_dir), rate_curve(s_dir)
+        f_curve, s_curve = curve(f_dir), curve(s_dir)
         if not f_curve or not s_curve:
             raise ValueError(f"{f_dir} or {s_dir} logged no iteration: a preset of at least one fine-tune iteration")
         low, best = min(f_curve[0][1], s_curve[0][1]), max(f_curve[-1][1], s_curve[-1][1])
@@ -77,7 +68,7 @@ def finetune(out: Path, preset: Preset, policy: Path = Path("assets/policies/wal
     ratios = [r["ratio"] for r in rows if r["ratio"] is not None]
     bounds = [r["ratio_at_most"] for r in rows]
     return {"ablation": "finetune", "preset": dataclasses.asdict(preset), "budget": preset.budget(), "policy": str(policy),
-            "gamma": FINETUNE_GAMMA, "curve": "sum of the scaled reward terms per policy step of each iteration's rollout", "designs": rows,
+            "gamma": FINETUNE_GAMMA, "curve": REWARD_RATE, "designs": rows,
             "mean_ratio": round(float(np.mean(ratios)), 4) if ratios else None,
             # the largest over designs (None where a fine-tune never reached the target)
             "ratio_at_most": None if None in bounds or not bounds else max(bounds),

@@ -96,7 +96,8 @@ def maml(out: Path, preset: Preset, progress=None) -> dict:
         "ablation": "maml", "preset": dataclasses.asdict(preset), "budget": maml_budget(preset, plan),
         "held_out": per_design, "mean": mean, "compared_at_step": at,
         "meta_beats_naive": m > n, "meta_vs_specialist": round((m - s) / abs(s), 4) if s else None,
-        "curves": {name: curve(out / name) for name in plan},
+        # the meta loop (learning.meta) logs no reward terms: episode returns, for every arm alike
+        "curves": {name: curve(out / name, "train/episode_return") for name in plan}, "curve": "training episode return",
         "reward": "mean training reward per env step of the rollout after k adaptation steps (learning.meta)",
         "setting": (f"{preset.maml_robot} walking ({preset.layout} layout), reward {preset.maml_reward}, action space "
                     f"{preset.maml_action_space}, design-conditioned actors; adaptation in each policy's training env "

@@ -1,7 +1,7 @@
 """Pre-training ablations (seed 000 Table 1 and Fig. 1): arms that differ in one recipe knob,
 each trained from scratch with the same budget and seeds, all scored over the same random
 designs (common.score); mean +- std over designs, Welch t-tests against the reference arm, and
-every arm's learning curve."""
+every arm's learning curve (the reward rate, common.reward_rate)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Callable
 
 import numpy as np
 
-from eval.ablate.common import Preset, curve, paired_p, random_designs, score, summary, train_arm, welch_p
+from eval.ablate.common import REWARD_RATE, Preset, curve, paired_p, random_designs, score, summary, train_arm, welch_p
 from learning.recipes import Recipe
 
 
@@ -36,7 +36,7 @@ def run_arms(name: str, out: Path, preset: Preset, arms: dict[str, dict], refere
     p = {arm: welch_p(results[reference]["per_design"], results[arm]["per_design"]) for arm in others}
     paired = {arm: paired_p(results[reference]["per_design"], results[arm]["per_design"]) for arm in others}
     return {"ablation": name, "preset": dataclasses.asdict(preset), "budget": preset.budget(), "arms": results,
-            f"welch_p_vs_{reference}": p, f"paired_p_vs_{reference}": paired, "paper": paper,
+            f"welch_p_vs_{reference}": p, f"paired_p_vs_{reference}": paired, "paper": paper, "curve": REWARD_RATE,
             "spread": "std over the designs (the paper's +- may be over seeds)",
             "score": "mean return per design of one episode per seed and episode (common.SCORE_CONDITION)"}
 
