@@ -39,15 +39,32 @@ def _arms(result: dict) -> list[str]:
     p, reference = result[ref], ref.removeprefix("welch_p_vs_")
     paired = result.get(f"paired_p_vs_{reference}", {})
     paper = result.get("paper", {})
-    lines = [f"| arm | mean return ± std over designs | Welch p vs {reference} | paired p vs {reference} | paper |",
-             "|---|---|---|---|---|"]
+    seeds = result.get(f"seed_welch_p_vs_{reference}")
+    paper_p = paper.get("p_vs_spatial", {})
+    lines = [f"| arm | mean return ± std over designs | Welch p vs {reference} | paired p vs {reference} |"
+             + (f" seeds' means (± std) | Welch p over seeds |" if seeds is not None else "") + " paper |",
+             "|---|---|---|---|" + ("---|---|" if seeds is not None else "") + "---|"]
     for arm, a in result["arms"].items():
         ref_paper = paper.get(arm)
         paper_cell = (f"{ref_paper[0]} ± {ref_paper[1]}" if ref_paper[1] is not None else f"{ref_paper[0]}") \
             if isinstance(ref_paper, list) else "–"
-        lines.append(f"| {arm} | {_fmt(a['mean'])} ± {_fmt(a['std'])} | {_fmt(p.get(arm))} | {_fmt(paired.get(arm))} | {paper_cell} |")
+        if arm in paper_p:
+            paper_cell += f", p {_fmt(paper_p[arm])}"
+        seed_cells = (f" {', '.join(_fmt(v) for v in a['seed_means'])} (± {_fmt(a['seed_std'])}) | {_fmt(seeds.get(arm))} |"
+                      if seeds is not None else "")
+        lines.append(f"| {arm} | {_fmt(a['mean'])} ± {_fmt(a['std'])} | {_fmt(p.get(arm))} | {_fmt(paired.get(arm))} |"
+                     f"{seed_cells} {paper_cell} |")
     claim = paper.get("claim")
-    return lines + ([f"", f"Paper: {claim}."] if claim else [])
+    notes = []
+    if seeds is not None:
+        notes.append(f"The tests over designs take {len(next(iter(result['arms'].values()))['per_design'])} designs, where "
+                     "almost any steady gap is significant; the test over seeds takes each seed's mean over the designs "
+                     f"({len(result['preset']['seeds'])} per arm: a weak test). The scores are this tool's walking return, "
+                     "not on the paper's scale.")
+    if result["ablation"] == "dr":
+        notes.append("The temporal arm's design changes end its worlds' episodes, so its curriculum climbs less "
+                     "(level curves in the result file); every arm is scored on flat ground.")
+    return lines + ([f"", f"Paper: {claim}."] if claim else []) + ([""] + [" ".join(notes)] if notes else [])
 
 
 def _finetune(result: dict) -> list[str]:
@@ -72,8 +89,11 @@ def _xi(xi) -> str:
 
 def _grid(result: dict) -> list[str]:
     s = result["search"]
+    steps = result.get("budget", {}).get("finetune_env_steps_per_design")
     return [(f"{result['levels']}^4 = {len(result['designs'])} designs of task `{s['task']}`, each fine-tuned {s['finetune_iterations']} "
-             f"iterations from `{s['checkpoint']}` and scored by {s['eval_robots']} robots."), "",
+             f"iterations from `{s['checkpoint']}` and scored by {s['eval_robots']} robots"
+             + (f" ({steps:,} fine-tune env steps per design, against the paper's ~400 iterations of 8192 robots: a short"
+                " fine-tune stays near the pre-trained policy)." if steps else ".")), "",
             "| best xi | best fitness | mean ± std over the grid |", "|---|---|---|",
             (f"| {_xi(result['best_xi'])} | {_fmt(result['best_fitness'])} | {_fmt(result['mean_fitness'])} ± "
              f"{_fmt(result['std_fitness'])} |"), "", f"Paper: {result['paper']['claim']}."]
@@ -86,7 +106,13 @@ def _crural(result: dict) -> list[str]:
     for side, label in (("above_100", "> 100"), ("below_100", "< 100")):
         r = result[side]
         lines.append(f"| {label} | {r['designs']} | {_fmt(r['mean'])} ± {_fmt(r['std'])} | {paper[side][0]} ± {paper[side][1]} |")
-    return lines + ["", f"Welch p = {_fmt(result['welch_p'])} (paper: {paper['welch_p']})."]
+    lines += ["", f"Welch p = {_fmt(result['welch_p'])} (paper: {paper['welch_p']})."]
+    if "by_pair" in result:
+        pairs = "; ".join(f"{pair} pair alone: {r['above_100']['designs']} above, {r['below_100']['designs']} below, Welch p "
+                          f"{_fmt(r['welch_p'])}" for pair, r in result["by_pair"].items())
+        both = result["both_pairs"]
+        lines += ["", f"{pairs}. Both pairs above 100: {both['above_100']} designs, both below: {both['below_100']}."]
+    return lines
 
 
 def _codesign(result: dict) -> list[str]:
@@ -112,12 +138,21 @@ def _maml(result: dict) -> list[str]:
     lines = ["| policy | " + " | ".join(f"after {s} steps" for s in steps) + " |", "|---|" + "---|" * len(steps)]
     for arm in ("meta", "naive", "specialist"):
         lines.append(f"| {arm} | " + " | ".join(_fmt(result["mean"][arm][f"after_{s}"]) for s in steps) + " |")
+    for arm, row in result.get("control_mean", {}).items():
+        lines.append(f"| {arm}, no adaptation (control) | " + " | ".join(_fmt(row[f"after_{s}"]) for s in steps) + " |")
     vs = result["meta_vs_specialist"]
+    pct = lambda v: _fmt(None if v is None else 100 * v)  # noqa: E731
+    own = (f" ({pct(result['meta_vs_specialist_unadapted'])} % from the specialists unadapted, "
+           f"{pct(result['meta_vs_specialist_best'])} % from their best over the steps)"
+           if "meta_vs_specialist_unadapted" in result else "")
+    steps_note = result["budget"].get("optimizer_steps_per_policy")
     return lines + ["", f"Mean reward per env step over {len(result['held_out'])} held-out designs ({result['setting']}). "
                         f"At {result['compared_at_step']} steps the meta-policy "
                         f"{'beats' if result['meta_beats_naive'] else 'does not beat'} the naive policy and is "
-                        f"{_fmt(None if vs is None else 100 * vs)} % from the specialists. "
-                        f"Paper: {result['paper']['claim']}."]
+                        f"{pct(vs)} % from the specialists{own}. "
+                        + (f"Optimiser steps per policy: {', '.join(f'{k} {v}' for k, v in steps_note.items())} "
+                           "(the same env steps each). " if steps_note else "")
+                        + f"Paper: {result['paper']['claim']}."]
 
 
 def _leap(result: dict) -> list[str]:
@@ -174,13 +209,23 @@ def _optimizers(result: dict) -> list[str]:
     lines = [f"Task `{result['task']}` from `{search['checkpoint']}`: each design fine-tuned {search['finetune_iterations']} "
              f"iterations and scored on {search['eval_robots']} robots (`cli search`'s fitness); the best fitness each "
              "search found, the default design (evaluated by every search) not counted.", "",
-             "| optimiser | best fitness, mean ± std over seeds | per seed | Welch p vs bo | default design |",
-             "|---|---|---|---|---|"]
+             "| optimiser | best fitness, mean ± std over seeds | per seed | Welch p vs bo | default design "
+             "| best design on fresh episodes (per seed) | default on fresh episodes |",
+             "|---|---|---|---|---|---|---|"]
     for opt, a in result["optimizers"].items():
         per_seed = ", ".join(_fmt(r["best_fitness"]) for r in a["runs"])
         default = ", ".join(_fmt(r["default_fitness"]) for r in a["runs"])
-        lines.append(f"| {opt} | {_fmt(a['mean'])} ± {_fmt(a['std'])} | {per_seed} | {_fmt(a['welch_p_vs_bo'])} | {default} |")
-    return lines + ["", f"Paper: {result['paper']['claim']}."]
+        fresh = ", ".join(_fmt(r.get("best_confirmed")) for r in a["runs"])
+        fresh_default = ", ".join(_fmt(r.get("default_confirmed")) for r in a["runs"])
+        lines.append(f"| {opt} | {_fmt(a['mean'])} ± {_fmt(a['std'])} | {per_seed} | {_fmt(a['welch_p_vs_bo'])} | {default} "
+                     f"| {fresh} | {fresh_default} |")
+    budget = result["budget"]
+    notes = (f" A search's best is the largest of its noisy evaluations (optimistic, more so for the optimiser that "
+             f"samples near its best); the fresh-episode columns measure it again on {budget['confirm_episodes']} robots. "
+             f"{len(result['optimizers']['bo']['runs'])} seeds per optimiser: a weak test. The GA breeds "
+             f"{budget['ga_generations']} generations of 8 (its elites join the parents' pool, not the next generation)."
+             if "confirm_episodes" in budget else "")
+    return lines + ["", f"Paper: {result['paper']['claim']}.{notes}"]
 
 
 SECTIONS = {"optimizers": _optimizers, "soft": soft_table, "leap": _leap, "grid": _grid, "crural": _crural, "codesign": _codesign, "finetune": _finetune, "maml": _maml}

@@ -56,7 +56,9 @@ from learning.train import (TrainConfig, collect, collector_bytes, machine, plot
 class MetaConfig:
     designs: int = 8  # M per outer iteration (seed 002 samples a batch of designs per update)
     keep: int = 10  # outer iterations one design set is kept before M new ones are drawn
-    epochs: int = 3  # Adam steps on the meta objective per outer iteration (full batch)
+    # Adam steps on the meta objective per outer iteration (full batch): PPO's 5 passes over the
+    # data (its 5 epochs x 4 minibatches are 20 steps of a quarter each)
+    epochs: int = 5
     maml: MAMLConfig = MAMLConfig()
     xi_low: float = 0.6
     xi_high: float = 1.4
@@ -291,13 +293,16 @@ def _adapt_from_rollout(pcfg, mcfg: MetaConfig, net, params, inner: Rollout, inn
     return adapted_params(net, mcfg.maml, params, _rollout_blocks(inner, mcfg.designs), adv)
 
 
-def adaptation_rewards(policy, env, pcfg, maml_cfg: MAMLConfig, steps: int, seed: int = 0) -> list[float]:
+def adaptation_rewards(policy, env, pcfg, maml_cfg: MAMLConfig, steps: int, seed: int = 0, warmup: int = 0) -> list[float]:
     """(steps + 1,) mean reward per env step after k = 0..steps adaptation steps, with every world
     of `env` at the held-out design: step k collects `pcfg.unroll` steps of every world with
     theta_k (the same fresh-then-continuing episodes throughout, normalisers following as in
     meta-training), records their mean reward and takes meta-training's inner step on them
     (vanilla policy gradient, GAE advantages normalised, alpha = maml_cfg.inner_lr). Any policy
-    (meta, naive, specialist) adapts the same way, so the curves compare like with like."""
+    (meta, naive, specialist) adapts the same way, so the curves compare like with like.
+    warmup: rollouts with theta_0 before k = 0, neither recorded nor adapted on: the episodes
+    start at rest, so without them step k is also the k-th stretch of the episode (the start's
+    lower reward would read as adaptation). inner_lr 0 gives that time-only control curve."""
     net = policy.network
     state = ppo.init_state(pcfg, net, env.obs_dims, jax.random.PRNGKey(seed))
     state = state.replace(params=policy.params, actor_stats=policy.actor_stats, critic_stats=policy.critic_stats)
@@ -313,6 +318,8 @@ def adaptation_rewards(policy, env, pcfg, maml_cfg: MAMLConfig, steps: int, seed
 
     nworld = env.cfg.nworld if hasattr(env, "cfg") else env.nworld
     collector = start_collector(env, nworld, net, jax.random.PRNGKey(seed + 1))
+    for _ in range(warmup):
+        state, _, _, collector, _ = collect(env, net, pcfg.unroll, act, state, collector)
     rewards = []
     for k in range(steps + 1):
         state, r, last, collector, _ = collect(env, net, pcfg.unroll, act, state, collector)

@@ -46,6 +46,19 @@ def test_pretraining_ablation_runs_end_to_end_and_resumes(tmp_path):
     assert all(again["arms"][a]["per_design"] == result["arms"][a]["per_design"] for a in result["arms"])
     with pytest.raises(ValueError, match="another recipe"):  # the folder of another preset's arms
         gamma(out, dataclasses.replace(preset, nworld=8))
+    assert result["arms"]["0.98"]["level_curves"]["0"] == [(r["env_steps"], round(r["env/level_mean"], 6)) for r in
+                                                          read_metrics(out / "0.98-seed0")]
+    assert set(result["seed_welch_p_vs_0.98"]) == {"0.99"} and len(result["arms"]["0.99"]["seed_means"]) == len(preset.seeds)
+    # the 0.98 arm is dr's spatial arm: a finished one beside it is taken, not trained again
+    dr_arm = tmp_path / f"dr-{preset.name}" / "spatial-seed0"
+    dr_arm.parent.mkdir()
+    shutil.move(out / "0.98-seed0", dr_arm)
+    shared = gamma(out, preset)
+    assert not (out / "0.98-seed0").exists() and shared["arms"]["0.98"]["folders"] == {"0": str(dr_arm)}
+    assert shared["arms"]["0.98"]["per_design"] == result["arms"]["0.98"]["per_design"]
+    # an unfinished one (it may be training now) is not
+    longer = gamma(out, dataclasses.replace(preset, iterations=preset.iterations + 1))
+    assert longer["arms"]["0.98"]["folders"] == {"0": str(out / "0.98-seed0")} and len(read_metrics(dr_arm)) == 2
 
 
 def test_dr_ablation_has_seed_000s_three_arms(monkeypatch, tmp_path):
@@ -113,6 +126,16 @@ def _fake_fitness(cfg, xi, run_dir):
     return {"fitness": float(xi[1] + xi[3] - xi[0] - xi[2]), "metrics": {}, "run": str(run_dir)}
 
 
+def _fake_fresh(cfg, xi, policies, episodes):
+    """design.fitness.fresh_episodes in closed form: every policy scores half _fake_fitness."""
+    from design.fitness import fresh_seeds
+
+    value = float(xi[1] + xi[3] - xi[0] - xi[2]) / 2
+    metrics = {"success_rate": 0.0, "success_rate_se": 0.0, "mean_return": value, "mean_return_se": 0.0,
+               "robots": episodes, "seeds": fresh_seeds(cfg, episodes)[1]}
+    return {name: dict(metrics) for name in policies}
+
+
 def test_grid_and_crural_split_the_full_factorial_grid(monkeypatch, tmp_path):
     from design import record
     from design import run as design_run
@@ -131,15 +154,34 @@ def test_grid_and_crural_split_the_full_factorial_grid(monkeypatch, tmp_path):
     monkeypatch.setattr(design_run, "finetune_fitness", lambda c, xi, d: calls.append(xi) or _fake_fitness(c, xi, d))
     cr = crural(tmp_path, preset)
     assert len(calls) == 11 and len(record.load(path)) == 17
-    # by hand: Lite3's crural index is 105 x shank/thigh scale, the front and hind pairs averaged
+    # by hand: Lite3's thighs are 0.200 m, its shanks 0.210 m (front and hind alike)
     xs = np.array([[a, b, c, d] for a in (0.6, 1.4) for b in (0.6, 1.4) for c in (0.6, 1.4) for d in (0.6, 1.4)])
-    index = 105 * (xs[:, 1] / xs[:, 0] + xs[:, 3] / xs[:, 2]) / 2
+    index = 105 * (xs[:, 1] + xs[:, 3]) / (xs[:, 0] + xs[:, 2])
+    front = 105 * xs[:, 1] / xs[:, 0]
     fit = xs[:, 1] + xs[:, 3] - xs[:, 0] - xs[:, 2]
     assert cr["above_100"]["designs"] == int((index > 100).sum()) and cr["below_100"]["designs"] == int((index < 100).sum())
     assert cr["above_100"]["mean"] == pytest.approx(fit[index > 100].mean(), abs=1e-4)
     assert cr["below_100"]["std"] == pytest.approx(fit[index < 100].std(ddof=1), abs=1e-4)
     assert 0 <= cr["welch_p"] < 0.05  # the closed form favours long shanks
+    assert cr["by_pair"]["front"]["above_100"]["designs"] == int((front > 100).sum())
+    assert cr["by_pair"]["front"]["below_100"]["mean"] == pytest.approx(fit[front < 100].mean(), abs=1e-4)
+    both = (front > 100) & (xs[:, 3] / xs[:, 2] > 100 / 105)
+    assert cr["both_pairs"]["above_100"] == int(both.sum())
     json.dumps(res), json.dumps(cr)
+
+
+def test_crural_index_is_the_whole_robots_summed_lengths():
+    from eval.ablate.codesign import crural_split
+
+    # front 100 x 0.21 / 0.12 = 175, hind 100 x 0.126 / 0.28 = 45: their mean (110) is above 100,
+    # the robot's (100 x 0.336 / 0.4 = 84) below
+    entries = [{"xi": [0.6, 1.0, 1.4, 0.6], "fitness": 1.0}, {"xi": [1.0, 1.2, 1.0, 1.2], "fitness": 3.0},
+               {"xi": [1.0, 1.0, 1.0, 1.0], "fitness": 2.0}]
+    cr = crural_split(entries)
+    assert cr["below_100"]["designs"] == 1 and cr["below_100"]["mean"] == 1.0
+    assert cr["above_100"]["designs"] == 2 and cr["above_100"]["mean"] == 2.5  # 105 at xi = 1: above
+    assert cr["by_pair"]["front"]["above_100"]["designs"] == 3 and cr["by_pair"]["hind"]["below_100"]["designs"] == 1
+    assert cr["both_pairs"] == {"above_100": 2, "below_100": 0}
 
 
 def test_codesign_searches_and_sweeps_best_and_default(tmp_path):
@@ -190,7 +232,7 @@ def test_results_page_has_the_codesign_tables(tmp_path):
         assert (tmp_path / "docs" / f"ablate_{name}.png").is_file()
 
 
-def test_maml_comparison_gives_each_policy_the_same_env_steps_and_adapts_all_alike(tmp_path):
+def test_maml_comparison_gives_each_policy_the_same_env_steps_and_adapts_all_alike(tmp_path, monkeypatch):
     """Seed 002 Fig. 6 at the smoke preset: meta (maml), naive (spatial DR) and one specialist
     trained, each adapted at the held-out design; a rerun reads the adaptations back."""
     from eval.ablate.maml import maml, recipes
@@ -207,8 +249,22 @@ def test_maml_comparison_gives_each_policy_the_same_env_steps_and_adapts_all_ali
         assert len(row[arm]["rewards"]) == preset.maml_adapt_steps + 1 and set(res["mean"][arm]) == {"after_0", "after_1"}
     np.testing.assert_allclose(plan["specialist0"].xi, row["xi"], atol=1e-4)
     files = sorted((tmp_path / "maml").glob("adapt-*.json"))
-    assert len(files) == 3
+    assert len(files) == 6  # adapted and the step-size-0 control, per policy
     stamp = [f.stat().st_mtime_ns for f in files]
+    meta_iters, ppo_iters = plan["meta"].iterations, plan["naive"].iterations
+    assert res["budget"]["optimizer_steps_per_policy"] == {"meta": meta_iters * 5, "naive": ppo_iters * 20,
+                                                           "specialist0": ppo_iters * 20}
+    # the control is the warmed-up stretch of the same episodes: without the warm-up, its last steps
+    import eval.ablate.maml as maml_module
+
+    warm = maml_module.WARMUP_ROLLOUTS
+    monkeypatch.setattr(maml_module, "WARMUP_ROLLOUTS", 0)
+    cold = maml_module.adaptation(tmp_path / "maml" / "naive" / "checkpoint", plan["naive"], maml_module.held_out(preset)[0],
+                                  dataclasses.replace(preset, maml_adapt_steps=preset.maml_adapt_steps + warm),
+                                  tmp_path / "cold", inner_lr=0.0)
+    np.testing.assert_allclose(cold[warm:], row["naive"]["control"], atol=2e-5)
+    assert res["meta_vs_specialist_unadapted"] is not None and "control_mean" in res
+    monkeypatch.setattr(maml_module, "WARMUP_ROLLOUTS", warm)
     assert maml(tmp_path / "maml", preset)["held_out"] == res["held_out"]
     assert [f.stat().st_mtime_ns for f in files] == stamp  # read back, not measured again
     json.dumps(res)
@@ -404,6 +460,7 @@ def test_optimizer_comparison_gives_each_optimiser_the_same_searches_and_resumes
     from eval.results_page import write_results_page
 
     monkeypatch.setattr(design_run, "finetune_fitness", _fake_fitness)
+    monkeypatch.setattr(design_run, "fresh_episodes", _fake_fresh)
     preset = dataclasses.replace(PRESETS["smoke"], search_budget=10)  # past the GA's first generation of 8
     res = optimizers(tmp_path, preset)
     assert tuple(res["optimizers"]) == OPTIMIZERS and res["task"] == preset.optimizer_task
@@ -414,7 +471,10 @@ def test_optimizer_comparison_gives_each_optimiser_the_same_searches_and_resumes
             searched = [e["fitness"] for e in entries if e.get("role", "search") == "search"]
             assert len(searched) == 10 and r["best_so_far"] == pytest.approx(np.maximum.accumulate(searched), abs=1e-4)
             assert r["best_fitness"] == pytest.approx(max(searched), abs=1e-4) and r["default_fitness"] == 0.0
+            # the best and the default design measured again on fresh episodes (here: half the closed form)
+            assert r["best_confirmed"] == pytest.approx(r["best_fitness"] / 2, abs=1e-4) and r["default_confirmed"] == 0.0
         best = [r["best_fitness"] for r in arm["runs"]]
+        assert arm["confirmed_mean"] == pytest.approx(np.mean(best) / 2, abs=1e-4)
         assert arm["mean"] == pytest.approx(np.mean(best), abs=1e-4) and arm["std"] == pytest.approx(np.std(best, ddof=1), abs=1e-4)
     assert res["optimizers"]["bo"]["welch_p_vs_bo"] is None and res["budget"]["seeds_per_optimizer"] == 2
     # the GA's first generation shares the random search's draws (one seed); its second is bred

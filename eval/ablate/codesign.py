@@ -44,13 +44,14 @@ TABLES = {"long_jump": ("long_jump",), "high_jump": ("high_jump",), "multi": ("l
 
 
 def search_config(preset: Preset, task: str, out: Path, **fields) -> SearchConfig:
-    """The search an ablation runs for `task` at the preset's budget."""
+    """The search an ablation runs for `task` at the preset's budget (no fresh-episode
+    confirmation of its best design unless `fields` sets confirm_episodes)."""
     condition = dataclasses.replace(CODESIGN_CONDITION, obstacle_size=SEARCH_SIZES[task],
                                     episode_s=preset.search_episode_s)
     checkpoint = preset.search_checkpoint or start_policy(task)
     return SearchConfig(task=task, budget=preset.search_budget, out=out, checkpoint=checkpoint,
                         finetune_iterations=preset.search_iterations, finetune_nworld=preset.search_nworld,
-                        eval_robots=preset.search_robots, condition=condition, confirm_episodes=0, **fields)
+                        eval_robots=preset.search_robots, condition=condition, **{"confirm_episodes": 0, **fields})
 
 
 def _grid_entries(out: Path, preset: Preset, progress=None) -> tuple[SearchConfig, list[dict]]:
@@ -82,12 +83,22 @@ def grid(out: Path, preset: Preset, progress=None) -> dict:
 
 
 def crural_split(entries: list[dict], robot: str = "lite3") -> dict:
-    """Designs' fitness split by crural index (mean of the front and hind pairs, the robot's own
-    segment lengths) > 100 vs < 100 (== 100 in neither); mean, std, count of each and the Welch
-    p-value."""
+    """Designs' fitness split by crural index > 100 vs < 100 (== 100 in neither): the robot's,
+    100 x its summed shank lengths over its summed thigh lengths (front and hind, the robot's own
+    segment lengths: a mean of the two pairs' ratios would count a long-shanked front pair over a
+    short-shanked hind one as above 100); mean, std, count of each and the Welch p-value. Also
+    each pair's own split, and how many designs have both pairs on one side."""
     thigh, shank = segment_lengths(robot)
-    index = crural_index(np.array([e["xi"] for e in entries]), thigh, shank).mean(axis=-1)
+    xi = np.array([e["xi"] for e in entries], float)
     fitness = np.array([e["fitness"] for e in entries])
+    whole = 100.0 * (shank[0] * xi[:, 1] + shank[1] * xi[:, 3]) / (thigh[0] * xi[:, 0] + thigh[1] * xi[:, 2])
+    pairs = crural_index(xi, thigh, shank)  # (n, 2): front, hind
+    return {**_split(whole, fitness), "by_pair": {"front": _split(pairs[:, 0], fitness), "hind": _split(pairs[:, 1], fitness)},
+            "both_pairs": {"above_100": int(np.sum(np.all(pairs > 100 + 1e-9, axis=1))),
+                           "below_100": int(np.sum(np.all(pairs < 100 - 1e-9, axis=1)))}}
+
+
+def _split(index: np.ndarray, fitness: np.ndarray) -> dict:
     sides = {"above_100": fitness[index > 100 + 1e-9], "below_100": fitness[index < 100 - 1e-9]}
     out = {k: {"mean": round(float(v.mean()), 4) if len(v) else None,
                "std": round(float(v.std(ddof=1)), 4) if len(v) > 1 else None, "designs": len(v)}
@@ -103,10 +114,10 @@ def crural(out: Path, preset: Preset, progress=None) -> dict:
     cfg, entries = _grid_entries(out, preset, progress)
     robot = load_policy(cfg.checkpoint).meta.get("recipe", {}).get("robot", "lite3")
     thigh, shank = segment_lengths(robot)
-    at_one = crural_index([1.0] * 4, thigh, shank).mean()
+    at_one = 100.0 * sum(shank) / sum(thigh)
     return {"ablation": "crural", "preset": dataclasses.asdict(preset), "budget": preset.search_budget_of(grid=True),
             "search": _search_block(cfg), **crural_split(entries, robot),
-            "index": f"100 x shank / thigh, the front and hind pairs averaged ({robot} at xi = 1: {at_one:.1f})",
+            "index": f"100 x summed shank / summed thigh lengths, front and hind ({robot} at xi = 1: {at_one:.1f})",
             "paper": {"above_100": [29.177, 2.02], "below_100": [27.898, 1.76], "welch_p": 0.027}}
 
 

@@ -132,12 +132,18 @@ def table_condition(recipe: Recipe) -> EvalCondition:
     return EvalCondition(command_vx=round((low + high) / 2, 4))
 
 
+def checkpoint_iteration(ckpt: Path) -> int:
+    """The iteration a run's checkpoint folder holds (its own: metrics rows are written before
+    the checkpoint they lead to)."""
+    from flax import serialization
+
+    return int(serialization.msgpack_restore((ckpt / "train_state.msgpack").read_bytes())["iteration"])
+
+
 def train_arm(recipe: Recipe, folder: Path, init: Path | None = None) -> Path:
     """Trains `recipe` in `folder` up to recipe.iterations (resuming a checkpoint there);
     returns its checkpoint folder."""
     from physics.env import BatchedEnv
-
-    from flax import serialization
 
     recipe = recipe.validate()
     ckpt = folder / "checkpoint"
@@ -147,9 +153,7 @@ def train_arm(recipe: Recipe, folder: Path, init: Path | None = None) -> Path:
         mine = dict(to_jsonable(recipe), iterations=None)
         if dict(stored, iterations=None) != mine:
             raise ValueError(f"{folder} holds a run of another recipe (another preset?); use another --out")
-        # the checkpoint's own iteration: metrics rows are written before the checkpoint they lead to
-        done = int(serialization.msgpack_restore((ckpt / "train_state.msgpack").read_bytes())["iteration"])
-        if done >= recipe.iterations:
+        if checkpoint_iteration(ckpt) >= recipe.iterations:
             return ckpt
     env_cfg = env_config(recipe)
     if recipe.algo == "maml":

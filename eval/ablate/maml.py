@@ -24,6 +24,7 @@ from learning.recipes import Recipe
 
 HELD_OUT_SEED = 11  # the held-out designs (a draw of their own, not the meta-training's)
 REPORTED_STEPS = (0, 1, 5, 20)  # seed 002 Fig. 6's adaptation steps
+WARMUP_ROLLOUTS = 5  # 2.4 s of every episode before step 0: past the start from rest (adaptation_rewards)
 
 
 def recipes(preset: Preset) -> dict[str, Recipe]:
@@ -45,25 +46,32 @@ def held_out(preset: Preset) -> np.ndarray:
     return random_designs(preset.maml_held_out, HELD_OUT_SEED)
 
 
-def adaptation(ckpt: Path, recipe: Recipe, xi, preset: Preset, cache: Path) -> list[float]:
+def adaptation(ckpt: Path, recipe: Recipe, xi, preset: Preset, cache: Path, inner_lr: float | None = None) -> list[float]:
     """learning.meta.adaptation_rewards of the policy at `ckpt` at design xi (the training env
-    of `recipe` at xi, preset.maml_eval_nworld worlds), cached in `cache` by weights and setting."""
+    of `recipe` at xi, preset.maml_eval_nworld worlds spread over every curriculum level of its
+    ground, the same spread for every policy: a walking curriculum from the start would hold
+    them all on level 0, the flat plane), after WARMUP_ROLLOUTS; inner_lr: another step size
+    than meta-training's (0: the no-adaptation control). Cached in `cache` by weights and setting."""
     from learning.checkpoint import load_policy
     from learning.meta import adaptation_rewards
     from learning.meta import meta_config
     from learning.recipes import env_config, train_config
     from physics.env import BatchedEnv
 
-    at = dataclasses.replace(recipe, algo="ppo", dr="none", xi=tuple(float(v) for v in xi), nworld=preset.maml_eval_nworld)
+    at = dataclasses.replace(recipe, algo="ppo", dr="none", xi=tuple(float(v) for v in xi), nworld=preset.maml_eval_nworld,
+                             curriculum_start="all")
     mcfg = meta_config(dataclasses.replace(recipe, algo="maml"))
-    what = json.dumps([list(at.xi), preset.maml_eval_nworld, preset.maml_adapt_steps, dataclasses.asdict(mcfg.maml),
-                       at.reward, at.action_space]).encode()
+    step = mcfg.maml if inner_lr is None else dataclasses.replace(mcfg.maml, inner_lr=inner_lr)
+    what = json.dumps([list(at.xi), preset.maml_eval_nworld, preset.maml_adapt_steps, dataclasses.asdict(step),
+                       at.reward, at.action_space, WARMUP_ROLLOUTS, at.curriculum_start]).encode()
     key = hashlib.sha256(what + (Path(ckpt) / "policy.msgpack").read_bytes()).hexdigest()[:16]
     file = Path(cache) / f"adapt-{key}.json"
     if file.is_file():
         return json.loads(file.read_text())["rewards"]
     with BatchedEnv(env_config(at)) as env:
-        rewards = adaptation_rewards(load_policy(ckpt), env, train_config(at).ppo, mcfg.maml, preset.maml_adapt_steps)
+        rewards = adaptation_rewards(load_policy(ckpt), env, train_config(at).ppo, step, preset.maml_adapt_steps,
+                                     warmup=WARMUP_ROLLOUTS)
+    file.parent.mkdir(parents=True, exist_ok=True)
     tmp = file.with_suffix(".tmp")
     tmp.write_text(json.dumps({"checkpoint": str(ckpt), "xi": list(at.xi), "rewards": rewards}))
     tmp.replace(file)
@@ -86,29 +94,46 @@ def maml(out: Path, preset: Preset, progress=None) -> dict:
         row = {"xi": [round(float(v), 4) for v in xi]}
         for arm, name in (("meta", "meta"), ("naive", "naive"), ("specialist", f"specialist{k}")):
             rewards = adaptation(ckpts[name], plan[name], xi, preset, out)
-            row[arm] = {"rewards": [round(r, 5) for r in rewards], **{f"after_{s}": round(rewards[s], 5) for s in steps}}
+            control = adaptation(ckpts[name], plan[name], xi, preset, out, inner_lr=0.0)
+            row[arm] = {"rewards": [round(r, 5) for r in rewards], "control": [round(r, 5) for r in control],
+                        **{f"after_{s}": round(rewards[s], 5) for s in steps}}
         per_design.append(row)
     mean = {arm: {f"after_{s}": round(float(np.mean([r[arm][f"after_{s}"] for r in per_design])), 5) for s in steps}
             for arm in ("meta", "naive", "specialist")}
+    control = {arm: {f"after_{s}": round(float(np.mean([r[arm]["control"][s] for r in per_design])), 5) for s in steps}
+               for arm in ("meta", "naive", "specialist")}
     at = max(s for s in steps if s <= 5)  # the targets' step (5; fewer in a small preset)
     m, n, s = (mean[a][f"after_{at}"] for a in ("meta", "naive", "specialist"))
+    # the specialists are trained for their design: their own unadapted reward, and their best over k
+    s0 = mean["specialist"]["after_0"]
+    s_best = max(float(np.mean([r["specialist"]["rewards"][k] for r in per_design])) for k in range(preset.maml_adapt_steps + 1))
+    gap = lambda ref: round((m - ref) / abs(ref), 4) if ref else None  # noqa: E731
     return {
         "ablation": "maml", "preset": dataclasses.asdict(preset), "budget": maml_budget(preset, plan),
-        "held_out": per_design, "mean": mean, "compared_at_step": at,
-        "meta_beats_naive": m > n, "meta_vs_specialist": round((m - s) / abs(s), 4) if s else None,
+        "held_out": per_design, "mean": mean, "control_mean": control, "compared_at_step": at,
+        "meta_beats_naive": m > n, "meta_vs_specialist": gap(s), "meta_vs_specialist_unadapted": gap(s0),
+        "meta_vs_specialist_best": gap(s_best), "warmup_rollouts": WARMUP_ROLLOUTS,
         # the meta loop (learning.meta) logs no reward terms: episode returns, for every arm alike
         "curves": {name: curve(out / name, "train/episode_return") for name in plan}, "curve": "training episode return",
         "reward": "mean training reward per env step of the rollout after k adaptation steps (learning.meta)",
         "setting": (f"{preset.maml_robot} walking ({preset.layout} layout), reward {preset.maml_reward}, action space "
                     f"{preset.maml_action_space}, design-conditioned actors; adaptation in each policy's training env "
-                    "at the held-out design, its curriculum from the start"),
+                    f"at the held-out design, {preset.maml_eval_nworld} worlds spread over every level of its ground, "
+                    f"after {WARMUP_ROLLOUTS} rollouts of warm-up; control: the same without adaptation (step size 0)"),
         "paper": {"claim": "after a few adaptation steps the meta-policy beats the naive multi-task policy and nears "
                            "the specialists (seed 002 Fig. 6)", "target": "meta >= naive and within 10 % of specialists at 5"},
     }
 
 
 def maml_budget(preset: Preset, plan: dict[str, Recipe]) -> dict:
+    from learning.meta import meta_config
+    from learning.recipes import train_config
+
     steps = {name: r.nworld * r.unroll * r.iterations * (2 if r.algo == "maml" else 1) for name, r in plan.items()}
-    return {"env_steps_per_policy": steps, "meta_designs_per_iteration": preset.maml_meta_designs,
+    ppo = {name: train_config(r).ppo for name, r in plan.items()}
+    updates = {name: r.iterations * (meta_config(r).epochs if r.algo == "maml" else ppo[name].epochs * ppo[name].minibatches)
+               for name, r in plan.items()}
+    return {"env_steps_per_policy": steps, "optimizer_steps_per_policy": updates,
+            "meta_designs_per_iteration": preset.maml_meta_designs,
             "held_out_designs": preset.maml_held_out, "adaptation_steps": preset.maml_adapt_steps,
             "adaptation_worlds": preset.maml_eval_nworld}

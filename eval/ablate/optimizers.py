@@ -4,8 +4,13 @@ genetic algorithm beside seed 000's GP-BO): each optimiser runs `cli search` its
 of designs, once per seed; the seed sets both the optimiser's draws and the fine-tunes'.
 
 Per optimiser: the best fitness found after each evaluation (mean and range over seeds), the
-final best (mean +- std over seeds) and a Welch p of each vs BO. Whichever wins is what the
-table says: no optimiser is tuned here beyond its defaults (design.optimizers).
+final best (mean +- std over seeds) and a Welch p of each vs BO (two seeds: a weak test). A
+search's best is the largest of its noisy evaluations, which favours an optimiser that samples
+near its best often (BO, the GA): each best design is therefore measured again on fresh episodes
+(design.run's confirmation, CONFIRM_EPISODES robots; the default design too), and that figure
+is tabled beside it. Whichever wins is what the table says: no optimiser is tuned here beyond
+its defaults (design.optimizers). At a budget of a few generations the GA is near random search
+by construction; the result states its generations.
 
 Each search is its own folder (<optimiser>-seed<k>), so a killed ablation resumes its searches.
 """
@@ -18,12 +23,14 @@ from pathlib import Path
 import numpy as np
 
 from design import record
+from design.optimizers import GeneticAlgorithm
 from design.run import run_search
 from design.search import summarize
 from eval.ablate.codesign import _search_block, search_config
 from eval.ablate.common import Preset, welch_p
 
 OPTIMIZERS = ("bo", "ga", "random")
+CONFIRM_EPISODES = 256  # fresh robots that measure each search's best design (and the default) again
 REFERENCE = "bo"  # seed 000's optimiser: every other one is tested against it
 
 
@@ -33,7 +40,8 @@ def optimizers(out: Path, preset: Preset, progress=None) -> dict:
     for opt in OPTIMIZERS:
         runs = []
         for seed in preset.optimizer_seeds:
-            cfg = search_config(preset, preset.optimizer_task, out / f"{opt}-seed{seed}", optimizer=opt, seed=seed)
+            cfg = search_config(preset, preset.optimizer_task, out / f"{opt}-seed{seed}", optimizer=opt, seed=seed,
+                                confirm_episodes=min(CONFIRM_EPISODES, preset.search_robots))
             block = {k: v for k, v in _search_block(cfg).items() if k != "folder"}
             if progress:
                 progress(f"optimizers: {opt}, seed {seed}, {cfg.budget} designs of {cfg.task}")
@@ -42,18 +50,29 @@ def optimizers(out: Path, preset: Preset, progress=None) -> dict:
             runs.append({"seed": seed, "folder": str(cfg.out), "best_xi": final["best_xi"],
                          "best_fitness": round(float(final["best_fitness"]), 4),
                          "default_fitness": round(float(final["default_fitness"]), 4),
+                         # fresh episodes of the best and the default design's fine-tuned policies
+                         "best_confirmed": _round(final.get("best_finetuned_mean_return")),
+                         "default_confirmed": _round(final.get("default_finetuned_mean_return")),
                          # the best fitness after each evaluation, the default design not counted
                          "best_so_far": [round(float(v), 4) for v in summarize(entries)["best_so_far"]]})
         best = np.array([r["best_fitness"] for r in runs])
+        confirmed = np.array([r["best_confirmed"] for r in runs if r["best_confirmed"] is not None])
         arms[opt] = {"runs": runs, "mean": round(float(best.mean()), 4),
-                     "std": round(float(best.std(ddof=1)), 4) if len(best) > 1 else None}
+                     "std": round(float(best.std(ddof=1)), 4) if len(best) > 1 else None,
+                     "confirmed_mean": round(float(confirmed.mean()), 4) if len(confirmed) else None}
     ref = [r["best_fitness"] for r in arms[REFERENCE]["runs"]]
     for opt, arm in arms.items():
         p = welch_p([r["best_fitness"] for r in arm["runs"]], ref) if opt != REFERENCE else None
         arm["welch_p_vs_bo"] = None if p is None else round(p, 4)
     budget = {**preset.search_budget_of(grid=False), "seeds_per_optimizer": len(preset.optimizer_seeds)}
     budget.pop("table_episodes_per_size", None)  # no jump tables here
+    budget["confirm_episodes"] = min(CONFIRM_EPISODES, preset.search_robots)
+    budget["ga_generations"] = round(preset.search_budget / GeneticAlgorithm.population, 2)
     return {"ablation": "optimizers", "preset": dataclasses.asdict(preset), "budget": budget, "task": preset.optimizer_task,
             "search": block, "optimizers": arms,
             "paper": {"claim": "seed 003 evolves modular legs by a GA and reports no comparison with BO; "
                                "seed 000 searches xi by GP-BO"}}
+
+
+def _round(v):
+    return None if v is None else round(float(v), 4)
