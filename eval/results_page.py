@@ -42,7 +42,7 @@ def _arms(result: dict) -> list[str]:
     seeds = result.get(f"seed_welch_p_vs_{reference}")
     paper_p = paper.get("p_vs_spatial", {})
     lines = [f"| arm | mean return ± std over designs | Welch p vs {reference} | paired p vs {reference} |"
-             + (f" seeds' means (± std) | Welch p over seeds |" if seeds is not None else "") + " paper |",
+             + (" seeds' means (± std) | Welch p over seeds |" if seeds is not None else "") + " paper |",
              "|---|---|---|---|" + ("---|---|" if seeds is not None else "") + "---|"]
     for arm, a in result["arms"].items():
         ref_paper = paper.get(arm)
@@ -61,7 +61,7 @@ def _arms(result: dict) -> list[str]:
                      "almost any steady gap is significant; the test over seeds takes each seed's mean over the designs "
                      f"({len(result['preset']['seeds'])} per arm: a weak test). The scores are this tool's walking return, "
                      "not on the paper's scale.")
-    if result["ablation"] == "dr":
+    if result["ablation"] == "dr" and all("level_curves" in a for a in result["arms"].values()):
         notes.append("The temporal arm's design changes end its worlds' episodes, so its curriculum climbs less "
                      "(level curves in the result file); every arm is scored on flat ground.")
     return lines + ([f"", f"Paper: {claim}."] if claim else []) + ([""] + [" ".join(notes)] if notes else [])
@@ -90,10 +90,11 @@ def _xi(xi) -> str:
 def _grid(result: dict) -> list[str]:
     s = result["search"]
     steps = result.get("budget", {}).get("finetune_env_steps_per_design")
+    short = steps and (s["finetune_iterations"] < 400 or s["finetune_nworld"] < 8192)  # the paper's fine-tune
     return [(f"{result['levels']}^4 = {len(result['designs'])} designs of task `{s['task']}`, each fine-tuned {s['finetune_iterations']} "
              f"iterations from `{s['checkpoint']}` and scored by {s['eval_robots']} robots"
              + (f" ({steps:,} fine-tune env steps per design, against the paper's ~400 iterations of 8192 robots: a short"
-                " fine-tune stays near the pre-trained policy)." if steps else ".")), "",
+                " fine-tune stays near the pre-trained policy)." if short else ".")), "",
             "| best xi | best fitness | mean ± std over the grid |", "|---|---|---|",
             (f"| {_xi(result['best_xi'])} | {_fmt(result['best_fitness'])} | {_fmt(result['mean_fitness'])} ± "
              f"{_fmt(result['std_fitness'])} |"), "", f"Paper: {result['paper']['claim']}."]
@@ -222,8 +223,9 @@ def _optimizers(result: dict) -> list[str]:
     budget = result["budget"]
     notes = (f" A search's best is the largest of its noisy evaluations (optimistic, more so for the optimiser that "
              f"samples near its best); the fresh-episode columns measure it again on {budget['confirm_episodes']} robots. "
-             f"{len(result['optimizers']['bo']['runs'])} seeds per optimiser: a weak test. The GA breeds "
-             f"{budget['ga_generations']} generations of 8 (its elites join the parents' pool, not the next generation)."
+             f"{len(result['optimizers']['bo']['runs'])} seeds per optimiser: a weak test (of the searched maxima). The "
+             f"GA's budget is {budget['ga_generations']} generations of {budget['ga_population']}, the first one random "
+             "(its elites join the parents' pool, not the next generation)."
              if "confirm_episodes" in budget else "")
     return lines + ["", f"Paper: {result['paper']['claim']}.{notes}"]
 

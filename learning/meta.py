@@ -231,6 +231,11 @@ def train_meta(
         if resume:
             if run is None or not (run / "checkpoint").is_dir():
                 raise checkpoint.CheckpointError(f"nothing to resume in {run}: no checkpoint/ folder")
+            stored = json.loads((run / "config.json").read_text()).get("meta_learning") if (run / "config.json").is_file() else None
+            mine = json.loads(json.dumps(to_jsonable(mcfg)))
+            if stored is not None and stored != mine:  # e.g. another number of meta epochs: not the same run
+                raise ValueError(f"{run} was trained with other meta-learning settings ({stored}) than these ({mine}); "
+                                 "use another run folder")
             state, levels = checkpoint.load_train_state(run / "checkpoint", state, env.obs_dims)
             truncate_metrics(run, int(state.iteration))
         elif run is not None:

@@ -68,6 +68,9 @@ def test_dr_ablation_has_seed_000s_three_arms(monkeypatch, tmp_path):
     pretrain_arms.dr(tmp_path, PRESETS["smoke"])
     assert seen["arms"] == {"spatial": {"dr": "spatial"}, "temporal": {"dr": "temporal"}, "none": {"dr": "none"}}
     assert seen["ref"] == "spatial" and seen["paper"]["temporal"] == [3.51, 0.30]
+    from learning.recipes import Recipe
+
+    assert Recipe(dr="spatial") == Recipe(gamma=0.98)  # gamma's 0.98 arm is this spatial arm (run_arms' shared)
 
 
 def test_finetune_ablation_counts_steps_to_the_target(tmp_path):

@@ -4,6 +4,7 @@ central finite differences through a policy network's adaptation."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from learning import networks
 from learning.maml import MAMLConfig, meta_gradient, meta_objective, pg_loss
@@ -80,7 +81,7 @@ def test_blocks_put_world_i_in_design_i_mod_m():
     np.testing.assert_array_equal(unblocks(b, axis=1), x)
 
 
-def _hidden_goal_run(tmp_path, iterations, resume=False, first_order=False):
+def _hidden_goal_run(tmp_path, iterations, resume=False, first_order=False, epochs=4):
     from learning.meta import MetaConfig, train_meta
     from learning.ppo import PPOConfig
     from learning.toy import HiddenGoalEnv
@@ -90,7 +91,7 @@ def _hidden_goal_run(tmp_path, iterations, resume=False, first_order=False):
                         critic_hidden=(32, 32), action_dim=1, init_noise_std=0.5)
     cfg = TrainConfig(iterations=iterations, checkpoint_every=2, seed=3, network=net,
                       ppo=PPOConfig(unroll=50, gamma=0.95, learning_rate=3e-3, schedule="fixed"))
-    mcfg = MetaConfig(designs=4, keep=3, epochs=4, maml=MAMLConfig(inner_lr=0.5, first_order=first_order))
+    mcfg = MetaConfig(designs=4, keep=3, epochs=epochs, maml=MAMLConfig(inner_lr=0.5, first_order=first_order))
     return train_meta(lambda designs: HiddenGoalEnv.of_designs(designs, nworld=64, horizon=50), 64, cfg, mcfg,
                       tmp_path, resume=resume)
 
@@ -118,3 +119,5 @@ def test_meta_training_resumes_exactly(tmp_path):
         assert [h["iteration"] for h in history] == list(range(cut + 1, 5))
         for a, b in zip(jax.tree.leaves(straight.params), jax.tree.leaves(resumed.params)):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ValueError, match="other meta-learning settings"):  # not the run it was
+        _hidden_goal_run(tmp_path / "cut2", 5, resume=True, epochs=5)

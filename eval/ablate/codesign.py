@@ -83,23 +83,36 @@ def grid(out: Path, preset: Preset, progress=None) -> dict:
 
 
 def crural_split(entries: list[dict], robot: str = "lite3") -> dict:
-    """Designs' fitness split by crural index > 100 vs < 100 (== 100 in neither): the robot's,
-    100 x its summed shank lengths over its summed thigh lengths (front and hind, the robot's own
-    segment lengths: a mean of the two pairs' ratios would count a long-shanked front pair over a
-    short-shanked hind one as above 100); mean, std, count of each and the Welch p-value. Also
-    each pair's own split, and how many designs have both pairs on one side."""
+    """Designs' fitness split by the robot's crural index (robot_crural_index, the robot's own
+    segment lengths) > 100 vs < 100 (== 100 in neither); mean, std, count of each and
+    the Welch p-value. Also each pair's own split, and how many designs have both pairs on one side."""
     thigh, shank = segment_lengths(robot)
     xi = np.array([e["xi"] for e in entries], float)
     fitness = np.array([e["fitness"] for e in entries])
-    whole = 100.0 * (shank[0] * xi[:, 1] + shank[1] * xi[:, 3]) / (thigh[0] * xi[:, 0] + thigh[1] * xi[:, 2])
     pairs = crural_index(xi, thigh, shank)  # (n, 2): front, hind
-    return {**_split(whole, fitness), "by_pair": {"front": _split(pairs[:, 0], fitness), "hind": _split(pairs[:, 1], fitness)},
-            "both_pairs": {"above_100": int(np.sum(np.all(pairs > 100 + 1e-9, axis=1))),
-                           "below_100": int(np.sum(np.all(pairs < 100 - 1e-9, axis=1)))}}
+    above, below = _sides(pairs)
+    return {**_split(robot_crural_index(xi, thigh, shank), fitness),
+            "by_pair": {"front": _split(pairs[:, 0], fitness), "hind": _split(pairs[:, 1], fitness)},
+            "both_pairs": {"above_100": int(np.sum(np.all(above, axis=1))), "below_100": int(np.sum(np.all(below, axis=1)))}}
+
+
+def robot_crural_index(xi, thigh, shank) -> np.ndarray:
+    """xi (..., 4) -> (...,): 100 x the summed shank over the summed thigh lengths, front and hind
+    ((front, hind) nominal lengths, m): one index for the whole robot, where a mean of the pairs'
+    ratios (design.space.crural_index) would count a long-shanked front pair over a short-shanked
+    hind one as above 100. (Here, not in design.space: every edit there stales the search's result.)"""
+    xi = np.asarray(xi, float)
+    return 100.0 * (shank[0] * xi[..., 1] + shank[1] * xi[..., 3]) / (thigh[0] * xi[..., 0] + thigh[1] * xi[..., 2])
+
+
+def _sides(index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(above 100, below 100) masks of crural indices; exactly 100 is on neither side."""
+    return index > 100 + 1e-9, index < 100 - 1e-9
 
 
 def _split(index: np.ndarray, fitness: np.ndarray) -> dict:
-    sides = {"above_100": fitness[index > 100 + 1e-9], "below_100": fitness[index < 100 - 1e-9]}
+    above, below = _sides(index)
+    sides = {"above_100": fitness[above], "below_100": fitness[below]}
     out = {k: {"mean": round(float(v.mean()), 4) if len(v) else None,
                "std": round(float(v.std(ddof=1)), 4) if len(v) > 1 else None, "designs": len(v)}
            for k, v in sides.items()}
@@ -114,7 +127,7 @@ def crural(out: Path, preset: Preset, progress=None) -> dict:
     cfg, entries = _grid_entries(out, preset, progress)
     robot = load_policy(cfg.checkpoint).meta.get("recipe", {}).get("robot", "lite3")
     thigh, shank = segment_lengths(robot)
-    at_one = 100.0 * sum(shank) / sum(thigh)
+    at_one = float(robot_crural_index([1.0] * 4, thigh, shank))
     return {"ablation": "crural", "preset": dataclasses.asdict(preset), "budget": preset.search_budget_of(grid=True),
             "search": _search_block(cfg), **crural_split(entries, robot),
             "index": f"100 x summed shank / summed thigh lengths, front and hind ({robot} at xi = 1: {at_one:.1f})",

@@ -48,22 +48,23 @@ def held_out(preset: Preset) -> np.ndarray:
 
 def adaptation(ckpt: Path, recipe: Recipe, xi, preset: Preset, cache: Path, inner_lr: float | None = None) -> list[float]:
     """learning.meta.adaptation_rewards of the policy at `ckpt` at design xi (the training env
-    of `recipe` at xi, preset.maml_eval_nworld worlds spread over every curriculum level of its
-    ground, the same spread for every policy: a walking curriculum from the start would hold
-    them all on level 0, the flat plane), after WARMUP_ROLLOUTS; inner_lr: another step size
+    of `recipe` at xi, preset.maml_eval_nworld worlds that start spread over every curriculum
+    level of its ground, the same initial levels for every policy: a walking curriculum from the
+    start would hold them all on level 0, the flat plane), after WARMUP_ROLLOUTS; inner_lr: another step size
     than meta-training's (0: the no-adaptation control). Cached in `cache` by weights and setting."""
     from learning.checkpoint import load_policy
     from learning.meta import adaptation_rewards
     from learning.meta import meta_config
     from learning.recipes import env_config, train_config
+    from learning.train import to_jsonable
     from physics.env import BatchedEnv
 
     at = dataclasses.replace(recipe, algo="ppo", dr="none", xi=tuple(float(v) for v in xi), nworld=preset.maml_eval_nworld,
                              curriculum_start="all")
     mcfg = meta_config(dataclasses.replace(recipe, algo="maml"))
     step = mcfg.maml if inner_lr is None else dataclasses.replace(mcfg.maml, inner_lr=inner_lr)
-    what = json.dumps([list(at.xi), preset.maml_eval_nworld, preset.maml_adapt_steps, dataclasses.asdict(step),
-                       at.reward, at.action_space, WARMUP_ROLLOUTS, at.curriculum_start]).encode()
+    # the whole setting: the env's recipe, the step, its count and the warm-up
+    what = json.dumps([to_jsonable(at), preset.maml_adapt_steps, dataclasses.asdict(step), WARMUP_ROLLOUTS]).encode()
     key = hashlib.sha256(what + (Path(ckpt) / "policy.msgpack").read_bytes()).hexdigest()[:16]
     file = Path(cache) / f"adapt-{key}.json"
     if file.is_file():
@@ -107,22 +108,26 @@ def maml(out: Path, preset: Preset, progress=None) -> dict:
     # the specialists are trained for their design: their own unadapted reward, and their best over k
     s0 = mean["specialist"]["after_0"]
     s_best = max(float(np.mean([r["specialist"]["rewards"][k] for r in per_design])) for k in range(preset.maml_adapt_steps + 1))
-    gap = lambda ref: round((m - ref) / abs(ref), 4) if ref else None  # noqa: E731
     return {
         "ablation": "maml", "preset": dataclasses.asdict(preset), "budget": maml_budget(preset, plan),
         "held_out": per_design, "mean": mean, "control_mean": control, "compared_at_step": at,
-        "meta_beats_naive": m > n, "meta_vs_specialist": gap(s), "meta_vs_specialist_unadapted": gap(s0),
-        "meta_vs_specialist_best": gap(s_best), "warmup_rollouts": WARMUP_ROLLOUTS,
+        "meta_beats_naive": m > n, "meta_vs_specialist": _gap(m, s), "meta_vs_specialist_unadapted": _gap(m, s0),
+        "meta_vs_specialist_best": _gap(m, s_best), "warmup_rollouts": WARMUP_ROLLOUTS,
         # the meta loop (learning.meta) logs no reward terms: episode returns, for every arm alike
         "curves": {name: curve(out / name, "train/episode_return") for name in plan}, "curve": "training episode return",
         "reward": "mean training reward per env step of the rollout after k adaptation steps (learning.meta)",
         "setting": (f"{preset.maml_robot} walking ({preset.layout} layout), reward {preset.maml_reward}, action space "
                     f"{preset.maml_action_space}, design-conditioned actors; adaptation in each policy's training env "
-                    f"at the held-out design, {preset.maml_eval_nworld} worlds spread over every level of its ground, "
+                    f"at the held-out design, {preset.maml_eval_nworld} worlds starting spread over every level of its ground, "
                     f"after {WARMUP_ROLLOUTS} rollouts of warm-up; control: the same without adaptation (step size 0)"),
         "paper": {"claim": "after a few adaptation steps the meta-policy beats the naive multi-task policy and nears "
                            "the specialists (seed 002 Fig. 6)", "target": "meta >= naive and within 10 % of specialists at 5"},
     }
+
+
+def _gap(value: float, ref: float) -> float | None:
+    """(value - ref) / |ref|, the meta-policy's relative distance to a reference reward."""
+    return round((value - ref) / abs(ref), 4) if ref else None
 
 
 def maml_budget(preset: Preset, plan: dict[str, Recipe]) -> dict:

@@ -7,7 +7,8 @@ Per optimiser: the best fitness found after each evaluation (mean and range over
 final best (mean +- std over seeds) and a Welch p of each vs BO (two seeds: a weak test). A
 search's best is the largest of its noisy evaluations, which favours an optimiser that samples
 near its best often (BO, the GA): each best design is therefore measured again on fresh episodes
-(design.run's confirmation, CONFIRM_EPISODES robots; the default design too), and that figure
+(design.run's confirmation, CONFIRM_EPISODES robots or the preset's search robots if fewer; the
+default design too), and that figure
 is tabled beside it. Whichever wins is what the table says: no optimiser is tuned here beyond
 its defaults (design.optimizers). At a budget of a few generations the GA is near random search
 by construction; the result states its generations.
@@ -37,11 +38,12 @@ REFERENCE = "bo"  # seed 000's optimiser: every other one is tested against it
 def optimizers(out: Path, preset: Preset, progress=None) -> dict:
     """The optimisers' searches and their best-so-far curves at the preset's search budget."""
     arms, block = {}, None
+    confirm = min(CONFIRM_EPISODES, preset.search_robots)
     for opt in OPTIMIZERS:
         runs = []
         for seed in preset.optimizer_seeds:
             cfg = search_config(preset, preset.optimizer_task, out / f"{opt}-seed{seed}", optimizer=opt, seed=seed,
-                                confirm_episodes=min(CONFIRM_EPISODES, preset.search_robots))
+                                confirm_episodes=confirm)
             block = {k: v for k, v in _search_block(cfg).items() if k != "folder"}
             if progress:
                 progress(f"optimizers: {opt}, seed {seed}, {cfg.budget} designs of {cfg.task}")
@@ -56,18 +58,20 @@ def optimizers(out: Path, preset: Preset, progress=None) -> dict:
                          # the best fitness after each evaluation, the default design not counted
                          "best_so_far": [round(float(v), 4) for v in summarize(entries)["best_so_far"]]})
         best = np.array([r["best_fitness"] for r in runs])
-        confirmed = np.array([r["best_confirmed"] for r in runs if r["best_confirmed"] is not None])
+        confirmed = [r["best_confirmed"] for r in runs]
         arms[opt] = {"runs": runs, "mean": round(float(best.mean()), 4),
                      "std": round(float(best.std(ddof=1)), 4) if len(best) > 1 else None,
-                     "confirmed_mean": round(float(confirmed.mean()), 4) if len(confirmed) else None}
+                     # every seed's best measured again, or none
+                     "confirmed_mean": None if None in confirmed else round(float(np.mean(confirmed)), 4)}
     ref = [r["best_fitness"] for r in arms[REFERENCE]["runs"]]
     for opt, arm in arms.items():
         p = welch_p([r["best_fitness"] for r in arm["runs"]], ref) if opt != REFERENCE else None
         arm["welch_p_vs_bo"] = None if p is None else round(p, 4)
     budget = {**preset.search_budget_of(grid=False), "seeds_per_optimizer": len(preset.optimizer_seeds)}
     budget.pop("table_episodes_per_size", None)  # no jump tables here
-    budget["confirm_episodes"] = min(CONFIRM_EPISODES, preset.search_robots)
-    budget["ga_generations"] = round(preset.search_budget / GeneticAlgorithm.population, 2)
+    budget["confirm_episodes"] = confirm
+    budget["ga_population"] = GeneticAlgorithm.population
+    budget["ga_generations"] = round(preset.search_budget / GeneticAlgorithm.population, 2)  # the first one random
     return {"ablation": "optimizers", "preset": dataclasses.asdict(preset), "budget": budget, "task": preset.optimizer_task,
             "search": block, "optimizers": arms,
             "paper": {"claim": "seed 003 evolves modular legs by a GA and reports no comparison with BO; "

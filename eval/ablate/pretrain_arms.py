@@ -32,7 +32,9 @@ def run_arms(name: str, out: Path, preset: Preset, arms: dict[str, dict], refere
         for seed in preset.seeds:
             recipe = Recipe(task="walk", layout=preset.layout, nworld=preset.nworld, iterations=preset.iterations,
                             seed=seed, checkpoint_every=preset.checkpoint_every, nshards=preset.nshards, **fields)
-            folder = _shared_folder(shared, arm, seed, recipe) or out / f"{arm}-seed{seed}"
+            own = out / f"{arm}-seed{seed}"
+            # this ablation's own run where it has one (a rerun keeps what it scored before)
+            folder = own if (own / "checkpoint").is_dir() else _shared_folder(shared, arm, seed, recipe) or own
             if progress:
                 progress(f"{name}: {arm}, seed {seed}" + ("" if folder.parent == out else f" (from {folder})"))
             ckpt = train_arm(recipe, folder)
@@ -53,17 +55,17 @@ def run_arms(name: str, out: Path, preset: Preset, arms: dict[str, dict], refere
             f"welch_p_vs_{reference}": p, f"paired_p_vs_{reference}": paired, f"seed_welch_p_vs_{reference}": over_seeds,
             "paper": paper, "curve": REWARD_RATE,
             "spread": "std over the designs (mean over seeds per design); seed_std: over the seeds' means over the designs",
-            "score": ("return of one 20 s episode per design (common.SCORE_CONDITION), the mean over the preset's episodes "
-                      "per design and seed, then over seeds")}
+            "score": (f"return of one {preset.score_episode_s:g} s episode per design (common.SCORE_CONDITION), the mean over "
+                      "the preset's episodes per design and seed, then over seeds")}
 
 
-def _shared_folder(shared, arm: str, seed: int, recipe: Recipe) -> Path | None:
+def _shared_folder(shared: dict[str, Callable[[int], Path]] | None, arm: str, seed: int, recipe: Recipe) -> Path | None:
     """Another ablation's finished run of this arm's recipe and seed, or None (see run_arms)."""
     folder = shared[arm](seed) if shared and arm in shared else None
     if folder is None or not (folder / "checkpoint").is_dir():
         return None
-    if checkpoint_iteration(folder / "checkpoint") < recipe.iterations:
-        return None  # unfinished: it may be training now, under its own ablation
+    if checkpoint_iteration(folder / "checkpoint") != recipe.iterations:
+        return None  # unfinished (it may be training now, under its own ablation), or another budget
     try:
         train_arm(recipe, folder)  # finished: checks the recipe and trains nothing
     except ValueError:  # another recipe (another preset)
@@ -74,7 +76,7 @@ def _shared_folder(shared, arm: str, seed: int, recipe: Recipe) -> Path | None:
 def dr(out: Path, preset: Preset, progress=None) -> dict:
     """Seed 000 Table 1: spatial vs temporal vs no design randomisation. The temporal arm's
     design changes end every world's episode (a time-out, bootstrapped), so its episodes last
-    at most EnvConfig.temporal_period steps and its curriculum (walk 4 m to be promoted) climbs
+    at most DomainRandomization.temporal_period steps and its curriculum (walk 4 m to be promoted) climbs
     less: its level curve shows it. The scoring ground is flat for every arm."""
     return run_arms("dr", out, preset, {"spatial": {"dr": "spatial"}, "temporal": {"dr": "temporal"}, "none": {"dr": "none"}},
                     "spatial", {"spatial": [15.58, 0.67], "temporal": [3.51, 0.30], "none": [9.91, 0.37],
