@@ -64,7 +64,7 @@ def _arms(result: dict) -> list[str]:
     if result["ablation"] == "dr" and all("level_curves" in a for a in result["arms"].values()):
         notes.append("The temporal arm's design changes end its worlds' episodes, so its curriculum climbs less "
                      "(level curves in the result file); every arm is scored on flat ground.")
-    return lines + ([f"", f"Paper: {claim}."] if claim else []) + ([""] + [" ".join(notes)] if notes else [])
+    return lines + (["", f"Paper: {claim}."] if claim else []) + ([""] + [" ".join(notes)] if notes else [])
 
 
 def _finetune(result: dict) -> list[str]:
@@ -89,12 +89,15 @@ def _xi(xi) -> str:
 
 def _grid(result: dict) -> list[str]:
     s = result["search"]
+    from learning.recipes import PAPER_FINETUNE_ITERATIONS
+
+    robots = 8192  # seed 000's robots (the full preset's)
     steps = result.get("budget", {}).get("finetune_env_steps_per_design")
-    short = steps and (s["finetune_iterations"] < 400 or s["finetune_nworld"] < 8192)  # the paper's fine-tune
+    short = steps and (s["finetune_iterations"] < PAPER_FINETUNE_ITERATIONS or s["finetune_nworld"] < robots)
     return [(f"{result['levels']}^4 = {len(result['designs'])} designs of task `{s['task']}`, each fine-tuned {s['finetune_iterations']} "
              f"iterations from `{s['checkpoint']}` and scored by {s['eval_robots']} robots"
-             + (f" ({steps:,} fine-tune env steps per design, against the paper's ~400 iterations of 8192 robots: a short"
-                " fine-tune stays near the pre-trained policy)." if short else ".")), "",
+             + (f" ({steps:,} fine-tune env steps per design, against the paper's ~{PAPER_FINETUNE_ITERATIONS} iterations of "
+                f"{robots} robots: a short fine-tune stays near the pre-trained policy)." if short else ".")), "",
             "| best xi | best fitness | mean ± std over the grid |", "|---|---|---|",
             (f"| {_xi(result['best_xi'])} | {_fmt(result['best_fitness'])} | {_fmt(result['mean_fitness'])} ± "
              f"{_fmt(result['std_fitness'])} |"), "", f"Paper: {result['paper']['claim']}."]
@@ -134,6 +137,11 @@ def _codesign(result: dict) -> list[str]:
                          "default through the same pipeline.")]
 
 
+def _pct(v) -> str:
+    """A fraction as a percentage, '–' where there is none."""
+    return _fmt(None if v is None else 100 * v)
+
+
 def _maml(result: dict) -> list[str]:
     steps = sorted(int(k.removeprefix("after_")) for k in result["mean"]["meta"])
     lines = ["| policy | " + " | ".join(f"after {s} steps" for s in steps) + " |", "|---|" + "---|" * len(steps)]
@@ -142,15 +150,14 @@ def _maml(result: dict) -> list[str]:
     for arm, row in result.get("control_mean", {}).items():
         lines.append(f"| {arm}, no adaptation (control) | " + " | ".join(_fmt(row[f"after_{s}"]) for s in steps) + " |")
     vs = result["meta_vs_specialist"]
-    pct = lambda v: _fmt(None if v is None else 100 * v)  # noqa: E731
-    own = (f" ({pct(result['meta_vs_specialist_unadapted'])} % from the specialists unadapted, "
-           f"{pct(result['meta_vs_specialist_best'])} % from their best over the steps)"
+    own = (f" ({_pct(result['meta_vs_specialist_unadapted'])} % from the specialists unadapted, "
+           f"{_pct(result['meta_vs_specialist_best'])} % from their best over the steps)"
            if "meta_vs_specialist_unadapted" in result else "")
     steps_note = result["budget"].get("optimizer_steps_per_policy")
     return lines + ["", f"Mean reward per env step over {len(result['held_out'])} held-out designs ({result['setting']}). "
                         f"At {result['compared_at_step']} steps the meta-policy "
                         f"{'beats' if result['meta_beats_naive'] else 'does not beat'} the naive policy and is "
-                        f"{pct(vs)} % from the specialists{own}. "
+                        f"{_pct(vs)} % from the specialists{own}. "
                         + (f"Optimiser steps per policy: {', '.join(f'{k} {v}' for k, v in steps_note.items())} "
                            "(the same env steps each). " if steps_note else "")
                         + f"Paper: {result['paper']['claim']}."]
