@@ -39,7 +39,7 @@ def command_code(command: str, repo: str | Path | None = None) -> tuple[str, ...
     modules imported by the subcommand's function and the cli/main.py helpers it calls, and every
     repository module those import at any depth (function bodies too), a sibling script a module
     names by file (eval/peer.py runs peer_brax.py) and the packages' __init__ files; plus ALWAYS,
-    less RECORDING. None where `command` names no subcommand of the repository's cli/main.py
+    less RECORDING (whose own imports are not followed). None where `command` names no subcommand of the repository's cli/main.py
     (its COMMANDS dict), so the caller falls back on whole folders."""
     root = Path(repo) if repo is not None else REPO
     try:
@@ -63,6 +63,8 @@ def command_code(command: str, repo: str | Path | None = None) -> tuple[str, ...
         if path in files:
             continue
         files.add(path)
+        if path in RECORDING:
+            continue  # what it imports to write figures down (a page's tables) is none of the figure's code
         source = (root / path).read_text()
         module = path[:-3].replace("/", ".")  # a package's __init__ too: level-1 imports resolve to the package
         parsed = ast.parse(source)

@@ -89,9 +89,10 @@ def _xi(xi) -> str:
 
 def _grid(result: dict) -> list[str]:
     s = result["search"]
+    from eval.ablate.common import PRESETS
     from learning.recipes import PAPER_FINETUNE_ITERATIONS
 
-    robots = 8192  # seed 000's robots (the full preset's)
+    robots = PRESETS["full"].nworld  # seed 000's robots
     steps = result.get("budget", {}).get("finetune_env_steps_per_design")
     short = steps and (s["finetune_iterations"] < PAPER_FINETUNE_ITERATIONS or s["finetune_nworld"] < robots)
     return [(f"{result['levels']}^4 = {len(result['designs'])} designs of task `{s['task']}`, each fine-tuned {s['finetune_iterations']} "

@@ -302,7 +302,7 @@ def test_a_result_is_stale_only_when_code_its_command_runs_changed(tmp_path, mon
     _commit(repo, "cli/main.py", CLI)
     _commit(repo, "eval/bench.py", "from physics import sim\nSCRIPT = \"peer.py\"\n")
     _commit(repo, "eval/peer.py", "")
-    _commit(repo, "eval/report.py", "")
+    _commit(repo, "eval/report.py", "def page():\n    from design import search\n")  # recording: not followed
     _commit(repo, "eval/tables.py", "")
     _commit(repo, "physics/__init__.py", "")
     _commit(repo, "physics/sim.py", "from .robot import x\n")
