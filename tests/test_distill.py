@@ -250,8 +250,10 @@ def test_the_update_encodes_each_distinct_depth_frame_once_with_the_same_values_
     (grads, (mean, value)), (grads_all, (mean_all, value_all)) = run(frames), run(None)
     np.testing.assert_allclose(mean, mean_all, atol=1e-6)
     np.testing.assert_allclose(value, value_all, atol=1e-6)
+    # float32 sums in another order: the first conv kernel's gradient adds ~1e5 products (1.4e-5 of
+    # its largest entry on an AMD EPYC, under 1e-5 elsewhere); a frame read wrong moves it by O(1)
     for g, g_all in zip(jax.tree.leaves(grads), jax.tree.leaves(grads_all)):
-        np.testing.assert_allclose(g, g_all, atol=1e-5 * float(np.abs(g_all).max()) + 1e-7)
+        np.testing.assert_allclose(g, g_all, atol=1e-4 * float(np.abs(g_all).max()) + 1e-7)
 
 
 def test_a_distillation_ships_with_its_teachers_on_the_card(teacher, tmp_path):
