@@ -447,7 +447,7 @@ def distill(
             depth camera would show it (the scan of the time its frame was taken, the rows out of
             its view zeroed; the env renders the camera for the frames' times). Give both phases the same.
         camera_scan_x: with --scan-view camera, the rows nearer than this (m ahead of the base) are
-            out of view (the floor shows from ~0.65 m at the default design; below -0.45: every row).
+            out of view (the floor shows from 0.74 m at the default design; below -0.45: every row).
         latency_ramp: with --scan-view camera, a curriculum: the view's latency grows from 0 to the
             camera's over the run's first N iterations.
         encoder_warmup: the first iterations move only the image encoder (with --from-scan: the

@@ -100,8 +100,8 @@ class DistillConfig:
     # the height scan the student (and its critic) reads: "full", the env's; "camera", as the
     # depth camera would show it (camera_view): the scan of the time the depth frame it sees was
     # taken (10 Hz, 0.20-0.26 s latency), the rows nearer than camera_scan_x m zeroed, out of its
-    # view (the floor shows from ~0.46 m ahead of the camera, 0.19 m ahead of the base, at the
-    # default design). A scan student that reads it has to remember the gap it saw, as a depth
+    # view (at the default design's standing pose the floor shows from 0.55 m ahead of the
+    # camera, 0.74 m ahead of the base, to 1.66 m, where the 1.5 m clip cuts it). A scan student that reads it has to remember the gap it saw, as a depth
     # student has, and the latent of a depth student started from it regresses a scan each frame
     # shows. The teachers read the env's.
     scan_view: str = "full"
