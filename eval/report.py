@@ -39,8 +39,9 @@ def command_code(command: str, repo: str | Path | None = None) -> tuple[str, ...
     modules imported by the subcommand's function and the cli/main.py helpers it calls, and every
     repository module those import at any depth (function bodies too), a sibling script a module
     names by file (eval/peer.py runs peer_brax.py) and the packages' __init__ files; plus ALWAYS,
-    less RECORDING (whose own imports are not followed). None where `command` names no subcommand of the repository's cli/main.py
-    (its COMMANDS dict), so the caller falls back on whole folders."""
+    less RECORDING (whose own imports are not followed). None where `command` names no
+    subcommand of the repository's cli/main.py (its COMMANDS dict), so the caller falls back on
+    whole folders."""
     root = Path(repo) if repo is not None else REPO
     try:
         words = shlex.split(command)
