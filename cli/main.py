@@ -401,6 +401,7 @@ def distill(
     scan_view: Literal["full", "camera"] = "full",
     camera_scan_x: float = 0.75,
     latency_ramp: int = 0,
+    critic_scan: Literal["view", "env"] = "view",
     encoder_warmup: int = 0,
     seed: int = 0,
     checkpoint_every: int = 10,
@@ -450,6 +451,8 @@ def distill(
             out of view (the floor shows from 0.74 m at the default design; below -0.45: every row).
         latency_ramp: with --scan-view camera, a curriculum: the view's latency grows from 0 to the
             camera's over the run's first N iterations.
+        critic_scan: with --scan-view camera, the scan the critic reads: view, the actor's; env,
+            the env's now (a privileged critic; --aux-coef then regresses it from the actor's GRU).
         encoder_warmup: the first iterations move only the image encoder (with --from-scan: the
             scan student's weights wait for a latent that reads the scan).
         seed: RNG seed.
@@ -522,7 +525,7 @@ def distill(
                                 teacher_decay=teacher_decay, learning_rate=learning_rate, network=net,
                                 student_action=student_action, epochs=epochs, minibatches=minibatches, unroll=unroll,
                                 aux_coef=aux_coef, latent_coef=latent_coef, scan_view=scan_view, camera_scan_x=camera_scan_x,
-                                latency_ramp=latency_ramp,
+                                latency_ramp=latency_ramp, critic_scan=critic_scan,
                                 encoder_warmup=encoder_warmup)
         except ValueError as err:
             raise UserError(str(err)) from None

@@ -56,6 +56,7 @@ from physics.terrain import Obstacle
 
 STUDENT_ACTIONS = ("sample", "mean")  # DistillConfig.student_action
 SCAN_VIEWS = ("full", "camera")  # DistillConfig.scan_view
+CRITIC_SCANS = ("view", "env")  # DistillConfig.critic_scan
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,11 +98,12 @@ class DistillConfig:
     # other weights are the scan student's, and the action error of a latent that does not read
     # the scan yet would pull them away from what they learnt
     encoder_warmup: int = 0
-    # the height scan the student (and its critic) reads: "full", the env's; "camera", as the
-    # depth camera would show it (camera_view): the scan of the time the depth frame it sees was
-    # taken (10 Hz, 0.20-0.26 s latency), the rows nearer than camera_scan_x m zeroed, out of its
-    # view (at the default design's standing pose the floor shows from 0.55 m ahead of the
-    # camera, 0.74 m ahead of the base, to 1.66 m, where the 1.5 m clip cuts it). A scan student that reads it has to remember the gap it saw, as a depth
+    # the height scan the student's actor (and, critic_scan "view", its critic) reads: "full",
+    # the env's; "camera", as the depth camera would show it (camera_view): the scan of the time
+    # the depth frame it sees was taken (10 Hz, 0.20-0.26 s latency), the rows nearer than
+    # camera_scan_x m zeroed, out of its view (at the default design's standing pose the floor
+    # shows from 0.55 m ahead of the camera, 0.74 m ahead of the base, to 1.66 m, where the 1.5 m
+    # clip cuts it). A scan student that reads it has to remember the gap it saw, as a depth
     # student has, and the latent of a depth student started from it regresses a scan each frame
     # shows. The teachers read the env's.
     scan_view: str = "full"
@@ -109,6 +111,11 @@ class DistillConfig:
     # a curriculum on the camera view's latency: over the run's first latency_ramp iterations it
     # grows from 0 (the newest frame's scan) to each world's camera latency (0: from the start)
     latency_ramp: int = 0
+    # with scan_view "camera", the scan the student's critic reads: "view", the actor's (a depth
+    # student's latent_coef then regresses the scan its frame shows); "env", the env's scan now,
+    # as a privileged critic's (asymmetric actor-critic), so that aux_coef's head regresses the
+    # ground under and ahead of the robot now from what the actor remembers of its view
+    critic_scan: str = "view"
 
     def __post_init__(self):
         object.__setattr__(self, "aux_groups", tuple(self.aux_groups))  # a resumed config reads lists
@@ -130,6 +137,9 @@ class DistillConfig:
                              f"got {self.latency_ramp} with {self.scan_view!r}")
         if self.scan_view not in SCAN_VIEWS:
             raise ValueError(f"scan_view must be one of {SCAN_VIEWS}, got {self.scan_view!r}")
+        if self.critic_scan not in CRITIC_SCANS or (self.critic_scan == "env" and self.scan_view != "camera"):
+            raise ValueError(f"critic_scan must be one of {CRITIC_SCANS} ('env' with scan_view 'camera': the full view's "
+                             f"critic reads the env's already), got {self.critic_scan!r} with {self.scan_view!r}")
         if self.student_action not in STUDENT_ACTIONS:
             raise ValueError(f"student_action must be one of {STUDENT_ACTIONS}, got {self.student_action!r}")
         if self.unroll < 1:
@@ -385,39 +395,40 @@ def _image_columns(net: NetworkConfig) -> int:
 
 def student_actor(net: NetworkConfig) -> Callable:
     """The student's training-time act (ppo.observe_and_act's values, to float rounding) with a
-    cache of its depth latent: (state, obs, h, key, cache) -> (state, act's outputs, cache),
-    cache = (image [B, P], latent [B, L]) of the last step, or None. The camera refreshes at
-    10 Hz, so a world's image changes every 5th policy step; the image encoder runs only on the
-    worlds whose image changed since the cache's step (every world without a cache), in a batch
-    of a power of two from 16 up to B (one compile per size), and the others keep their latent.
-    A cache holds the latents of the params that built it: start from None whenever they change
-    (collect does at every rollout). Encoding 256 images was ~85 % of a 256-world depth
-    student's act (~0.27 of 0.31 s, 2 busy cores, session 30). A student without an image acts
-    as ppo.observe_and_act, its cache None."""
-    plain = jax.jit(functools.partial(ppo.observe_and_act, net))
-    if not networks.image_groups(net.actor_obs):
-        return lambda state, obs, h, key, cache: (*plain(state, obs, h, key), None)
+    cache of its depth latent: (state, obs, h, key, cache, critic_obs=None) -> (state, act's
+    outputs, cache), cache = (image [B, P], latent [B, L]) of the last step, or None; the critic
+    (and its normaliser) reads critic_obs where given (DistillConfig.critic_scan), else obs. The
+    camera refreshes at 10 Hz, so a world's image changes every 5th policy step; the image
+    encoder runs only on the worlds whose image changed since the cache's step (every world
+    without a cache), in a batch of a power of two from 16 up to B (one compile per size), and
+    the others keep their latent. A cache holds the latents of the params that built it: start
+    from None whenever they change (collect does at every rollout). Encoding 256 images was ~85 %
+    of a 256-world depth student's act (~0.27 of 0.31 s, 2 busy cores, session 30). A student
+    without an image has no cache (None)."""
     n_image = _image_columns(net)
     # the same parameters without the encoder: its GRU reads the latent where the image was
     core = ActorCritic(dataclasses.replace(net, actor_obs=networks.vector_groups(net.actor_obs)))
 
     @jax.jit
-    def inputs(state, obs):
-        state = ppo.follow_inputs(net, state, obs)
-        return state, networks.inputs(obs, net.actor_obs, state.actor_stats), networks.inputs(obs, net.critic_obs, state.critic_stats)
+    def inputs(state, obs, critic_obs):
+        state = state.replace(actor_stats=ppo.follow_inputs(net, state, obs).actor_stats,
+                              critic_stats=ppo.follow_inputs(net, state, critic_obs).critic_stats)
+        return state, networks.inputs(obs, net.actor_obs, state.actor_stats), networks.inputs(critic_obs, net.critic_obs, state.critic_stats)
 
     encode = jax.jit(lambda params, img: ActorCritic(net).apply(params, img, method=lambda m, x: m.actor_image(x)))
 
     @jax.jit
     def act(state, actor_x, critic_x, latent, h, key):
-        x = jnp.concatenate([actor_x[:, :-n_image], latent], axis=-1)
+        x = actor_x if latent is None else jnp.concatenate([actor_x[:, :-n_image], latent], axis=-1)
         mean, value, h = core.apply(state.params, x[None], critic_x[None], jnp.zeros((1, x.shape[0]), bool), h)
         mean, value, log_std = mean[0], value[0], state.params["params"]["log_std"]
         action = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)  # ppo.act's draw
         return action, networks.gaussian_log_prob(mean, log_std, action), value, mean, h
 
-    def step(state, obs, h, key, cache):
-        state, actor_x, critic_x = inputs(state, obs)
+    def step(state, obs, h, key, cache, critic_obs=None):
+        state, actor_x, critic_x = inputs(state, obs, obs if critic_obs is None else critic_obs)
+        if not n_image:
+            return state, (*act(state, actor_x, critic_x, None, h, key), actor_x, critic_x), None
         img = actor_x[:, -n_image:]
         if cache is None:
             latent = encode(state.params, img)
@@ -469,7 +480,8 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
     th: every teacher's hidden state; a world's label is its own teacher's action (acts[1]).
     info["ends"]: per step, episode_metrics' (done, return, length, success, student, kind), each
     [nworld], of the episodes that ended at that step. cfg.scan_view "camera": the student reads
-    camera_view's scan (acts[2]), scans its history (None at the start), info["scans"] the next's."""
+    camera_view's scan (acts[2]) and its critic the view or the env's scan (cfg.critic_scan), scans
+    the view's history (None at the start), info["scans"] the next's."""
     student_act, teacher_act = acts[:2]
     view = acts[2] if len(acts) > 2 else None
     ramp = jnp.minimum(1.0, state.iteration / cfg.latency_ramp) if cfg.latency_ramp else 1.0
@@ -491,7 +503,8 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         if view is not None:
             scans, seen = view(env_state.step, env_state.depth, obs, scans, ramp)
         t_obs = time.perf_counter()
-        state, (sample, _, value, mean, h, actor_x, critic_x), cache = student_act(state, seen, h, k_act, cache)
+        state, (sample, _, value, mean, h, actor_x, critic_x), cache = student_act(
+            state, seen, h, k_act, cache, obs if cfg.critic_scan == "env" else None)
         jax.block_until_ready(sample)
         t_student = time.perf_counter()
         obstacle = getattr(env_state, "obstacle", None)
@@ -517,7 +530,7 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         ends.append((done, env_state.last_return, env_state.last_length, getattr(env_state, "last_success", jnp.zeros_like(done)),
                      student, kinds))
     obs = env.observe(env_state)
-    if view is not None:
+    if view is not None and cfg.critic_scan == "view":  # the critic's input: the last value is its
         obs = view(env_state.step, env_state.depth, obs, scans, ramp)[1]
     _, _, last_value, _, _, _, _ = _act(net, state, obs, h, key)
     rollout = {k: jnp.stack(v) for k, v in cols.items()} | {"h0": h0}

@@ -119,6 +119,7 @@ def test_bad_input_exits_nonzero(tmp_path):
     assert "not both" in _refused("distill", "--teacher", w, "--from-scan", w, "--init", w, "--vision", "--out",
                                   str(tmp_path / "d"))
     assert "needs scan_view 'camera'" in _refused("distill", "--teacher", w, "--latency-ramp", "10", "--out", str(tmp_path / "d"))
+    assert "critic_scan must be" in _refused("distill", "--teacher", w, "--critic-scan", "env", "--out", str(tmp_path / "d"))
     assert "unroll must be >= 1" in _refused("distill", "--teacher", w, "--unroll", "0", "--out", str(tmp_path / "d"))
     assert "add it" in _refused("distill", "--teacher", w, "--vision", "--latent-coef", "1", "--out", str(tmp_path / "d"))
     assert "a GRU student" in _refused("distill", "--teacher", w, "--scan-eyes", "--network", "mlp", "--out", str(tmp_path / "d"))

@@ -417,6 +417,46 @@ def test_the_students_act_encodes_only_the_changed_depth_images_with_the_same_ou
     assert gap[5] > 1e-4 and np.all(np.delete(gap, 5) < 1e-5), gap
 
 
+def test_a_students_critic_can_read_another_scan_than_its_actor():
+    """student_actor with critic_obs (DistillConfig.critic_scan "env"): the actor's outputs and
+    normaliser are ppo.observe_and_act's on the actor's obs, the critic's (value, input, hidden
+    state, normaliser) its on critic_obs; a scan student without an image as one with."""
+    import jax
+    import jax.numpy as jnp
+
+    from learning import networks, ppo
+    from learning.distill import student_actor
+
+    rng = np.random.default_rng(1)
+    dims = {"proprio": 45, "height_scan": 12, "privileged": 3}
+    net = NetworkConfig(actor_obs=("proprio", "height_scan"), critic_obs=("proprio", "height_scan", "privileged"),
+                        gru_size=16, actor_hidden=(32,), critic_hidden=(32,))
+    state = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(0))
+    step, plain = student_actor(net), jax.jit(lambda s, o, h, k: ppo.observe_and_act(net, s, o, h, k))
+    s1, sa, sc = state, state, state
+    h1 = ha = hc = networks.initial_hidden(net, 6)
+    for k in range(4):
+        obs = {g: jnp.asarray(rng.random((6, d)), jnp.float32) for g, d in dims.items()}
+        env = {**obs, "height_scan": obs["height_scan"] + 1.0}  # the critic's scan differs from the actor's
+        key = jax.random.PRNGKey(k)
+        s1, out, cache = step(s1, obs, h1, key, None, env)
+        sa, on_actor = plain(sa, obs, ha, key)
+        sc, on_critic = plain(sc, env, hc, key)
+        assert cache is None
+        for i in (0, 1, 3, 5):  # action, log_prob, mean, actor_x
+            np.testing.assert_allclose(np.asarray(out[i]), np.asarray(on_actor[i]), rtol=1e-5, atol=1e-6)
+        for i in (2, 6):  # value, critic_x
+            np.testing.assert_allclose(np.asarray(out[i]), np.asarray(on_critic[i]), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(out[4][0]), np.asarray(on_actor[4][0]), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(out[4][1]), np.asarray(on_critic[4][1]), rtol=1e-5, atol=1e-6)
+        assert not np.allclose(np.asarray(on_actor[6]), np.asarray(on_critic[6]))
+        h1 = ha = hc = out[4]  # both references go on from the student's hidden state
+    np.testing.assert_allclose(np.asarray(s1.actor_stats.mean), np.asarray(sa.actor_stats.mean), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(s1.critic_stats.mean), np.asarray(sc.critic_stats.mean), rtol=1e-6)
+    with pytest.raises(ValueError, match="critic_scan"):
+        DistillConfig(critic_scan="env")  # the full view: the critic reads the env's already
+
+
 def _scan_and_depth_students(tmp_path):
     """A random scan-eyed student (normalisers of random mean and spread, saved and loaded as a
     checkpoint) and the depth student's network it fits: the scan 20 wide, so its latent too."""
