@@ -140,6 +140,8 @@ class DistillConfig:
         if self.critic_scan not in CRITIC_SCANS or (self.critic_scan == "env" and self.scan_view != "camera"):
             raise ValueError(f"critic_scan must be one of {CRITIC_SCANS} ('env' with scan_view 'camera': the full view's "
                              f"critic reads the env's already), got {self.critic_scan!r} with {self.scan_view!r}")
+        if self.critic_scan == "env" and self.latent_coef:
+            raise ValueError("the latent loss regresses the scan its frame shows, the critic's: it needs critic_scan 'view'")
         if self.student_action not in STUDENT_ACTIONS:
             raise ValueError(f"student_action must be one of {STUDENT_ACTIONS}, got {self.student_action!r}")
         if self.unroll < 1:

@@ -455,6 +455,9 @@ def test_a_students_critic_can_read_another_scan_than_its_actor():
     np.testing.assert_allclose(np.asarray(s1.critic_stats.mean), np.asarray(sc.critic_stats.mean), rtol=1e-6)
     with pytest.raises(ValueError, match="critic_scan"):
         DistillConfig(critic_scan="env")  # the full view: the critic reads the env's already
+    with pytest.raises(ValueError, match="critic_scan 'view'"):
+        DistillConfig(network=NetworkConfig(actor_obs=("proprio", "depth"), critic_obs=("proprio", "height_scan")),
+                      scan_view="camera", critic_scan="env", latent_coef=1.0)
 
 
 def _scan_and_depth_students(tmp_path):
