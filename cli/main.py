@@ -181,9 +181,13 @@ def _parse_genes(text: str) -> list[float]:
 
 
 def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, label: str,
-                  record: dict | None = None) -> None:
+                  record: dict | None = None, camera_scan_x: float | None = None) -> None:
+    """camera_scan_x: the actor reads the camera's view of the scan (learning.camera_scan) with
+    the rows nearer than this out of view; its network is init_policy's (a new run) or the run's."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+    from learning import camera_scan
+    from learning.checkpoint import load_policy
     from learning.recipes import env_config, train_config
     from learning.train import to_jsonable, train
     from physics.env import BatchedEnv
@@ -193,7 +197,17 @@ def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, lab
     if recipe.algo == "maml":
         _run_meta_training(recipe, out, resume, label)
         return
-    with BatchedEnv(env_cfg) as env, Progress(
+    wrap = (lambda env: env) if camera_scan_x is None else (lambda env: camera_scan.CameraScanEnv(env, camera_scan_x, seed=recipe.seed))
+    if camera_scan_x is not None:
+        if resume:
+            net = load_policy(out / "checkpoint").network
+        else:
+            out.mkdir(parents=True, exist_ok=True)
+            init_policy = camera_scan.camera_start(init_policy, out / "camera-start")
+            net = load_policy(init_policy).network
+        train_cfg = dataclasses.replace(train_cfg, network=net)
+        record = {**(record or {}), "camera_scan": {"x": camera_scan_x}}
+    with wrap(BatchedEnv(env_cfg)) as env, Progress(
         TextColumn(f"[bold]{label}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
         TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TimeRemainingColumn(),
     ) as bar:
@@ -210,7 +224,7 @@ def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, lab
             env, recipe.nworld, train_cfg, out,
             config_record={"recipe": to_jsonable(recipe), "env": to_jsonable(env_cfg), **(record or {})},
             resume=resume, init_policy=init_policy, progress=progress,
-            meta={"recipe": to_jsonable(recipe)},
+            meta={"recipe": to_jsonable(recipe), **({} if camera_scan_x is None else {"camera_scan": {"x": camera_scan_x}})},
         )
     print(json.dumps({"run": str(out), "iterations": int(state.iteration), "checkpoint": str(out / "checkpoint")}))
 
@@ -277,6 +291,8 @@ def pretrain(
     modular_segments: int | None = None,
     modular_thigh: int | None = None,
     solver: Literal[SOLVER_NAMES] | None = None,
+    camera_scan: bool = False,
+    camera_scan_x: float = 0.75,
     device: str = "cpu",
 ) -> None:
     """Pre-train one policy across leg scales (spatial DR over xi ~ U(0.6, 1.4)^4, gamma_reg).
@@ -336,6 +352,13 @@ def pretrain(
             friction cones), deploy (the sim2sim engine's Newton, elliptic, implicitfast).
             Default: the --init policy's, else cg4. Fine-tuning, search and evaluation in the
             training simulator keep the policy's.
+        camera_scan: the actor reads the height scan as the head camera would show it (the
+            "camera_scan" group, learning.camera_scan: the scan of the time the 10 Hz frame it
+            would see was taken, 0.20-0.26 s late, the near rows out of view), the critic the
+            env's; needs --init, a scan-eyed student (`cli distill --scan-eyes`), whose network
+            the run keeps with the view in the scan's place. Its depth student need not remember.
+        camera_scan_x: with --camera-scan, the rows nearer than this (m ahead of the base) are
+            out of view.
         device: Warp device.
     """
     from eval.report import init_chain
@@ -344,7 +367,8 @@ def pretrain(
 
     if resume is not None:
         recipe = dataclasses.replace(_recipe_of_run(resume), iterations=iterations)
-        _run_training(recipe, resume, True, None, "pretrain")
+        stored = json.loads((resume / "config.json").read_text()).get("camera_scan")
+        _run_training(recipe, resume, True, None, "pretrain", camera_scan_x=None if stored is None else stored["x"])
         return
     if solver is None:  # a fine-tune of a skill keeps the physics it was learnt in
         solver = Recipe.from_record(load_meta(init).get("recipe", {})).solver if init is not None else DEFAULT_SOLVER
@@ -365,6 +389,8 @@ def pretrain(
         raise UserError(f"--meta-designs must be at least 1 and divide --nworld {nworld}, got {meta_designs}")
     if init_std is not None and (init is None or init_std <= 0):
         raise UserError("--init-std needs --init and a positive std")
+    if camera_scan and init is None:
+        raise UserError("--camera-scan starts from a scan policy: pass --init, a scan-eyed student (cli distill --scan-eyes)")
     try:
         recipe.validate()
     except ValueError as err:
@@ -372,10 +398,18 @@ def pretrain(
     if (out / "checkpoint").exists():
         raise UserError(f"{out} already holds a run; pass --resume {out} or another --out")
     if init is not None:
-        load_policy(init)  # a missing or corrupt checkpoint fails before any world is built
+        start = load_policy(init)  # a missing or corrupt checkpoint fails before any world is built
+        if camera_scan:
+            from learning.camera_scan import camera_network
+
+            try:
+                camera_network(start.network, robot_only=True)
+            except ValueError as err:
+                raise UserError(f"--init {init}: {err}") from None
     # the starting policy's chain as it is now: a later ship reads this, not whatever --init's
     # path holds by then (a policy re-shipped under the same name, another working directory)
-    _run_training(recipe, out, False, init, "pretrain", record={"init": init_chain(["--init", str(init)])} if init else None)
+    _run_training(recipe, out, False, init, "pretrain", record={"init": init_chain(["--init", str(init)])} if init else None,
+                  camera_scan_x=camera_scan_x if camera_scan else None)
 
 
 def distill(

@@ -44,10 +44,9 @@ import numpy as np
 import optax
 from flax import serialization
 
-from learning import checkpoint, networks, ppo
+from learning import camera_scan, checkpoint, networks, ppo
 from learning.networks import ActorCritic, NetworkConfig
 from learning.run_folder import git_state
-from physics import depth as depth_camera
 from learning.train import (BatchedEnvLike, Collector, collector_bytes, plot_curve, record_resume, resume_collector, start_collector,
                             to_jsonable, truncate_metrics)
 from physics.env_config import TASK_OBSTACLES
@@ -454,24 +453,16 @@ def camera_view(cfg: DistillConfig, env: BatchedEnvLike) -> Callable:
     latency the view keeps (DistillConfig.latency_ramp), scans [N, K, S] the raw scans of the
     last K policy steps, newest first (None: none yet, every world as at its episode start). The
     frame a world's image shows was taken at its episode time physics.depth.observe picks (the
-    stream's own rule, run on the frames' times): its scan is the one of that step."""
-    cam, dt = env.cfg.depth, env.dt
+    stream's own rule, run on the frames' times): its scan is the one of that step
+    (learning.camera_scan.scan_view, the camera-scan teachers' view too)."""
+    cam = env.cfg.depth
     if cam is None:
         raise ValueError("the camera's view of the scan needs the env's camera (a --vision recipe)")
-    k = int(np.ceil((cam.latency_s[1] + cam.period_s) / dt - 1e-9)) + 1  # the oldest frame a world may show, in steps
-    near = jnp.asarray(env.cfg.scan.points()[:, 0] < cfg.camera_scan_x)
+    core = camera_scan.scan_view(cam, env.dt, env.cfg.scan.points()[:, 0] < cfg.camera_scan_x)
 
-    @jax.jit
     def view(step, stream, obs, scans, ramp=1.0):
-        scan = obs["height_scan"]
-        fresh = jnp.repeat(scan[:, None], k, axis=1)
-        if scans is not None:  # an episode's first step: nothing older exists (depth.start: nor in the camera)
-            fresh = jnp.where((step == 0)[:, None, None], fresh, jnp.concatenate([scan[:, None], scans[:, :-1]], axis=1))
-        t = step * dt
-        taken = depth_camera.observe(stream.replace(frames=stream.time[:, :, None, None], latency=stream.latency * ramp), t)[:, 0, 0]
-        age = jnp.clip(jnp.round((t - taken) / dt).astype(jnp.int32), 0, k - 1)
-        seen = jnp.take_along_axis(fresh, age[:, None, None], axis=1)[:, 0]
-        return fresh, {**obs, "height_scan": jnp.where(near, 0.0, seen)}
+        scans, seen = core(step, stream, obs["height_scan"], scans, ramp)
+        return scans, {**obs, "height_scan": seen}
 
     return view
 
@@ -505,8 +496,8 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         if view is not None:
             scans, seen = view(env_state.step, env_state.depth, obs, scans, ramp)
         t_obs = time.perf_counter()
-        state, (sample, _, value, mean, h, actor_x, critic_x), cache = student_act(
-            state, seen, h, k_act, cache, obs if cfg.critic_scan == "env" else None)
+        critic_obs = (obs,) if cfg.critic_scan == "env" else ()  # the privileged critic's scan
+        state, (sample, _, value, mean, h, actor_x, critic_x), cache = student_act(state, seen, h, k_act, cache, *critic_obs)
         jax.block_until_ready(sample)
         t_student = time.perf_counter()
         obstacle = getattr(env_state, "obstacle", None)

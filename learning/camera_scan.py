@@ -1,0 +1,168 @@
+"""The height scan as the head depth camera would show it, an observation group of its own
+("camera_scan") for policies that must see the ground the way a depth student does: the scan of
+the step the frame it would see was taken (frames at 10 Hz, the newest at least the camera's
+latency old, 0.20-0.26 s drawn per episode: physics.depth's rule), the rows nearer than x m ahead
+of the base zeroed, out of the camera's view. A PPO teacher that reads it (`cli pretrain
+--camera-scan`) learns by reward to remember the gap it saw and to act ahead of a late view,
+which a student distilled from a full-scan teacher (learning.distill, scan_view "camera") did
+not learn from labels (issue 14, sessions 34-36); its depth student then only has to read each
+frame, with no memory of its own to learn.
+
+No camera is rendered: the view needs only when frames would be taken. CameraScanEnv keeps,
+beside the wrapped env, a frame-time stream (physics.depth.DepthStream with 1x1 frames) and the
+scans of the last steps; a renderer's stream, where the env has one, is its own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from pathlib import Path
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from learning import checkpoint
+from learning.networks import NetworkConfig
+from physics import depth
+from physics.depth import DepthConfig, DepthStream
+
+GROUP = "camera_scan"  # the observation group
+SCAN = "height_scan"  # the env's group it is a view of
+CAMERA_SCAN_X = 0.75  # m ahead of the base: nearer rows are out of view (the floor shows from 0.74 m)
+
+
+def scan_view(cam: DepthConfig, dt: float, near: np.ndarray) -> Callable:
+    """A jitted view(step, stream, scan, scans, ramp=1.0) -> (scans, seen): step (N,) the worlds'
+    episode steps, stream their frame times (DepthStream: time (N, K) s, latency (N,) s), scan
+    (N, S) the env's scan now, scans (N, k, S) the scans of the last k policy steps newest first
+    (None: none yet, every world as at its episode start), ramp the share of each world's latency
+    the view keeps; near (S,) bool, the rows out of view. seen (N, S): the scan of the step the
+    frame a world sees was taken (physics.depth.observe's rule run on the frames' times), zero
+    where near; scans the history with this step's scan first."""
+    k = int(np.ceil((cam.latency_s[1] + cam.period_s) / dt - 1e-9)) + 1  # the oldest frame a world may show, in steps
+    near = jnp.asarray(near)
+
+    @jax.jit
+    def view(step, stream, scan, scans, ramp=1.0):
+        fresh = jnp.repeat(scan[:, None], k, axis=1)
+        if scans is not None:  # an episode's first step: nothing older exists (depth.start: nor in the camera)
+            fresh = jnp.where((step == 0)[:, None, None], fresh, jnp.concatenate([scan[:, None], scans[:, :-1]], axis=1))
+        t = step * dt
+        taken = depth.observe(stream.replace(frames=stream.time[:, :, None, None], latency=stream.latency * ramp), t)[:, 0, 0]
+        age = jnp.clip(jnp.round((t - taken) / dt).astype(jnp.int32), 0, k - 1)
+        seen = jnp.take_along_axis(fresh, age[:, None, None], axis=1)[:, 0]
+        return fresh, jnp.where(near, 0.0, seen)
+
+    return view
+
+
+# what a robot with a depth camera knows besides the view: its joints, IMU and last actions (and
+# their history), and its own leg lengths; not the env's privileged groups (the obstacle, the
+# track, the true velocity and physical parameters)
+ROBOT_GROUPS = ("proprio", "history", "design")
+
+
+def camera_network(net: NetworkConfig, robot_only: bool = False) -> NetworkConfig:
+    """net with its actor reading the camera's view where it read the scan (the same columns, so
+    a scan policy's weights read the view as they read the scan); the critic keeps the env's
+    scan (a privileged critic). robot_only: refuse an actor that reads more than ROBOT_GROUPS
+    and the scan (a privileged teacher's: its view would be no camera's)."""
+    if SCAN not in net.actor_obs:
+        raise ValueError(f"the camera's view replaces the actor's {SCAN!r}: this actor reads {net.actor_obs}")
+    extra = [g for g in net.actor_obs if g not in (*ROBOT_GROUPS, SCAN)]
+    if robot_only and extra:
+        raise ValueError(f"its actor reads privileged groups {extra}: start from a scan-eyed student "
+                         f"(cli distill --scan-eyes), whose actor reads {ROBOT_GROUPS} and the scan only")
+    return dataclasses.replace(net, actor_obs=tuple(GROUP if g == SCAN else g for g in net.actor_obs))
+
+
+def camera_start(policy_dir: str | Path, out: str | Path) -> Path:
+    """Writes to `out` the policy at `policy_dir` with its actor reading the camera's view in the
+    scan's place (camera_network): the same weights and normalisers, so it starts a camera-scan
+    run acting as the scan policy would on the view. Returns `out`."""
+    policy = checkpoint.load_policy(policy_dir)
+    net = camera_network(policy.network)
+    dims = {**policy.obs_dims, GROUP: policy.obs_dims[SCAN]}
+    meta = {**policy.meta, "camera_start_of": str(policy_dir)}
+    checkpoint.save(out, checkpoint.policy_as_state(policy), net, dims, meta, link=False)
+    return Path(out)
+
+
+class CameraScanEnv:
+    """A BatchedEnv (physics.env) whose observations also hold GROUP, the scan as the camera
+    would show it (scan_view), for the state its last reset, step or restore returned. Its frame
+    times: the renderer's stream where the env renders (state.depth), else its own (frames at
+    the env's camera rate, taken after a step as the renderer's are, a latency drawn per episode).
+    Its scan history is not saved: a restored env's worlds see as at an episode start. Everything
+    else is the wrapped env's."""
+
+    def __init__(self, env, x: float = CAMERA_SCAN_X, cam: DepthConfig | None = None, seed: int = 0):
+        self.env = env
+        self.cam = cam or env.cfg.depth or DepthConfig()
+        self.obs_dims = {**env.obs_dims, GROUP: env.obs_dims[SCAN]}
+        self._renders = getattr(env.cfg, "depth", None) is not None
+        self._every = int(round(self.cam.period_s / env.dt))
+        self._view = scan_view(self.cam, env.dt, env.cfg.scan.points()[:, 0] < x)
+        self._times = dataclasses.replace(self.cam, size=(1, 1))
+        self._start_fn = jax.jit(functools.partial(depth.start, cfg=self._times))
+        self._push = jax.jit(depth.push)
+        self._key = jax.random.PRNGKey(seed)
+        self._last = self._obs = self._stream = self._scans = None
+
+    def __getattr__(self, name):  # dt, cfg, snapshot, rollout_metrics, close, ...
+        return getattr(self.env, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.env.close()
+
+    def _draw(self):
+        self._key, sub = jax.random.split(self._key)
+        return sub
+
+    def _start(self, state, mask):
+        """Worlds in mask start their frame times (a new latency each)."""
+        n = mask.shape[0]
+        if self._stream is None:
+            self._stream = DepthStream.zeros(n, self._times)
+        self._stream = self._start_fn(self._stream, mask, jnp.zeros((n, 1, 1)), self._draw())
+
+    def _see(self, state):
+        obs = self.env.observe(state)
+        stream = state.depth if self._renders else self._stream
+        self._scans, seen = self._view(state.step, stream, obs[SCAN], self._scans)
+        self._last, self._obs = state, {**obs, GROUP: seen}
+        return state
+
+    def reset(self, key, levels=None, stagger=False):
+        state = self.env.reset(key, levels=levels, stagger=stagger)
+        self._scans = None
+        self._start(state, jnp.ones(state.done.shape, bool))
+        return self._see(state)
+
+    def restore(self, snapshot):
+        state = self.env.restore(snapshot)
+        self._scans = None
+        self._start(state, jnp.ones(state.done.shape, bool))
+        return self._see(state)
+
+    def step(self, state, action):
+        state = self.env.step(state, action)
+        if not self._renders:
+            if int(state.total_steps) % self._every == 0:  # physics.env's camera clock, after the step
+                # a world that just reset took this frame in its old episode: start() replaces it
+                self._stream = self._push(self._stream, jnp.zeros((state.done.shape[0], 1, 1)),
+                                          jnp.asarray(state.step * self.env.dt, jnp.float32))
+            if bool(jnp.any(state.done)):
+                self._start(state, state.done)
+        return self._see(state)
+
+    def observe(self, state) -> dict:
+        if state is not self._last:
+            raise RuntimeError("CameraScanEnv observes the state its last reset, step or restore returned")
+        return self._obs

@@ -1,0 +1,163 @@
+"""learning.camera_scan: the camera's view of the height scan as an observation group (hand values
+of a fake env whose scan reads the step it was taken at), and a scan policy started on it."""
+
+import types
+
+import numpy as np
+import pytest
+
+from learning.networks import NetworkConfig
+
+
+class _FakeEnv:
+    """Two worlds; world 1's episode ends at global step 20 (it restarts at episode step 0). Its
+    scan reads the global step it was taken at."""
+
+    def __init__(self, depth_cfg=None):
+        from physics.sim import ScanConfig
+
+        self.cfg = types.SimpleNamespace(depth=depth_cfg, scan=ScanConfig())
+        self.dt = 0.02
+        self.obs_dims = {"proprio": 3, "height_scan": len(self.cfg.scan.points())}
+
+    def _state(self, step, total, done):
+        import jax.numpy as jnp
+
+        return types.SimpleNamespace(step=jnp.asarray(step), total_steps=jnp.asarray(total), done=jnp.asarray(done))
+
+    def reset(self, key, levels=None, stagger=False):
+        return self._state([0, 0], 0, [False, False])
+
+    def step(self, state, action):
+        total = int(state.total_steps) + 1
+        step = np.asarray(state.step) + 1
+        done = [False, total == 20]
+        if done[1]:
+            step[1] = 0
+        return self._state(step, total, done)
+
+    def observe(self, state):
+        import jax.numpy as jnp
+
+        n = self.obs_dims["height_scan"]
+        return {"proprio": jnp.zeros((2, 3)), "height_scan": jnp.full((2, n), float(state.total_steps))}
+
+
+def test_the_camera_scan_is_the_scan_of_the_step_its_frame_would_be_taken_at():
+    """CameraScanEnv without a renderer: frames at the camera's 10 Hz after every 5th step, a
+    world's view the scan of the newest frame at least its latency old (world 0: 0.22 s, world
+    1: 0.20 s), the rows nearer than 0.75 m zeroed; an episode start sees its first scan until a
+    frame of the new episode is old enough; the other groups are the env's."""
+    import jax.numpy as jnp
+
+    from learning.camera_scan import GROUP, CameraScanEnv
+
+    env = CameraScanEnv(_FakeEnv())
+    near = env.cfg.scan.points()[:, 0] < 0.75
+    assert env.obs_dims[GROUP] == env.obs_dims["height_scan"] and 0 < near.sum() < len(near)
+    state = env.reset(None)
+    env._stream = env._stream.replace(latency=jnp.asarray([0.22, 0.20]))
+    seen = {0: np.asarray(env.observe(state)[GROUP])}
+    for g in range(1, 37):
+        state = env.step(state, None)
+        if g == 20:  # world 1's new episode drew a latency: set it as the hand values take it
+            env._stream = env._stream.replace(latency=jnp.asarray([0.22, 0.20]))
+        obs = env.observe(state)
+        seen[g] = np.asarray(obs[GROUP])
+        assert np.all(np.asarray(obs["height_scan"]) == g)
+    assert all(np.all(s[:, near] == 0) for s in seen.values())
+    # world 0: frames at steps 5, 10, ...; step g shows the newest at or before g - 11 (the start's below 5)
+    assert [seen[g][0, -1] for g in (0, 10, 11, 15, 16, 25, 30, 31)] == [0, 0, 0, 0, 5, 10, 15, 20]
+    # world 1: step 15-19 show step 5's; from 20 its new episode shows its first scan (20) until a
+    # frame of it is 0.2 s old: 30 shows 20's (taken at the start), 35 the one taken at 25
+    assert [seen[g][1, -1] for g in (15, 19, 20, 29, 30, 35, 36)] == [5, 5, 20, 20, 20, 25, 25]
+    with pytest.raises(RuntimeError, match="last reset, step or restore"):
+        env.observe(env.env.reset(None))
+
+
+def test_with_a_renderer_the_camera_scan_follows_its_frames():
+    """An env that renders keeps the frames' times in its state (state.depth): the view reads
+    those. Here every frame was taken at time 0 with no latency, so 19 steps in a world shows the
+    oldest scan the view keeps (18 steps back: step 1's), where its own clock would show step 5's."""
+    import jax
+    import jax.numpy as jnp
+
+    from learning.camera_scan import GROUP, CameraScanEnv
+    from physics import depth
+    from physics.depth import DepthConfig, DepthStream
+
+    cam = DepthConfig(size=(2, 2))
+    stream = depth.start(DepthStream.zeros(2, cam), jnp.ones(2, bool), jnp.zeros((2, 2, 2)), jax.random.PRNGKey(0), cam)
+    stream = stream.replace(latency=jnp.zeros(2))
+
+    class Rendering(_FakeEnv):
+        def _state(self, step, total, done):
+            return types.SimpleNamespace(**vars(super()._state(step, total, done)), depth=stream)
+
+    env = CameraScanEnv(Rendering(cam))
+    far = env.cfg.scan.points()[:, 0] >= 0.75
+    state = env.reset(None)
+    for _ in range(19):  # before world 1's episode ends
+        state = env.step(state, None)
+    assert np.all(np.asarray(env.observe(state)[GROUP])[:, far] == 1.0)
+
+
+def test_a_scan_policy_started_on_the_camera_scan_acts_on_the_view_as_on_the_scan(tmp_path):
+    """camera_start: the same weights with the actor reading the view in the scan's place: its
+    action on a view equals the scan policy's on that scan, its value the scan policy's on the
+    env's scan (the critic keeps it)."""
+    import jax
+    import jax.numpy as jnp
+
+    from learning import checkpoint, networks, ppo
+    from learning.camera_scan import GROUP, camera_start
+
+    dims = {"proprio": 45, "height_scan": 12}
+    net = NetworkConfig(actor_obs=("proprio", "height_scan"), critic_obs=("proprio", "height_scan"), gru_size=8,
+                        actor_hidden=(16,), critic_hidden=(16,))
+    rng = np.random.default_rng(0)
+    state = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(0))
+    stats = lambda n: ppo.RunningStats(jnp.asarray(rng.normal(size=n), jnp.float32),  # noqa: E731
+                                       jnp.asarray(rng.uniform(0.5, 2.0, n), jnp.float32), jnp.asarray(100.0))
+    state = state.replace(actor_stats=stats(57), critic_stats=stats(57))
+    checkpoint.save(tmp_path / "scan", state, net, dims, {})
+    started = checkpoint.load_policy(camera_start(tmp_path / "scan", tmp_path / "cam"))
+    assert started.network.actor_obs == ("proprio", GROUP) and started.network.critic_obs == net.critic_obs
+    scan_policy = checkpoint.load_policy(tmp_path / "scan")
+    obs = {"proprio": jnp.asarray(rng.random((5, 45)), jnp.float32), "height_scan": jnp.asarray(rng.random((5, 12)), jnp.float32)}
+    view = jnp.asarray(rng.random((5, 12)), jnp.float32)
+    h = networks.initial_hidden(net, 5)
+    key = jax.random.PRNGKey(1)
+    got = ppo.act(started.network, checkpoint.policy_as_state(started), {**obs, GROUP: view}, h, key, deterministic=True)
+    on_view = ppo.act(net, checkpoint.policy_as_state(scan_policy), {**obs, "height_scan": view}, h, key, deterministic=True)
+    on_scan = ppo.act(net, checkpoint.policy_as_state(scan_policy), obs, h, key, deterministic=True)
+    np.testing.assert_allclose(np.asarray(got[0]), np.asarray(on_view[0]), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(got[2]), np.asarray(on_scan[2]), rtol=1e-6, atol=1e-7)
+    assert not np.allclose(np.asarray(on_view[0]), np.asarray(on_scan[0]))
+
+
+def test_cli_pretrain_camera_scan_starts_from_a_scan_policy_and_resumes(tmp_path):
+    """`cli pretrain --camera-scan --init P`: the run's actor reads the view where P's read the
+    scan, the config and checkpoint record it, and a resume goes on with it; a start without
+    --init or from a privileged teacher is refused."""
+    import json
+
+    from learning.camera_scan import GROUP
+    from learning.checkpoint import load_policy
+    from learning.train import read_metrics
+    from tests.test_cli_train import PRETRAIN, _in_process, _refused
+
+    run, walk = tmp_path / "cam", "assets/policies/walk-pretrained"
+    result = _in_process(*PRETRAIN, "--camera-scan", "--init", walk, "--iterations", "1", "--out", str(run))
+    assert result.returncode == 0, result.stderr[-2000:]
+    result = _in_process("pretrain", "--resume", str(run), "--iterations", "2")
+    assert result.returncode == 0, result.stderr[-2000:]
+    policy = load_policy(run / "checkpoint")
+    assert policy.network.actor_obs == ("proprio", GROUP) and "height_scan" in policy.network.critic_obs
+    assert policy.meta["camera_scan"] == {"x": 0.75} and GROUP in policy.obs_dims
+    config = json.loads((run / "config.json").read_text())
+    assert config["camera_scan"] == {"x": 0.75} and len(config["resumes"]) == 1
+    assert [r["iteration"] for r in read_metrics(run)] == [1, 2]
+    assert "pass --init" in _refused(*PRETRAIN, "--camera-scan", "--out", str(tmp_path / "x"))
+    assert "privileged groups" in _refused(*PRETRAIN, "--camera-scan", "--init", "assets/policies/run-teacher",
+                                          "--out", str(tmp_path / "y"))
