@@ -207,11 +207,12 @@ def _run_training(recipe, out: Path, resume: bool, init_policy: Path | None, lab
             net = load_policy(init_policy).network
         train_cfg = dataclasses.replace(train_cfg, network=net)
         record = {**(record or {}), "camera_scan": {"x": camera_scan_x}}
-    with wrap(BatchedEnv(env_cfg)) as env, Progress(
+    with BatchedEnv(env_cfg) as base, Progress(
         TextColumn(f"[bold]{label}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
         TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TimeRemainingColumn(),
     ) as bar:
         task = bar.add_task(label, total=train_cfg.iterations, info="starting")
+        env = wrap(base)
 
         def progress(it, row):
             info = (
@@ -400,12 +401,15 @@ def pretrain(
     if init is not None:
         start = load_policy(init)  # a missing or corrupt checkpoint fails before any world is built
         if camera_scan:
-            from learning.camera_scan import camera_network
+            from learning.camera_scan import check_start
 
             try:
-                camera_network(start.network, robot_only=True)
+                check_start(start)
             except ValueError as err:
                 raise UserError(f"--init {init}: {err}") from None
+            # the run trains the start's network: its recipe says so (the flags' would not)
+            recipe = dataclasses.replace(recipe, network="gru" if start.network.gru_size else "mlp",
+                                         gru_size=start.network.gru_size or recipe.gru_size)
     # the starting policy's chain as it is now: a later ship reads this, not whatever --init's
     # path holds by then (a policy re-shipped under the same name, another working directory)
     _run_training(recipe, out, False, init, "pretrain", record={"init": init_chain(["--init", str(init)])} if init else None,

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from learning import checkpoint
+from learning import checkpoint, networks
 from learning.networks import NetworkConfig
 from physics import depth
 from physics.depth import DepthConfig, DepthStream
@@ -79,11 +79,29 @@ def camera_network(net: NetworkConfig, robot_only: bool = False) -> NetworkConfi
     return dataclasses.replace(net, actor_obs=tuple(GROUP if g == SCAN else g for g in net.actor_obs))
 
 
+FLAT_VAR = 1e-6  # a normaliser variance no scan input of real ground has (heights vary by cm at least)
+
+
+def check_start(policy: checkpoint.Policy) -> None:
+    """Raises ValueError unless `policy` can start a camera-scan run: its actor reads the scan and
+    nothing privileged (camera_network's robot_only), and its critic's scan normaliser was learnt
+    on real ground (the critic will read the env's scan with it)."""
+    net = camera_network(policy.network, robot_only=True)
+    if SCAN in net.critic_obs:
+        start = sum(policy.obs_dims[g] for g in networks.vector_groups(net.critic_obs)[: net.critic_obs.index(SCAN)])
+        var = np.asarray(policy.critic_stats.var)[start : start + policy.obs_dims[SCAN]]
+        if np.any(var < FLAT_VAR):
+            raise ValueError(f"{int(np.sum(var < FLAT_VAR))} of its critic's scan inputs never varied (a critic that read "
+                             f"the camera's view, its near rows zero): the env's scan would saturate them; start from a "
+                             f"student distilled with the full scan or with --critic-scan env")
+
+
 def camera_start(policy_dir: str | Path, out: str | Path) -> Path:
     """Writes to `out` the policy at `policy_dir` with its actor reading the camera's view in the
     scan's place (camera_network): the same weights and normalisers, so it starts a camera-scan
-    run acting as the scan policy would on the view. Returns `out`."""
+    run acting as the scan policy would on the view (check_start first). Returns `out`."""
     policy = checkpoint.load_policy(policy_dir)
+    check_start(policy)
     net = camera_network(policy.network)
     dims = {**policy.obs_dims, GROUP: policy.obs_dims[SCAN]}
     meta = {**policy.meta, "camera_start_of": str(policy_dir)}
@@ -105,6 +123,8 @@ class CameraScanEnv:
         self.obs_dims = {**env.obs_dims, GROUP: env.obs_dims[SCAN]}
         self._renders = getattr(env.cfg, "depth", None) is not None
         self._every = int(round(self.cam.period_s / env.dt))
+        if self._every < 1 or abs(self._every * env.dt - self.cam.period_s) > 1e-9:
+            raise ValueError(f"the camera period {self.cam.period_s} s is not a multiple of the policy step {env.dt} s")
         self._view = scan_view(self.cam, env.dt, env.cfg.scan.points()[:, 0] < x)
         self._times = dataclasses.replace(self.cam, size=(1, 1))
         self._start_fn = jax.jit(functools.partial(depth.start, cfg=self._times))

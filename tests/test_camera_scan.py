@@ -161,3 +161,24 @@ def test_cli_pretrain_camera_scan_starts_from_a_scan_policy_and_resumes(tmp_path
     assert "pass --init" in _refused(*PRETRAIN, "--camera-scan", "--out", str(tmp_path / "x"))
     assert "privileged groups" in _refused(*PRETRAIN, "--camera-scan", "--init", "assets/policies/run-teacher",
                                           "--out", str(tmp_path / "y"))
+
+
+def test_a_student_whose_critic_read_the_view_cannot_start_a_camera_scan_run(tmp_path):
+    """check_start: a critic normaliser with scan inputs that never varied (a critic that read the
+    camera's view, its near rows zero) is refused; the same policy with varied ones passes."""
+    import jax
+    import jax.numpy as jnp
+
+    from learning import checkpoint, ppo
+    from learning.camera_scan import check_start
+
+    dims = {"proprio": 45, "height_scan": 12}
+    net = NetworkConfig(actor_obs=("proprio", "height_scan"), critic_obs=("proprio", "height_scan"), actor_hidden=(16,),
+                        critic_hidden=(16,))
+    state = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(0))
+    var = jnp.ones(57).at[45:50].set(1e-9)  # 5 scan rows flat
+    for name, stats in (("flat", state.critic_stats.replace(var=var)), ("ground", state.critic_stats)):
+        checkpoint.save(tmp_path / name, state.replace(critic_stats=stats), net, dims, {})
+    with pytest.raises(ValueError, match="5 of its critic's scan inputs never varied"):
+        check_start(checkpoint.load_policy(tmp_path / "flat"))
+    check_start(checkpoint.load_policy(tmp_path / "ground"))
