@@ -135,12 +135,6 @@ class CameraScanEnv:
     def __getattr__(self, name):  # dt, cfg, snapshot, rollout_metrics, close, ...
         return getattr(self.env, name)
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.env.close()
-
     def _draw(self):
         self._key, sub = jax.random.split(self._key)
         return sub
