@@ -337,11 +337,16 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
         sub = {k: jnp.take(v, idx, axis=1) for k, v in data.items()}
         sub["h0"] = tuple(jnp.take(h, idx, axis=0) for h in rollout["h0"])
         (_, metrics), (grads, aux_grads) = grad_fn(params, aux_params, batch=sub)
-        if cfg.encoder_warmup:  # a fresh Adam's moments stay zero under zero gradients: those weights stay put
-            warm = state.iteration < cfg.encoder_warmup
-            grads = jax.tree_util.tree_map_with_path(
-                lambda path, g: g if "actor_image" in jax.tree_util.keystr(path) else jnp.where(warm, 0.0, g), grads)
         updates, opt_state = optimizer.update(grads, opt_state, params)
+        if cfg.encoder_warmup:
+            # the other weights' steps are held, not their gradients: Adam estimates their moments
+            # meanwhile. Held at zero gradients, their moments stayed zero, so the first step after
+            # the warm-up moved each weight by the whole learning rate (m / sqrt(v) = +-1), and the
+            # scan student's action loss jumped from 0.54 to 9.6 in that iteration (runs/ph2-ep5
+            # iteration 21, session 37)
+            warm = state.iteration < cfg.encoder_warmup
+            updates = jax.tree_util.tree_map_with_path(
+                lambda path, u: u if "actor_image" in jax.tree_util.keystr(path) else jnp.where(warm, 0.0, u), updates)
         if aux_params is not None:
             aux_updates, aux_opt = optimizer.update(aux_grads, aux_opt, aux_params)
             aux_params = optax.apply_updates(aux_params, aux_updates)

@@ -626,7 +626,9 @@ def test_the_camera_view_of_the_scan_is_the_scan_of_the_time_the_shown_frame_was
 
 def test_an_encoder_warmup_moves_only_the_image_encoder_until_it_ends():
     """encoder_warmup: an update before the warm-up's end moves the image encoder's weights and
-    no other (the GRU, the heads, the critic); the first after it moves them all."""
+    no other (the GRU, the heads, the critic); the first after it moves them all. Adam's moments
+    of the held weights follow their gradients meanwhile, so that first step is not a fresh
+    Adam's (every weight by the whole learning rate)."""
     import functools
 
     import jax
@@ -662,4 +664,7 @@ def test_an_encoder_warmup_moves_only_the_image_encoder_until_it_ends():
         assert change["actor_image"]
         assert not change["log_std"]  # the teacher's noise: no loss reads it
         assert all(change[k] == (it >= 2) for k in change if k not in ("actor_image", "log_std")), (it, change)
+        second_moments = [leaf for path, leaf in jax.tree_util.tree_leaves_with_path(new.opt_state)
+                          if "nu" in jax.tree_util.keystr(path) and "actor_rnn" in jax.tree_util.keystr(path)]
+        assert second_moments and all(float(jnp.max(v)) > 0 for v in second_moments), it
         state = new
