@@ -810,8 +810,9 @@ def ablate(
 
 
 def export_policy(checkpoint: Path, onnx: Path = Path("policy.onnx")) -> None:
-    """Write a policy's actor (MLP or GRU, with its normaliser) as ONNX, with a JSON sidecar
-    beside it: observation layout and scales, default pose, action scale and clip, control rate.
+    """Write a policy's actor (MLP or GRU, with its normaliser; a depth student's image encoder
+    too) as ONNX, with a JSON sidecar beside it: observation layout and scales, default pose,
+    action scale and clip, control rate, the depth camera and pipeline a depth student reads.
     Joint-action policies only (an FTG policy's generator and IK are not in the graph).
 
     Args:
@@ -842,6 +843,11 @@ def export_policy(checkpoint: Path, onnx: Path = Path("policy.onnx")) -> None:
                        "the back (x_min to x_max), y from -y_half to y_half fastest",
         "height_scan_grid": dataclasses.asdict(env.scan),
     }
+    if "depth" in policy.network.actor_obs and env.depth is not None:
+        sidecar["depth"] = ("the head camera's planar depth (m), misses at far_m, clipped to [0, far_m], cropped "
+                            "(top, bottom, left, right px), resized to size and divided by far_m, row-major; a new "
+                            "frame every period_s, seen latency_s old (physics.depth)")
+        sidecar["depth_pipeline"] = dataclasses.asdict(env.depth)
     try:
         model, side = export_actor(policy, onnx, sidecar)
     except OnnxExportError as err:

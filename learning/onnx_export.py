@@ -9,8 +9,14 @@ For a joint-action policy (A = 12) the robot takes default_pose + action_scale *
 export-policy` refuses it. The running normaliser is part of the graph. The JSON sidecar states the
 observation layout, scales, the robot's default pose, action scale and the control rate.
 
-Built from plain ops (MatMul, Add, Elu, Sigmoid, Tanh, Mul, Sub, Div, Sqrt, Clip, Concat), each
-line the formula of the Flax layer it mirrors (learning.networks: Dense, ELU, GRUCell).
+A depth student's image group (`depth`, [batch, 48 * 64], the depth pipeline's output in
+[0, 1]: physics.depth) passes the normaliser by and its encoder is in the graph: Conv (valid),
+MaxPool, LeakyRelu per layer, then a dense layer, the latent joining the normalised vector
+groups where networks.ActorCritic puts it.
+
+Built from plain ops (MatMul, Add, Elu, Sigmoid, Tanh, Mul, Sub, Div, Sqrt, Clip, Concat; Conv,
+MaxPool, LeakyRelu, Transpose, Reshape for an image), each line the formula of the Flax layer it
+mirrors (learning.networks: Dense, ELU, GRUCell, ImageEncoder).
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ from learning.ppo import NORMALIZE_CLIP
 
 
 class OnnxExportError(ValueError):
-    """A policy this exporter cannot write (an image encoder)."""
+    """A policy this exporter cannot write (more than one image group)."""
 
 
 def export_actor(policy: Policy, out: str | Path, sidecar: dict | None = None) -> tuple[Path, Path]:
@@ -35,13 +41,14 @@ def export_actor(policy: Policy, out: str | Path, sidecar: dict | None = None) -
     from onnx import TensorProto, helper, numpy_helper
 
     net = policy.network
-    if networks.image_groups(net.actor_obs):
-        raise OnnxExportError(f"the actor reads images {networks.image_groups(net.actor_obs)}: its CNN is not exported yet")
+    images = networks.image_groups(net.actor_obs)
+    if len(images) > 1:
+        raise OnnxExportError(f"the actor reads {len(images)} image groups {images}: one image encoder is exported")
     params = policy.params["params"]
     nodes, inits = [], []
 
-    def const(name, value):
-        inits.append(numpy_helper.from_array(np.asarray(value, np.float32), name))
+    def const(name, value, dtype=np.float32):
+        inits.append(numpy_helper.from_array(np.asarray(value, dtype), name))
         return name
 
     def op(kind, inputs, name, **attrs):
@@ -54,13 +61,29 @@ def export_actor(policy: Policy, out: str | Path, sidecar: dict | None = None) -
 
     groups = list(net.actor_obs)
     graph_inputs = [helper.make_tensor_value_info(g, TensorProto.FLOAT, ["batch", policy.obs_dims[g]]) for g in groups]
-    x = op("Concat", groups, "obs", axis=1) if len(groups) > 1 else groups[0]
+    vector = list(networks.vector_groups(net.actor_obs))
+    x = op("Concat", vector, "obs", axis=1) if len(vector) > 1 else vector[0]
     # the running normaliser: clip((x - mean) / sqrt(var + 1e-8), +-5)
     stats = policy.actor_stats
     centred = op("Sub", [x, const("norm.mean", stats.mean)], "norm.centred")
     scale = op("Sqrt", [op("Add", [const("norm.var", stats.var), const("norm.eps", 1e-8)], "norm.var_eps")], "norm.std")
     x = op("Clip", [op("Div", [centred, scale], "norm.scaled"), const("norm.lo", -NORMALIZE_CLIP), const("norm.hi", NORMALIZE_CLIP)],
            "norm.out")
+    if images:  # networks.ImageEncoder, NCHW: a single channel's [N, h, w, 1] is [N, 1, h, w] in memory
+        enc = params["actor_image"]
+        y = op("Reshape", [images[0], const("image.shape", [-1, 1, *net.image_hw], np.int64)], "image.nchw")
+        for k, (kernel, pool) in enumerate(zip(net.image_kernels, net.image_pools)):
+            conv = enc[f"Conv_{k}"]  # kernel [kh, kw, C, O] -> ONNX's [O, C, kh, kw]
+            y = op("Conv", [y, const(f"image.{k}.kernel", np.transpose(conv["kernel"], (3, 2, 0, 1))),
+                            const(f"image.{k}.bias", conv["bias"])], f"image.{k}.conv", kernel_shape=[kernel, kernel])
+            if pool > 1:  # floor mode: the rows and columns past the last whole block dropped, as max_pool does
+                y = op("MaxPool", [y], f"image.{k}.pool", kernel_shape=[pool, pool], strides=[pool, pool])
+            y = op("LeakyRelu", [y], f"image.{k}.act", alpha=0.01)
+        # the dense layer reads Flax's NHWC flattening
+        y = op("Reshape", [op("Transpose", [y], "image.nhwc", perm=[0, 2, 3, 1]), const("image.flat", [0, -1], np.int64)],
+               "image.flatten")
+        latent = op("LeakyRelu", [dense(y, enc["Dense_0"], "image.dense")], "image.latent", alpha=0.01)
+        x = op("Concat", [x, latent], "actor_in", axis=1)
     outputs = []
     if net.gru_size:
         graph_inputs.append(helper.make_tensor_value_info("h", TensorProto.FLOAT, ["batch", net.gru_size]))

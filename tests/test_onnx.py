@@ -49,10 +49,40 @@ def test_onnx_actor_matches_the_jax_policy(tmp_path, gru):
         np.testing.assert_allclose(out[1], np.asarray(h_next[0]), atol=1e-5, rtol=1e-5)
 
 
-def test_an_image_actor_is_refused_by_name():
-    net = NetworkConfig(actor_obs=("proprio", "depth"))
+@pytest.mark.parametrize("gru", [0, 16])
+def test_a_depth_students_actor_with_its_image_encoder_matches_the_jax_policy(tmp_path, gru):
+    """The image group passes the normaliser by and the CNN (conv, max-pool, LeakyReLU, dense)
+    is in the graph: the ONNX actor acts as ppo.act on the student's inputs."""
+    import onnxruntime
+
+    net = NetworkConfig(actor_obs=("proprio", "depth"), gru_size=gru, actor_hidden=(64, 32))
     dims = {**DIMS, "depth": 48 * 64}
     state = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(0))
-    policy = Policy(net, dims, {}, state.params, state.actor_stats, state.critic_stats)
-    with pytest.raises(OnnxExportError, match="depth"):
+    k1, k2 = jax.random.split(jax.random.PRNGKey(5))
+    d = state.actor_stats.mean.shape[0]
+    stats = RunningStats(jax.random.normal(k1, (d,)), jnp.exp(jax.random.normal(k2, (d,))), jnp.asarray(100.0))
+    policy = Policy(net, dims, {}, state.params, stats, state.critic_stats)
+    path, side = export_actor(policy, tmp_path / "student.onnx")
+    assert [i["name"] for i in json.loads(side.read_text())["inputs"]] == ["proprio", "depth"] + (["h"] if gru else [])
+    rng = np.random.default_rng(1)
+    obs = {g: (3.0 * rng.normal(size=(4, d))).astype(np.float32) for g, d in DIMS.items()}  # the critic's too
+    obs["depth"] = rng.random((4, 48 * 64)).astype(np.float32)
+    h = networks.initial_hidden(net, 4)
+    h = (jnp.asarray(rng.normal(size=h[0].shape), jnp.float32), h[1]) if gru else h
+    view = ppo.TrainState(policy.params, None, policy.actor_stats, policy.critic_stats, jnp.asarray(0.0),
+                          jax.random.PRNGKey(0), jnp.asarray(0))
+    action, _, _, _, h_next, _, _ = ppo.act(net, view, {k: jnp.asarray(v) for k, v in obs.items()}, h,
+                                            jax.random.PRNGKey(1), deterministic=True)
+    feed = {g: obs[g] for g in net.actor_obs} | ({"h": np.asarray(h[0])} if gru else {})
+    out = onnxruntime.InferenceSession(str(path)).run(None, feed)
+    np.testing.assert_allclose(out[0], np.asarray(action), atol=1e-5, rtol=1e-5)
+    if gru:
+        np.testing.assert_allclose(out[1], np.asarray(h_next[0]), atol=1e-5, rtol=1e-5)
+
+
+def test_two_image_groups_are_refused_by_name(monkeypatch):
+    monkeypatch.setattr(networks, "IMAGE_GROUPS", ("depth", "height_scan"))
+    net = NetworkConfig(actor_obs=("proprio", "height_scan", "depth"))
+    policy = Policy(net, {**DIMS, "depth": 48 * 64}, {}, {"params": {}}, None, None)
+    with pytest.raises(OnnxExportError, match="2 image groups"):
         export_actor(policy, "/tmp/never.onnx")
