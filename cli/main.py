@@ -844,10 +844,16 @@ def export_policy(checkpoint: Path, onnx: Path = Path("policy.onnx")) -> None:
         "height_scan_grid": dataclasses.asdict(env.scan),
     }
     if "depth" in policy.network.actor_obs and env.depth is not None:
-        sidecar["depth"] = ("the head camera's planar depth (m), misses at far_m, clipped to [0, far_m], cropped "
-                            "(top, bottom, left, right px), resized to size and divided by far_m, row-major; a new "
-                            "frame every period_s, seen latency_s old (physics.depth)")
-        sidecar["depth_pipeline"] = dataclasses.asdict(env.depth)
+        pipeline = dataclasses.asdict(env.depth)
+        noise = [k for k in pipeline if k == "noise" or k.startswith(("noise_", "stripe_"))]
+        sidecar["depth"] = ("the head camera's planar depth (m) at camera's width x height, misses at far_m, "
+                            "clipped to [0, far_m], cropped (top, bottom, left, right px), resized to size and divided "
+                            "by far_m, row-major; a new frame every period_s, seen latency_s old (physics.depth); "
+                            "depth_training_noise: the stereo noise training added to the raw depth, not for a robot")
+        sidecar["camera"] = dataclasses.asdict(robot.camera) | {"fovy_deg": robot.camera.fovy_deg,
+                                                                 "frame": "pos in the base frame (m), pitched down"}
+        sidecar["depth_pipeline"] = {k: v for k, v in pipeline.items() if k not in noise}
+        sidecar["depth_training_noise"] = {k: pipeline[k] for k in noise}
     try:
         model, side = export_actor(policy, onnx, sidecar)
     except OnnxExportError as err:

@@ -86,3 +86,27 @@ def test_two_image_groups_are_refused_by_name(monkeypatch):
     policy = Policy(net, {**DIMS, "depth": 48 * 64}, {}, {"params": {}}, None, None)
     with pytest.raises(OnnxExportError, match="2 image groups"):
         export_actor(policy, "/tmp/never.onnx")
+
+
+def test_cli_export_of_the_shipped_depth_student_states_its_camera_and_pipeline(tmp_path):
+    """`cli export-policy` of the shipped depth student: the ONNX inputs are its actor's groups, and
+    the sidecar states the camera (render size, field of view, pose), the pipeline that turns the
+    render into the `depth` input, and apart from it the noise that only training adds."""
+    import contextlib
+    import io
+
+    import onnxruntime
+
+    from cli.main import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["export-policy", "--checkpoint", "assets/policies/parkour-student", "--onnx",
+                     str(tmp_path / "student.onnx")]) == 0
+    side = json.loads((tmp_path / "student.json").read_text())
+    assert [i["name"] for i in side["inputs"]] == ["proprio", "depth", "h"]
+    assert (side["camera"]["width"], side["camera"]["height"], side["camera"]["hfov_deg"]) == (106, 60, 87.0)
+    assert side["depth_pipeline"]["size"] == [48, 64] and "noise_std_near" not in side["depth_pipeline"]
+    assert side["depth_training_noise"]["noise"] is True
+    session = onnxruntime.InferenceSession(str(tmp_path / "student.onnx"))
+    assert [i.name for i in session.get_inputs()] == ["proprio", "depth", "h"]
