@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from learning import checkpoint, networks
+from learning import checkpoint
 from learning.networks import NetworkConfig
 from physics import depth
 from physics.depth import DepthConfig, DepthStream
@@ -86,10 +86,11 @@ def check_start(policy: checkpoint.Policy) -> None:
     """Raises ValueError unless `policy` can start a camera-scan run: its actor reads the scan and
     nothing privileged (camera_network's robot_only), and its critic's scan normaliser was learnt
     on real ground (the critic will read the env's scan with it)."""
+    from learning.distill import critic_columns  # distill imports this module
+
     net = camera_network(policy.network, robot_only=True)
     if SCAN in net.critic_obs:
-        start = sum(policy.obs_dims[g] for g in networks.vector_groups(net.critic_obs)[: net.critic_obs.index(SCAN)])
-        var = np.asarray(policy.critic_stats.var)[start : start + policy.obs_dims[SCAN]]
+        var = np.asarray(policy.critic_stats.var)[critic_columns(net, policy.obs_dims, (SCAN,))]
         if np.any(var < FLAT_VAR):
             raise ValueError(f"{int(np.sum(var < FLAT_VAR))} of its critic's scan inputs never varied (a critic that read "
                              f"the camera's view, its near rows zero): the env's scan would saturate them; start from a "
