@@ -95,8 +95,10 @@ def _grid(result: dict) -> list[str]:
     robots = PRESETS["full"].nworld  # seed 000's robots
     steps = result.get("budget", {}).get("finetune_env_steps_per_design")
     short = steps and (s["finetune_iterations"] < PAPER_FINETUNE_ITERATIONS or s["finetune_nworld"] < robots)
+    scored = ", ".join(f"{k} {v}" for k, v in s.get("condition", {}).items() if v is not None)
     return [(f"{result['levels']}^4 = {len(result['designs'])} designs of task `{s['task']}`, each fine-tuned {s['finetune_iterations']} "
              f"iterations from `{s['checkpoint']}` and scored by {s['eval_robots']} robots"
+             + (f" ({scored})" if scored else "")
              + (f" ({steps:,} fine-tune env steps per design, against the paper's ~{PAPER_FINETUNE_ITERATIONS} iterations of "
                 f"{robots} robots: a short fine-tune stays near the pre-trained policy)." if short else ".")), "",
             "| best xi | best fitness | mean ± std over the grid |", "|---|---|---|",
@@ -106,7 +108,10 @@ def _grid(result: dict) -> list[str]:
 
 def _crural(result: dict) -> list[str]:
     paper = result["paper"]
-    lines = [f"Crural index: {result['index']}; designs of the `{result['search']['task']}` grid.", "",
+    s = result["search"]
+    lines = [f"Crural index: {result['index']}; designs of the `{s['task']}` grid, each fine-tuned "
+             f"{s['finetune_iterations']} iterations from `{s['checkpoint']}` (the search's fitness: a short fine-tune "
+             "stays near the pre-trained policy, so the split mostly measures how that policy carries across designs).", "",
              "| crural index | designs | fitness mean ± std | paper |", "|---|---|---|---|"]
     for side, label in (("above_100", "> 100"), ("below_100", "< 100")):
         r = result[side]
@@ -154,11 +159,26 @@ def _maml(result: dict) -> list[str]:
     own = (f" ({_pct(result['meta_vs_specialist_unadapted'])} % from the specialists unadapted, "
            f"{_pct(result['meta_vs_specialist_best'])} % from their best over the steps)"
            if "meta_vs_specialist_unadapted" in result else "")
-    steps_note = result["budget"].get("optimizer_steps_per_policy")
+    budget = result["budget"]
+    steps_note = budget.get("optimizer_steps_per_policy")
+    at = result["compared_at_step"]
+    ref = result.get("references")
+    judged = (f" Each of naive and specialists is judged by the better of its adapted and unadapted rewards at {at} steps "
+              f"(the inner step is the meta-policy's; here naive: {ref['naive']['uses']}, specialists: "
+              f"{ref['specialist']['uses']}). Per design, meta minus naive: "
+              f"{', '.join(_fmt(v) for v in result['meta_minus_naive'])}; meta minus specialist: "
+              f"{', '.join(_fmt(v) for v in result['meta_minus_specialist'])}." if ref else "")
+    targets = result.get("targets")
+    verdict = (f" Targets: meta beats naive {'met' if targets['meta_beats_naive'] else 'not met'}, within 10 % of the "
+               f"specialists {'met' if targets['meta_within_10pct_of_specialists'] else 'not met'} ({targets['note']})."
+               if targets else "")
+    designs = (f" The meta-policy trained on {budget['meta_training_designs']} designs ({budget['meta_designs_per_iteration']} "
+               f"at a time, each set kept {budget['meta_design_set_kept_iterations']} outer iterations); the naive policy "
+               "draws a design per episode." if "meta_training_designs" in budget else "")
     return lines + ["", f"Mean reward per env step over {len(result['held_out'])} held-out designs ({result['setting']}). "
-                        f"At {result['compared_at_step']} steps the meta-policy "
+                        f"At {at} steps the meta-policy "
                         f"{'beats' if result['meta_beats_naive'] else 'does not beat'} the naive policy and is "
-                        f"{_pct(vs)} % from the specialists{own}. "
+                        f"{_pct(vs)} % from the specialists{own}.{judged}{verdict}{designs} "
                         + (f"Optimiser steps per policy: {', '.join(f'{k} {v}' for k, v in steps_note.items())} "
                            "(the same env steps each). " if steps_note else "")
                         + f"Paper: {result['paper']['claim']}."]
@@ -235,6 +255,11 @@ def _optimizers(result: dict) -> list[str]:
              f"GA's budget is {budget['ga_generations']} generations of {budget['ga_population']}, the first one random "
              "(its elites join the parents' pool, not the next generation)."
              if "confirm_episodes" in budget else "")
+    paired = {opt: a["confirmed_minus_bo"] for opt, a in result["optimizers"].items() if a.get("confirmed_minus_bo")}
+    if paired:
+        notes += (" On fresh episodes, each seed's best minus bo's of the same seed (the searches of one seed share "
+                  "their fine-tune and scoring seeds): "
+                  + "; ".join(f"{opt} {', '.join(_fmt(v) for v in d)}" for opt, d in paired.items()) + ".")
     return lines + ["", f"Paper: {result['paper']['claim']}.{notes}"]
 
 

@@ -267,6 +267,20 @@ def test_maml_comparison_gives_each_policy_the_same_env_steps_and_adapts_all_ali
                                   tmp_path / "cold", inner_lr=0.0)
     np.testing.assert_allclose(cold[warm:], row["naive"]["control"], atol=2e-5)
     assert res["meta_vs_specialist_unadapted"] is not None and "control_mean" in res
+    # naive and specialists are judged by the better of adapted and unadapted at the compared step
+    at = res["compared_at_step"]
+    for arm in ("naive", "specialist"):
+        ref = res["references"][arm]
+        better = max(res["mean"][arm][f"after_{at}"], res["control_mean"][arm][f"after_{at}"])
+        assert ref["mean"] == pytest.approx(better, abs=1e-5)
+        assert ref["per_design"] == [row[arm]["rewards" if ref["uses"] == "adapted" else "control"][at]]
+    assert res["meta_minus_naive"] == [pytest.approx(row["meta"]["rewards"][at] - res["references"]["naive"]["mean"], abs=1e-5)]
+    assert res["targets"]["meta_beats_naive"] == (res["mean"]["meta"][f"after_{at}"] > res["references"]["naive"]["mean"])
+    from learning.meta import meta_config
+
+    keep = meta_config(plan["meta"]).keep
+    assert res["budget"]["meta_training_designs"] == -(-meta_iters // keep) * preset.maml_meta_designs
+    assert res["meta_learning"]["second_order"] is True and res["meta_learning"]["keep"] == keep
     monkeypatch.setattr(maml_module, "WARMUP_ROLLOUTS", warm)
     assert maml(tmp_path / "maml", preset)["held_out"] == res["held_out"]
     assert [f.stat().st_mtime_ns for f in files] == stamp  # read back, not measured again
@@ -288,6 +302,18 @@ def test_results_page_has_the_maml_table(tmp_path):
     text = write_results_page(tmp_path / "results", tmp_path / "docs", repo=tmp_path).read_text()
     assert "| meta | 0.100 | 0.250 |" in text and "| specialist | 0.100 | 0.300 |" in text
     assert "beats the naive policy and is -16.670 % from the specialists" in text
+    # a result with the references and targets states them
+    res = {**res, "references": {arm: {"uses": "control", "mean": 0.2, "per_design": [0.2]} for arm in ("naive", "specialist")},
+           "meta_minus_naive": [0.05], "meta_minus_specialist": [-0.05],
+           "targets": {"meta_beats_naive": True, "meta_within_10pct_of_specialists": False, "designs": 1, "note": "n"},
+           "budget": {"held_out_designs": 1, "meta_training_designs": 48, "meta_designs_per_iteration": 8,
+                      "meta_design_set_kept_iterations": 21}}
+    write_result(tmp_path / "results" / "ablate_maml.json", res, command="cli ablate maml",
+                 git={"git_commit": "abc1234def", "git_dirty": False})
+    text = write_results_page(tmp_path / "results", tmp_path / "docs", repo=tmp_path).read_text()
+    assert "naive: control, specialists: control" in text and "meta minus naive: 0.050" in text
+    assert "Targets: meta beats naive met, within 10 % of the specialists not met" in text
+    assert "trained on 48 designs (8 at a time, each set kept 21 outer iterations)" in text
     assert (tmp_path / "docs" / "ablate_maml.png").is_file()
 
 
@@ -480,6 +506,10 @@ def test_optimizer_comparison_gives_each_optimiser_the_same_searches_and_resumes
         assert arm["confirmed_mean"] == pytest.approx(np.mean(best) / 2, abs=1e-4)
         assert arm["mean"] == pytest.approx(np.mean(best), abs=1e-4) and arm["std"] == pytest.approx(np.std(best, ddof=1), abs=1e-4)
     assert res["optimizers"]["bo"]["welch_p_vs_bo"] is None and res["budget"]["seeds_per_optimizer"] == 2
+    bo = [r["best_confirmed"] for r in res["optimizers"]["bo"]["runs"]]
+    for opt in ("ga", "random"):  # paired by seed, on the fresh-episode figures
+        mine = [r["best_confirmed"] for r in res["optimizers"][opt]["runs"]]
+        assert res["optimizers"][opt]["confirmed_minus_bo"] == pytest.approx([a - b for a, b in zip(mine, bo)], abs=1e-4)
     # the GA's first generation shares the random search's draws (one seed); its second is bred
     ga, rand = (record.load(tmp_path / f"{o}-seed0" / "record.jsonl") for o in ("ga", "random"))
     xi = {o: [e["xi"] for e in entries if e.get("role", "search") == "search"] for o, entries in (("ga", ga), ("random", rand))}
@@ -499,6 +529,7 @@ def test_optimizer_comparison_gives_each_optimiser_the_same_searches_and_resumes
          "result": res}))
     text = write_results_page(results, tmp_path / "docs").read_text()
     assert "| ga |" in text and "Welch p vs bo" in text and (tmp_path / "docs" / "ablate_optimizers.png").is_file()
+    assert "each seed's best minus bo's of the same seed" in text
 
 
 def test_welch_p_is_none_without_a_test():

@@ -82,6 +82,9 @@ def adaptation(ckpt: Path, recipe: Recipe, xi, preset: Preset, cache: Path, inne
 def maml(out: Path, preset: Preset, progress=None) -> dict:
     """Train (resumably) every policy, adapt each at the held-out designs, compare."""
     plan, designs = recipes(preset), held_out(preset)
+    from learning.meta import meta_config
+    from learning.train import to_jsonable
+
     ckpts = {}
     for name, recipe in plan.items():
         if progress:
@@ -104,25 +107,54 @@ def maml(out: Path, preset: Preset, progress=None) -> dict:
     control = {arm: {f"after_{s}": round(float(np.mean([r[arm]["control"][s] for r in per_design])), 5) for s in steps}
                for arm in ("meta", "naive", "specialist")}
     at = max(s for s in steps if s <= 5)  # the targets' step (5; fewer in a small preset)
-    m, n, s = (mean[a][f"after_{at}"] for a in ("meta", "naive", "specialist"))
+    m = mean["meta"][f"after_{at}"]
+    # only the meta-policy was trained to take the inner step: for the PPO-trained naive policy
+    # and the specialists it may hurt, so each is judged by the better of its adapted and its
+    # unadapted (control) rewards at that step
+    ref = {arm: _better(per_design, arm, at) for arm in ("naive", "specialist")}
+    n, s = ref["naive"]["mean"], ref["specialist"]["mean"]
     # the specialists are trained for their design: their own unadapted reward, and their best over k
     s0 = mean["specialist"]["after_0"]
     s_best = max(float(np.mean([r["specialist"]["rewards"][k] for r in per_design])) for k in range(preset.maml_adapt_steps + 1))
+    meta_at = [r["meta"]["rewards"][at] for r in per_design]
+    mcfg = meta_config(plan["meta"])
     return {
         "ablation": "maml", "preset": dataclasses.asdict(preset), "budget": maml_budget(preset, plan),
+        "meta_learning": {**to_jsonable(mcfg), "second_order": not mcfg.maml.first_order,
+                          "inner_data": "the outer epochs after the first re-adapt on the inner data collected "
+                                        "with the iteration's starting weights (no importance weights)"},
         "held_out": per_design, "mean": mean, "control_mean": control, "compared_at_step": at,
+        "references": ref,
+        # per held-out design, meta minus the reference (the same design, the same episodes' start)
+        "meta_minus_naive": [round(a - b, 5) for a, b in zip(meta_at, ref["naive"]["per_design"])],
+        "meta_minus_specialist": [round(a - b, 5) for a, b in zip(meta_at, ref["specialist"]["per_design"])],
         "meta_beats_naive": m > n, "meta_vs_specialist": _gap(m, s), "meta_vs_specialist_unadapted": _gap(m, s0),
         "meta_vs_specialist_best": _gap(m, s_best), "warmup_rollouts": WARMUP_ROLLOUTS,
+        "targets": {"meta_beats_naive": m > n, "meta_within_10pct_of_specialists": _gap(m, s) is not None and _gap(m, s) >= -0.1,
+                    "designs": len(per_design),
+                    "note": "one 24-step rollout per design and step, no interval: a sign over few designs"},
         # the meta loop (learning.meta) logs no reward terms: episode returns, for every arm alike
         "curves": {name: curve(out / name, "train/episode_return") for name in plan}, "curve": "training episode return",
         "reward": "mean training reward per env step of the rollout after k adaptation steps (learning.meta)",
         "setting": (f"{preset.maml_robot} walking ({preset.layout} layout), reward {preset.maml_reward}, action space "
                     f"{preset.maml_action_space}, design-conditioned actors; adaptation in each policy's training env "
                     f"at the held-out design, {preset.maml_eval_nworld} worlds starting spread over every level of its ground, "
-                    f"after {WARMUP_ROLLOUTS} rollouts of warm-up; control: the same without adaptation (step size 0)"),
+                    f"after {WARMUP_ROLLOUTS} rollouts of warm-up; control: the same without adaptation (step size 0); "
+                    f"the held-out designs are unseen draws from the training box [0.6, 1.4]^4 (seed {HELD_OUT_SEED}), "
+                    "not designs outside it"),
         "paper": {"claim": "after a few adaptation steps the meta-policy beats the naive multi-task policy and nears "
                            "the specialists (seed 002 Fig. 6)", "target": "meta >= naive and within 10 % of specialists at 5"},
     }
+
+
+def _better(per_design: list[dict], arm: str, step: int) -> dict:
+    """An arm's reward at `step`: adapted or unadapted (control), whichever has the larger mean
+    over the designs."""
+    adapted = [r[arm]["rewards"][step] for r in per_design]
+    control = [r[arm]["control"][step] for r in per_design]
+    use = "adapted" if np.mean(adapted) >= np.mean(control) else "control"
+    values = adapted if use == "adapted" else control
+    return {"uses": use, "mean": round(float(np.mean(values)), 5), "per_design": [round(float(v), 5) for v in values]}
 
 
 def _gap(value: float, ref: float) -> float | None:
@@ -135,10 +167,15 @@ def maml_budget(preset: Preset, plan: dict[str, Recipe]) -> dict:
     from learning.recipes import train_config
 
     steps = {name: r.nworld * r.unroll * r.iterations * (2 if r.algo == "maml" else 1) for name, r in plan.items()}
+    mcfg = meta_config(plan["meta"])
+    # a design set serves `keep` outer iterations (learning.meta): the meta-policy trains on far
+    # fewer designs than the naive policy, which draws one per episode
+    distinct = -(-plan["meta"].iterations // mcfg.keep) * mcfg.designs
     ppo = {name: train_config(r).ppo for name, r in plan.items()}
     updates = {name: r.iterations * (meta_config(r).epochs if r.algo == "maml" else ppo[name].epochs * ppo[name].minibatches)
                for name, r in plan.items()}
     return {"env_steps_per_policy": steps, "optimizer_steps_per_policy": updates,
-            "meta_designs_per_iteration": preset.maml_meta_designs,
+            "meta_designs_per_iteration": preset.maml_meta_designs, "meta_design_set_kept_iterations": mcfg.keep,
+            "meta_training_designs": distinct,
             "held_out_designs": preset.maml_held_out, "adaptation_steps": preset.maml_adapt_steps,
             "adaptation_worlds": preset.maml_eval_nworld}

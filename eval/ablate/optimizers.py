@@ -4,7 +4,8 @@ genetic algorithm beside seed 000's GP-BO): each optimiser runs `cli search` its
 of designs, once per seed; the seed sets both the optimiser's draws and the fine-tunes'.
 
 Per optimiser: the best fitness found after each evaluation (mean and range over seeds), the
-final best (mean +- std over seeds) and a Welch p of each vs BO (two seeds: a weak test). A
+final best (mean +- std over seeds), a Welch p of each vs BO (two seeds: a weak test) and, per
+seed, its confirmed best minus BO's (paired: the seed's searches share their seeds). A
 search's best is the largest of its noisy evaluations, which favours an optimiser that samples
 near its best often (BO, the GA): each best design is therefore measured again on fresh episodes
 (design.run's confirmation, CONFIRM_EPISODES robots or the preset's search robots if fewer; the
@@ -67,6 +68,12 @@ def optimizers(out: Path, preset: Preset, progress=None) -> dict:
     for opt, arm in arms.items():
         p = welch_p([r["best_fitness"] for r in arm["runs"]], ref) if opt != REFERENCE else None
         arm["welch_p_vs_bo"] = None if p is None else round(p, 4)
+        # paired by seed on the fresh-episode figures: a search's maximum is optimistic, and the
+        # searches of one seed share fine-tune and scoring seeds, so they are not independent samples
+        if opt != REFERENCE:
+            pairs = [(r["best_confirmed"], b["best_confirmed"]) for r, b in zip(arm["runs"], arms[REFERENCE]["runs"])]
+            arm["confirmed_minus_bo"] = (None if any(None in q for q in pairs)
+                                         else [round(a - b, 4) for a, b in pairs])
     budget = {**preset.search_budget_of(grid=False), "seeds_per_optimizer": len(preset.optimizer_seeds)}
     budget.pop("table_episodes_per_size", None)  # no jump tables here
     budget["confirm_episodes"] = confirm
