@@ -515,7 +515,7 @@ def distill(
         raise UserError("--scan-eyes is the student without a camera (phase 1): drop --vision")
     if from_scan is not None and not vision:
         raise UserError("--from-scan starts a depth student (phase 2): add --vision")
-    if latent_coef and from_scan is None and resume is None:
+    if latent_coef and from_scan is None and resume is None and init is None:
         raise UserError("--latent-coef regresses the latent of a student started --from-scan: add it")
     if resume is not None:
         stored = json.loads((resume / "config.json").read_text()) if (resume / "config.json").is_file() else None
@@ -540,6 +540,12 @@ def distill(
         for t in teachers[1:]:
             load_policy(t)  # a missing or corrupt checkpoint fails before any world is built
         start = load_policy(init) if init is not None else None  # the same, for the student's start
+        # a phase-2 depth student (its image latent as wide as the scan: start_from_scan_student)
+        # goes on with its own network, its latent still standing for the scan
+        phase2 = (start is not None and "depth" in start.network.actor_obs
+                  and start.network.image_latent == start.obs_dims.get("height_scan"))
+        if latent_coef and from_scan is None and not phase2:
+            raise UserError("--latent-coef regresses the latent of a student started --from-scan (or --init of one): add it")
         scan = load_policy(from_scan) if from_scan is not None else None
         base = Recipe.from_record(policy.meta.get("recipe", {}))
         try:
@@ -558,6 +564,8 @@ def distill(
                 check_scan_student(net, scan)
         except ValueError as err:
             raise UserError(f"{err}" if scan is None else f"--from-scan {from_scan}: {err}") from None
+        if phase2:
+            net = start.network
         try:  # DistillConfig checks its own fields (epochs, minibatches, the teacher's share)
             cfg = DistillConfig(iterations=iterations, checkpoint_every=checkpoint_every, seed=seed, teacher_prob=teacher_prob,
                                 teacher_decay=teacher_decay, learning_rate=learning_rate, network=net,
