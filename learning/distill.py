@@ -579,6 +579,10 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         template = start_from_scan_student(template, net, scan)
         params = template.params
     state = template.replace(params=params, opt_state=_optimizer(cfg).init(params))
+    if init_policy is not None and not resume and (Path(init_policy) / "distill.msgpack").is_file():
+        # an earlier distillation's checkpoint: its Adam moments go on with its weights (a fresh
+        # Adam's first step moves every weight by the whole learning rate: runs/ph2-ep5-spike)
+        state = state.replace(opt_state=checkpoint.load_train_state(init_policy, state, env.obs_dims)[0].opt_state)
     latent_cols = None
     if cfg.latent_coef:
         if net.image_latent != env.obs_dims.get("height_scan"):
