@@ -148,8 +148,8 @@ def test_the_auxiliary_targets_are_the_named_groups_columns_of_the_critic_input(
 
 def test_a_distillation_started_from_a_student_goes_on_from_what_it_learnt(teacher, tmp_path):
     """`cli distill --init`: a new run whose student starts from an earlier student's checkpoint
-    (weights, noise, normalisers; fresh optimiser) begins at that student's action error, not a
-    fresh one's; a student of another network is refused by name."""
+    (weights, noise, normalisers; an earlier distillation's Adam moments) begins at that student's
+    action error, not a fresh one's; a student of another network is refused by name."""
     fresh = _distill(teacher, tmp_path / "first", 10, teacher_prob=0.0)
     env = PointMassEnv()
     cfg = DistillConfig(iterations=1, checkpoint_every=5, unroll=50, minibatches=2, learning_rate=3e-3, network=STUDENT,
@@ -158,6 +158,26 @@ def test_a_distillation_started_from_a_student_goes_on_from_what_it_learnt(teach
     on = read_metrics(tmp_path / "on")
     assert on[0]["distill/action_loss"] < fresh[0]["distill/action_loss"] / 5
     assert on[0]["distill/action_loss"] < 2 * fresh[-1]["distill/action_loss"]
+    # the moments go on: a fresh Adam's first steps move every weight by ~the learning rate (here
+    # the restored moments move the weights 0.65x as far in the iteration; equal without them)
+    import shutil
+
+    import jax
+
+    from learning.checkpoint import load_policy
+
+    bare = tmp_path / "bare"
+    shutil.copytree(tmp_path / "first" / "checkpoint", bare)
+    (bare / "distill.msgpack").unlink()  # not a distillation's checkpoint: a fresh optimiser
+    distill(env, env.nworld, cfg, teacher, tmp_path / "fresh-adam", init_policy=bare)
+    start = load_policy(bare).params
+
+    def moved(run):
+        now = load_policy(tmp_path / run / "checkpoint").params
+        return float(np.mean([np.abs(np.asarray(a) - np.asarray(b)).mean()
+                              for a, b in zip(jax.tree.leaves(now), jax.tree.leaves(start))]))
+
+    assert moved("on") < 0.8 * moved("fresh-adam"), (moved("on"), moved("fresh-adam"))
     other = dataclasses.replace(cfg, network=dataclasses.replace(STUDENT, gru_size=8))
     with pytest.raises(ValueError, match="another network"):
         distill(env, env.nworld, other, teacher, tmp_path / "other", init_policy=tmp_path / "first" / "checkpoint")
