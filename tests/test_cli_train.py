@@ -122,6 +122,9 @@ def test_bad_input_exits_nonzero(tmp_path):
     assert "critic_scan must be" in _refused("distill", "--teacher", w, "--critic-scan", "env", "--out", str(tmp_path / "d"))
     assert "unroll must be >= 1" in _refused("distill", "--teacher", w, "--unroll", "0", "--out", str(tmp_path / "d"))
     assert "add it" in _refused("distill", "--teacher", w, "--vision", "--latent-coef", "1", "--out", str(tmp_path / "d"))
+    # --init takes the latent loss only from a phase-2 depth student (its latent as wide as the scan)
+    assert "(or --init of one): add it" in _refused("distill", "--teacher", w, "--vision", "--init", w, "--latent-coef", "1",
+                                                    "--out", str(tmp_path / "d"))
     assert "a GRU student" in _refused("distill", "--teacher", w, "--scan-eyes", "--network", "mlp", "--out", str(tmp_path / "d"))
     # a teacher is no scan student: refused before any world is built
     assert f"--from-scan {w}: the scan student's network" in _refused("distill", "--teacher", w, "--from-scan", w, "--vision",
