@@ -515,8 +515,6 @@ def distill(
         raise UserError("--scan-eyes is the student without a camera (phase 1): drop --vision")
     if from_scan is not None and not vision:
         raise UserError("--from-scan starts a depth student (phase 2): add --vision")
-    if latent_coef and from_scan is None and resume is None and init is None:
-        raise UserError("--latent-coef regresses the latent of a student started --from-scan: add it")
     if resume is not None:
         stored = json.loads((resume / "config.json").read_text()) if (resume / "config.json").is_file() else None
         if stored is None or "distill" not in stored:

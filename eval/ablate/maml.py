@@ -117,6 +117,7 @@ def maml(out: Path, preset: Preset, progress=None) -> dict:
     s0 = mean["specialist"]["after_0"]
     s_best = max(float(np.mean([r["specialist"]["rewards"][k] for r in per_design])) for k in range(preset.maml_adapt_steps + 1))
     meta_at = [r["meta"]["rewards"][at] for r in per_design]
+    gap = _gap(m, s)
     mcfg = meta_config(plan["meta"])
     return {
         "ablation": "maml", "preset": dataclasses.asdict(preset), "budget": maml_budget(preset, plan),
@@ -128,9 +129,9 @@ def maml(out: Path, preset: Preset, progress=None) -> dict:
         # per held-out design, meta minus the reference (the same design, the same episodes' start)
         "meta_minus_naive": [round(a - b, 5) for a, b in zip(meta_at, ref["naive"]["per_design"])],
         "meta_minus_specialist": [round(a - b, 5) for a, b in zip(meta_at, ref["specialist"]["per_design"])],
-        "meta_beats_naive": m > n, "meta_vs_specialist": _gap(m, s), "meta_vs_specialist_unadapted": _gap(m, s0),
+        "meta_beats_naive": m > n, "meta_vs_specialist": gap, "meta_vs_specialist_unadapted": _gap(m, s0),
         "meta_vs_specialist_best": _gap(m, s_best), "warmup_rollouts": WARMUP_ROLLOUTS,
-        "targets": {"meta_beats_naive": m > n, "meta_within_10pct_of_specialists": _gap(m, s) is not None and _gap(m, s) >= -0.1,
+        "targets": {"meta_beats_naive": m > n, "meta_within_10pct_of_specialists": gap is not None and gap >= -0.1,
                     "designs": len(per_design),
                     "note": "one 24-step rollout per design and step, no interval: a sign over few designs"},
         # the meta loop (learning.meta) logs no reward terms: episode returns, for every arm alike
