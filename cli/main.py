@@ -441,6 +441,7 @@ def distill(
     latency_ramp: int = 0,
     critic_scan: Literal["view", "env"] = "view",
     encoder_warmup: int = 0,
+    buffer: int = 1,
     seed: int = 0,
     checkpoint_every: int = 10,
     resume: Path | None = None,
@@ -493,6 +494,9 @@ def distill(
             the env's now (a privileged critic; --aux-coef then regresses it from the actor's GRU).
         encoder_warmup: the first iterations move only the image encoder (with --from-scan: the
             scan student's weights wait for a latent that reads the scan).
+        buffer: each update draws its minibatches (same size and count) from this iteration's
+            rollout and the buffer - 1 before it (DAgger's aggregated dataset, bounded; kept in the
+            checkpoint, so a resume draws from the same worlds).
         seed: RNG seed.
         checkpoint_every: iterations between checkpoints.
         resume: continue this run folder from its latest checkpoint (its own config).
@@ -570,7 +574,7 @@ def distill(
                                 student_action=student_action, epochs=epochs, minibatches=minibatches, unroll=unroll,
                                 aux_coef=aux_coef, latent_coef=latent_coef, scan_view=scan_view, camera_scan_x=camera_scan_x,
                                 latency_ramp=latency_ramp, critic_scan=critic_scan,
-                                encoder_warmup=encoder_warmup)
+                                encoder_warmup=encoder_warmup, buffer=buffer)
         except ValueError as err:
             raise UserError(str(err)) from None
         if nworld % minibatches:

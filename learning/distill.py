@@ -115,6 +115,11 @@ class DistillConfig:
     # as a privileged critic's (asymmetric actor-critic), so that aux_coef's head regresses the
     # ground under and ahead of the robot now from what the actor remembers of its view
     critic_scan: str = "view"
+    # DAgger's aggregated dataset, bounded: each update draws its minibatches (of the same size and
+    # count as without) from this iteration's rollout and the buffer - 1 before it, their labels
+    # and returns as collected. A rare state (the few steps of a take-off at a gap in an 8 s
+    # episode) then meets the updates buffer times as often; 1: this rollout only (before session 39)
+    buffer: int = 1
 
     def __post_init__(self):
         object.__setattr__(self, "aux_groups", tuple(self.aux_groups))  # a resumed config reads lists
@@ -145,6 +150,8 @@ class DistillConfig:
             raise ValueError(f"student_action must be one of {STUDENT_ACTIONS}, got {self.student_action!r}")
         if self.unroll < 1:
             raise ValueError(f"unroll must be >= 1, got {self.unroll}")
+        if self.buffer < 1:
+            raise ValueError(f"buffer (rollouts an update draws from) must be >= 1, got {self.buffer}")
         if self.epochs < 1 or self.minibatches < 1:
             raise ValueError(f"epochs and minibatches must be >= 1, got {self.epochs} and {self.minibatches}")
         if not (0.0 <= self.teacher_prob <= 1.0 and 0.0 <= self.teacher_decay <= 1.0):
@@ -308,22 +315,35 @@ def latent_loss(latent, img, scan, max_frames: int | None):
     return jnp.sum(err * weight) / (jnp.maximum(jnp.sum(weight), 1) * target.shape[-1])
 
 
+DATASET = ("actor_x", "critic_x", "prev_done", "label", "returns")  # a rollout's training data [T, B, ...], and h0
+
+
+def dataset(cfg: DistillConfig, rollout: dict, last_value) -> dict:
+    """What an update learns from in a rollout (collect's): DATASET's arrays [T, B, ...], the
+    critic's GAE returns among them (the values as collected), and h0, the GRU state entering it."""
+    _, returns = ppo.gae(rollout["reward"], rollout["value"], rollout["done"], rollout["truncated"], last_value,
+                         cfg.gamma, cfg.lam)
+    return {k: rollout[k] for k in DATASET[:-1]} | {"returns": returns, "h0": rollout["h0"]}
+
+
 def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value, frames: int | None = None, aux=None,
-           aux_cols=None, latent_cols=None):
+           aux_cols=None, latent_cols=None, past: tuple = ()):
     """Epochs x minibatches over whole sequences (minibatches split the worlds). frames (static):
     a bound on the distinct depth frames of any minibatch (networks.sequence_frames), which the
     student's image encoder then runs on instead of every step's image. aux: the auxiliary head's
     {"params", "opt_state"} (cfg.aux_coef > 0; its own Adam) and aux_cols (D_aux,) its target
     columns (aux_columns), or None. latent_cols: the scan's columns of the critic input (critic_columns;
-    cfg.latent_coef > 0).
+    cfg.latent_coef > 0). past: earlier rollouts' dataset()s (DistillConfig.buffer), whose worlds
+    the minibatches draw from beside this rollout's; a minibatch keeps this rollout's B //
+    minibatches worlds, so an update costs the same whatever the buffer holds.
     Returns (state, aux, metrics)."""
     model = ActorCritic(cfg.network, sequence_frames=frames)
     optimizer = _optimizer(cfg)
-    _, returns = ppo.gae(rollout["reward"], rollout["value"], rollout["done"], rollout["truncated"], last_value,
-                         cfg.gamma, cfg.lam)
-    data = {k: rollout[k] for k in ("actor_x", "critic_x", "prev_done", "label")} | {"returns": returns}
+    sets = (dataset(cfg, rollout, last_value),) + tuple(past)
+    data = {k: jnp.concatenate([d[k] for d in sets], axis=1) for k in DATASET}
+    h0 = tuple(jnp.concatenate(hs, axis=0) for hs in zip(*(d["h0"] for d in sets)))
     batch = data["actor_x"].shape[1]
-    mb = batch // cfg.minibatches
+    mb = rollout["actor_x"].shape[1] // cfg.minibatches
     grad_fn = jax.value_and_grad(functools.partial(loss, model=model, cfg=cfg, aux_cols=aux_cols, latent_cols=latent_cols),
                                  argnums=(0, 1), has_aux=True)
     # XLA's CPU backend runs a convolution's gradient ~10x slower inside a rolled loop than as
@@ -335,7 +355,7 @@ def update(cfg: DistillConfig, state: ppo.TrainState, rollout: dict, last_value,
     def minibatch_step(carry, idx):
         params, opt_state, aux_params, aux_opt = carry
         sub = {k: jnp.take(v, idx, axis=1) for k, v in data.items()}
-        sub["h0"] = tuple(jnp.take(h, idx, axis=0) for h in rollout["h0"])
+        sub["h0"] = tuple(jnp.take(h, idx, axis=0) for h in h0)
         (_, metrics), (grads, aux_grads) = grad_fn(params, aux_params, batch=sub)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         if cfg.encoder_warmup:
@@ -592,7 +612,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     start_key = jax.random.PRNGKey(cfg.seed + 1)
     th = [networks.initial_hidden(t.network, nworld) for t in teachers]
     drives = jnp.asarray(np.random.default_rng(cfg.seed).uniform(size=nworld) < cfg.teacher_prob)
-    aux, aux_cols, scans = None, None, None
+    aux, aux_cols, scans, past = None, None, None, []
     if cfg.aux_coef:  # a fresh head (a started-from student's too), saved beside th and drives
         aux_cols = jnp.asarray(aux_columns(cfg, env.obs_dims))
         aux_params = aux_head(cfg, len(aux_cols)).init(jax.random.PRNGKey(cfg.seed + 2), jnp.zeros((1, net.gru_size)))
@@ -613,6 +633,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
                 scans = jnp.asarray(raw.pop("scans"))
             saved = jax.tree.map(jnp.asarray, serialization.from_state_dict(_extra_state(th, drives, aux), raw))
             th, drives, aux = saved["th"], saved["drives"], saved.get("aux")
+        past = load_buffer(run / "checkpoint") if cfg.buffer > 1 else []
     else:
         if (run / "checkpoint").exists():
             raise checkpoint.CheckpointError(f"{run} already holds a run; resume it or pick another folder")
@@ -628,6 +649,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     if cfg.scan_view == "camera":
         acts += (camera_view(cfg, env),)
     step = jax.jit(functools.partial(update, cfg), static_argnames="frames")
+    keep = jax.jit(functools.partial(dataset, cfg))
     n_image = _image_columns(net)
     steps_per_iter = nworld * cfg.unroll
     for it in range(int(state.iteration), cfg.iterations):
@@ -635,14 +657,21 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         state, rollout, last_value, collector, th, drives, info = collect(env, cfg, acts, state, collector, th, drives,
                                                                           scans)
         scans = info["scans"]
-        frames = (networks.sequence_frames(rollout["actor_x"][..., -n_image:], nworld // cfg.minibatches)
-                  if n_image else None)
+        frames = None
+        if n_image:  # the bound over every world a minibatch may draw, the buffer's too
+            img = jnp.concatenate([d["actor_x"][..., -n_image:] for d in (rollout, *past)], axis=1)
+            frames = networks.sequence_frames(img, nworld // cfg.minibatches)
+            del img
         t_update = time.perf_counter()
+        drawn = 1 + len(past)
         state, aux, metrics = step(state, rollout, last_value, frames=frames, aux=aux, aux_cols=aux_cols,
-                                   latent_cols=latent_cols)
+                                   latent_cols=latent_cols, past=tuple(past))
         jax.block_until_ready(state.params)
+        if cfg.buffer > 1:
+            past = [keep(rollout, last_value)] + past[: cfg.buffer - 2]
         t_end = time.perf_counter()
         row = {"iteration": it + 1, "env_steps": (it + 1) * steps_per_iter, **{k: float(v) for k, v in metrics.items()},
+               "distill/buffer_rollouts": drawn,
                "distill/teacher_share": info["teacher_share"], "train/steps_per_s": steps_per_iter / (t_end - t0),
                "train/iteration_s": t_end - t0, "train/update_s": t_end - t_update,
                **{f"train/{k}_s": v for k, v in info["times"].items()}}
@@ -656,11 +685,28 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
             levels = np.asarray(collector.env_state.level) if hasattr(collector.env_state, "level") else None
             extra = {"collector.msgpack": collector_bytes(env, collector),
                      "distill.msgpack": serialization.to_bytes(jax.device_get(_extra_state(th, drives, aux, scans)))}
+            if cfg.buffer > 1:  # the next update's past: a resumed run draws from the same worlds
+                extra[BUFFER_FILE] = serialization.to_bytes(jax.device_get({str(i): d for i, d in enumerate(past)}))
             checkpoint.save(run / "checkpoint", state, net, env.obs_dims, meta or {}, levels, extra)
             plot_curve(run)
         if progress is not None:
             progress(it + 1, row)
     return state
+
+
+BUFFER_FILE = "buffer.msgpack"  # a checkpoint's DistillConfig.buffer: the rollouts' dataset()s, newest first
+
+
+def load_buffer(folder: Path) -> list[dict]:
+    """The dataset()s a checkpoint's next update draws from beside its own rollout (none where
+    the run kept none yet)."""
+    path = Path(folder) / BUFFER_FILE
+    if not path.is_file():
+        return []
+    raw = serialization.msgpack_restore(path.read_bytes())
+    sets = [raw[str(i)] for i in range(len(raw))]
+    return [{k: jnp.asarray(d[k]) for k in DATASET} | {"h0": tuple(jnp.asarray(d["h0"][str(j)]) for j in range(len(d["h0"])))}
+            for d in sets]
 
 
 def _extra_state(th, drives, aux, scans=None) -> dict:

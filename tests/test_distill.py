@@ -112,6 +112,58 @@ def test_resumed_distillation_equals_the_uninterrupted_one(teacher, tmp_path):
             assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k)
 
 
+def test_a_buffered_distillation_draws_from_its_last_rollouts_and_resumes_exactly(teacher, tmp_path):
+    """DistillConfig.buffer = 3: the updates draw from up to 3 rollouts (1, 2, 3, 3, ...); the
+    first update, with nothing buffered yet, is the plain run's, the later ones are not; a run
+    killed at a checkpoint and resumed equals the uninterrupted one (the buffer is in the checkpoint)."""
+    kw = dict(teacher_prob=0.5, teacher_decay=0.9, buffer=3)
+    straight = _distill(teacher, tmp_path / "a", 7, **kw)
+    assert [r["distill/buffer_rollouts"] for r in straight] == [1, 2, 3, 3, 3, 3, 3]
+    plain = _distill(teacher, tmp_path / "p", 2, teacher_prob=0.5, teacher_decay=0.9)
+    assert plain[0]["distill/action_loss"] == pytest.approx(straight[0]["distill/action_loss"], rel=1e-6)
+    assert plain[1]["distill/action_loss"] != pytest.approx(straight[1]["distill/action_loss"], rel=1e-4)
+    _distill(teacher, tmp_path / "b", 5, **kw)
+    resumed = _distill(teacher, tmp_path / "b", 7, resume=True, **kw)
+    for a, b in zip(straight, resumed):
+        for k in {k for k in a if not k.endswith("_s")}:
+            assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k)
+    with pytest.raises(ValueError, match="buffer"):
+        DistillConfig(buffer=0)
+
+
+def test_a_buffered_update_learns_the_earlier_rollouts_labels_at_the_same_minibatch_size():
+    """Hand values: a fresh student's means are ~0; this rollout's labels are 0, the buffered
+    one's 2 on each of 12 joints (squared error 48 a step). Alone, the loss is the student's ~0;
+    with the buffer, a minibatch of B / minibatches worlds drawn from both holds buffered worlds,
+    and over the epochs the mean loss nears half of 48."""
+    import functools
+
+    import jax
+    import jax.numpy as jnp
+
+    from learning import distill as dagger
+    from learning import networks, ppo
+
+    t, b = 4, 8
+    net = NetworkConfig(actor_obs=("proprio",), critic_obs=("proprio",), actor_hidden=(8,), critic_hidden=(8,),
+                        gru_size=8, action_dim=12)
+    cfg = DistillConfig(network=net, epochs=8, minibatches=2, learning_rate=1e-9, buffer=2)
+    state = ppo.init_state(ppo.PPOConfig(), net, {"proprio": 3}, jax.random.PRNGKey(0))
+    state = state.replace(opt_state=dagger._optimizer(cfg).init(state.params))
+    z = functools.partial(jnp.zeros, (t, b))
+    rollout = {"actor_x": jnp.zeros((t, b, 3)), "critic_x": jnp.zeros((t, b, 3)), "label": jnp.zeros((t, b, 12)),
+               "prev_done": z(bool), "done": z(bool), "truncated": z(bool), "value": z(), "reward": z(),
+               "h0": networks.initial_hidden(net, b)}
+    old = dagger.dataset(cfg, {**rollout, "label": jnp.full((t, b, 12), 2.0)}, jnp.zeros(b))
+    alone = dagger.update(cfg, state, rollout, jnp.zeros(b))[2]["distill/action_loss"]
+    both = dagger.update(cfg, state, rollout, jnp.zeros(b), past=(old,))[2]["distill/action_loss"]
+    assert float(alone) < 1.0
+    assert 12.0 < float(both) < 36.0
+    # a minibatch keeps this rollout's size: B / minibatches worlds, not (B + buffered) / minibatches
+    text = jax.jit(functools.partial(dagger.update, cfg)).lower(state, rollout, jnp.zeros(b), past=(old,)).as_text()
+    assert f"tensor<{t}x{b // 2}x12xf32>" in text and f"tensor<{t}x{2 * b}x12xf32>" in text
+
+
 def test_an_auxiliary_head_learns_its_critic_group_shapes_the_student_and_resumes(teacher, tmp_path):
     """aux_coef > 0: a head on the student's GRU features regresses a critic group (here the
     student's own proprio, which its GRU reads, so any student can learn it): its loss falls;
