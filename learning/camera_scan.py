@@ -84,28 +84,63 @@ FLAT_VAR = 1e-6  # a normaliser variance no scan input of real ground has (heigh
 
 def check_start(policy: checkpoint.Policy) -> None:
     """Raises ValueError unless `policy` can start a camera-scan run: its actor reads the scan and
-    nothing privileged (camera_network's robot_only), and its critic's scan normaliser was learnt
-    on real ground (the critic will read the env's scan with it)."""
+    nothing privileged (camera_network's robot_only)."""
+    camera_network(policy.network, robot_only=True)
+
+
+def flat_critic_scan(policy: checkpoint.Policy) -> np.ndarray:
+    """The critic input columns of `policy`'s scan whose normaliser never varied (variance below
+    FLAT_VAR): a critic that read the camera's view, whose near rows are always zero."""
     from learning.distill import critic_columns  # distill imports this module
 
-    net = camera_network(policy.network, robot_only=True)
-    if SCAN in net.critic_obs:
-        var = np.asarray(policy.critic_stats.var)[critic_columns(net, policy.obs_dims, (SCAN,))]
-        if np.any(var < FLAT_VAR):
-            raise ValueError(f"{int(np.sum(var < FLAT_VAR))} of its critic's scan inputs never varied (a critic that read "
-                             f"the camera's view, its near rows zero): the env's scan would saturate them; start from a "
-                             f"student distilled with the full scan or with --critic-scan env")
+    if SCAN not in policy.network.critic_obs:
+        return np.zeros(0, int)
+    cols = critic_columns(policy.network, policy.obs_dims, (SCAN,))
+    return cols[np.asarray(policy.critic_stats.var)[cols] < FLAT_VAR]
+
+
+def revive_critic_scan(policy: checkpoint.Policy) -> tuple[checkpoint.Policy, int]:
+    """The policy with its critic ready for the env's scan where it only ever saw the view's zeros
+    (flat_critic_scan): those inputs get zero first-layer weights (the MLP's, or the GRU's three
+    input kernels) and the median normaliser mean and variance of the scan's other inputs. Under
+    their old statistics the env's scan would sit at the normaliser's clip; normalised they were
+    0, so their weights never learnt and the value is the same as before for any scan there.
+    Returns (policy, how many inputs were revived)."""
+    from learning.distill import critic_columns
+
+    flat = flat_critic_scan(policy)
+    if not len(flat):
+        return policy, 0
+    stats = policy.critic_stats
+    cols = critic_columns(policy.network, policy.obs_dims, (SCAN,))
+    live = np.setdiff1d(cols, flat)
+    if not len(live):
+        raise ValueError("every one of its critic's scan inputs never varied: no statistics to start them from")
+    mean = jnp.asarray(stats.mean).at[flat].set(float(np.median(np.asarray(stats.mean)[live])))
+    var = jnp.asarray(stats.var).at[flat].set(float(np.median(np.asarray(stats.var)[live])))
+    params = jax.tree_util.tree_map(lambda x: x, policy.params)  # a copy to edit
+    inner = params["params"]
+    if policy.network.gru_size:
+        cell = inner["critic_rnn"]["Scan_ResetGRU_0"]["GRUCell_0"]
+        layers = [(cell, k) for k in ("ir", "iz", "in")]
+    else:
+        layers = [(inner["critic"], "Dense_0")]
+    for owner, name in layers:
+        owner[name] = {**owner[name], "kernel": jnp.asarray(owner[name]["kernel"]).at[flat].set(0.0)}
+    return policy.replace(params=params, critic_stats=stats.replace(mean=mean, var=var)), int(len(flat))
 
 
 def camera_start(policy_dir: str | Path, out: str | Path) -> Path:
     """Writes to `out` the policy at `policy_dir` with its actor reading the camera's view in the
     scan's place (camera_network): the same weights and normalisers, so it starts a camera-scan
-    run acting as the scan policy would on the view (check_start first). Returns `out`."""
+    run acting as the scan policy would on the view (check_start first); a critic that read the
+    view is made ready for the env's scan (revive_critic_scan, the count in the meta). Returns `out`."""
     policy = checkpoint.load_policy(policy_dir)
     check_start(policy)
+    policy, revived = revive_critic_scan(policy)
     net = camera_network(policy.network)
     dims = {**policy.obs_dims, GROUP: policy.obs_dims[SCAN]}
-    meta = {**policy.meta, "camera_start_of": str(policy_dir)}
+    meta = {**policy.meta, "camera_start_of": str(policy_dir), "camera_start_revived_critic_inputs": revived}
     checkpoint.save(out, checkpoint.policy_as_state(policy), net, dims, meta, link=False)
     return Path(out)
 

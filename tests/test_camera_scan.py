@@ -163,22 +163,43 @@ def test_cli_pretrain_camera_scan_starts_from_a_scan_policy_and_resumes(tmp_path
                                           "--out", str(tmp_path / "y"))
 
 
-def test_a_student_whose_critic_read_the_view_cannot_start_a_camera_scan_run(tmp_path):
-    """check_start: a critic normaliser with scan inputs that never varied (a critic that read the
-    camera's view, its near rows zero) is refused; the same policy with varied ones passes."""
+@pytest.mark.parametrize("gru_size", [0, 8])
+def test_a_critic_that_read_the_view_starts_ready_for_the_envs_scan_with_the_same_values(tmp_path, gru_size):
+    """camera_start of a student whose critic read the camera's view (5 scan inputs never varied,
+    their normalised value 0): those inputs get zero first-layer weights and the median statistics
+    of the scan's other inputs, so the value on the env's scan (anything there) is the old value
+    with them at their old mean; the actor and every other input are untouched. A start without
+    flat inputs is unchanged."""
     import jax
     import jax.numpy as jnp
 
-    from learning import checkpoint, ppo
-    from learning.camera_scan import check_start
+    from learning import checkpoint, networks, ppo
+    from learning.camera_scan import GROUP, camera_start
 
     dims = {"proprio": 45, "height_scan": 12}
     net = NetworkConfig(actor_obs=("proprio", "height_scan"), critic_obs=("proprio", "height_scan"), actor_hidden=(16,),
-                        critic_hidden=(16,))
+                        critic_hidden=(16,), gru_size=gru_size)
+    rng = np.random.default_rng(0)
     state = ppo.init_state(ppo.PPOConfig(), net, dims, jax.random.PRNGKey(0))
-    var = jnp.ones(57).at[45:50].set(1e-9)  # 5 scan rows flat
-    for name, stats in (("flat", state.critic_stats.replace(var=var)), ("ground", state.critic_stats)):
-        checkpoint.save(tmp_path / name, state.replace(critic_stats=stats), net, dims, {})
-    with pytest.raises(ValueError, match="5 of its critic's scan inputs never varied"):
-        check_start(checkpoint.load_policy(tmp_path / "flat"))
-    check_start(checkpoint.load_policy(tmp_path / "ground"))
+    mean = jnp.asarray(rng.normal(size=57), jnp.float32).at[45:50].set(0.0)
+    var = jnp.asarray(rng.uniform(0.5, 2.0, 57), jnp.float32).at[45:50].set(1e-11)  # 5 scan rows flat
+    for name, v in (("flat", var), ("ground", var.at[45:50].set(1.0))):
+        checkpoint.save(tmp_path / name, state.replace(critic_stats=state.critic_stats.replace(mean=mean, var=v)), net, dims, {})
+    old = checkpoint.load_policy(tmp_path / "flat")
+    new = checkpoint.load_policy(camera_start(tmp_path / "flat", tmp_path / "cam"))
+    assert new.meta["camera_start_revived_critic_inputs"] == 5
+    np.testing.assert_allclose(np.asarray(new.critic_stats.mean[45:50]), np.median(np.asarray(mean[50:57])), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(new.critic_stats.var[45:50]), np.median(np.asarray(var[50:57])), rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(new.critic_stats.var[50:]), np.asarray(var[50:]))
+    obs = {"proprio": jnp.asarray(rng.random((5, 45)), jnp.float32), "height_scan": jnp.asarray(rng.random((5, 12)), jnp.float32)}
+    h, key = networks.initial_hidden(net, 5), jax.random.PRNGKey(1)
+    got = ppo.act(new.network, checkpoint.policy_as_state(new), {**obs, GROUP: obs["height_scan"]}, h, key, deterministic=True)
+    as_seen = {**obs, "height_scan": obs["height_scan"].at[:, :5].set(0.0)}  # the old critic's view: zero there
+    before = ppo.act(net, checkpoint.policy_as_state(old), as_seen, h, key, deterministic=True)
+    np.testing.assert_allclose(np.asarray(got[2]), np.asarray(before[2]), rtol=1e-5, atol=1e-6)  # the value
+    on_scan = ppo.act(net, checkpoint.policy_as_state(old), obs, h, key, deterministic=True)
+    np.testing.assert_allclose(np.asarray(got[0]), np.asarray(on_scan[0]), rtol=1e-6, atol=1e-7)  # the actor's mean
+    assert not np.allclose(np.asarray(on_scan[2]), np.asarray(before[2]))  # the old critic saturated on the env's scan
+    kept = checkpoint.load_policy(camera_start(tmp_path / "ground", tmp_path / "cam2"))
+    assert kept.meta["camera_start_revived_critic_inputs"] == 0
+    np.testing.assert_array_equal(np.asarray(kept.critic_stats.var), np.asarray(var.at[45:50].set(1.0)))
