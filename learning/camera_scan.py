@@ -145,18 +145,37 @@ def camera_start(policy_dir: str | Path, out: str | Path) -> Path:
     return Path(out)
 
 
+VIEW_META = "scan_view"  # a checkpoint's meta: {"x": m} where its actor read the view in the scan's place
+
+
+def for_policy(policy: checkpoint.Policy, env, seed: int = 0):
+    """`env` as `policy`'s actor saw the ground in training: a camera-scan policy (its actor reads
+    GROUP; `cli pretrain --camera-scan`, meta "camera_scan") gets GROUP, a student distilled on
+    the camera's view of the scan (learning.distill, scan_view "camera": meta VIEW_META) the view
+    in the scan's place (its critic then reads the view too, what no evaluation uses), each with
+    the x its run used; any other policy gets `env` itself."""
+    if GROUP in policy.network.actor_obs:
+        return CameraScanEnv(env, policy.meta.get("camera_scan", {}).get("x", CAMERA_SCAN_X), seed=seed)
+    if VIEW_META in policy.meta and SCAN in policy.network.actor_obs:
+        return CameraScanEnv(env, policy.meta[VIEW_META]["x"], seed=seed, into=SCAN)
+    return env
+
+
 class CameraScanEnv:
-    """A BatchedEnv (physics.env) whose observations also hold GROUP, the scan as the camera
+    """A BatchedEnv (physics.env) whose observations also hold GROUP (or, into=SCAN, hold it in
+    the scan's place), the scan as the camera
     would show it (scan_view), for the state its last reset, step or restore returned. Its frame
     times: the renderer's stream where the env renders (state.depth), else its own (frames at
     the env's camera rate, taken after a step as the renderer's are, a latency drawn per episode).
     Its scan history is not saved: a restored env's worlds see as at an episode start. Everything
     else is the wrapped env's."""
 
-    def __init__(self, env, x: float = CAMERA_SCAN_X, cam: DepthConfig | None = None, seed: int = 0):
-        self.env = env
+    def __init__(self, env, x: float = CAMERA_SCAN_X, cam: DepthConfig | None = None, seed: int = 0, into: str = GROUP):
+        if into not in (GROUP, SCAN):
+            raise ValueError(f"the view goes into {GROUP!r} or {SCAN!r}, got {into!r}")
+        self.env, self._into = env, into
         self.cam = cam or env.cfg.depth or DepthConfig()
-        self.obs_dims = {**env.obs_dims, GROUP: env.obs_dims[SCAN]}
+        self.obs_dims = {**env.obs_dims, into: env.obs_dims[SCAN]}
         self._renders = getattr(env.cfg, "depth", None) is not None
         self._every = int(round(self.cam.period_s / env.dt))
         if self._every < 1 or abs(self._every * env.dt - self.cam.period_s) > 1e-9:
@@ -186,7 +205,7 @@ class CameraScanEnv:
         obs = self.env.observe(state)
         stream = state.depth if self._renders else self._stream
         self._scans, seen = self._view(state.step, stream, obs[SCAN], self._scans)
-        self._last, self._obs = state, {**obs, GROUP: seen}
+        self._last, self._obs = state, {**obs, self._into: seen}
         return state
 
     def reset(self, key, levels=None, stagger=False):

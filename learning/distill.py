@@ -471,6 +471,14 @@ def student_actor(net: NetworkConfig) -> Callable:
     return step
 
 
+def view_meta(cfg: DistillConfig) -> dict:
+    """What a checkpoint's meta says of the scan its actor read (learning.camera_scan.for_policy
+    evaluates it on the same): the camera's view from camera_scan_x m, or nothing (the env's)."""
+    if cfg.scan_view != "camera" or "height_scan" not in cfg.network.actor_obs:
+        return {}
+    return {camera_scan.VIEW_META: {"x": cfg.camera_scan_x}}
+
+
 def camera_view(cfg: DistillConfig, env: BatchedEnvLike) -> Callable:
     """The student's height scan as the camera would show it (cfg.scan_view "camera"): a function
     (step, stream, obs, scans, ramp) -> (scans, obs with that scan) of the env state's episode
@@ -687,7 +695,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
                      "distill.msgpack": serialization.to_bytes(jax.device_get(_extra_state(th, drives, aux, scans)))}
             if cfg.buffer > 1:  # the next update's past: a resumed run draws from the same worlds
                 extra[BUFFER_FILE] = serialization.to_bytes(jax.device_get({str(i): d for i, d in enumerate(past)}))
-            checkpoint.save(run / "checkpoint", state, net, env.obs_dims, meta or {}, levels, extra)
+            checkpoint.save(run / "checkpoint", state, net, env.obs_dims, {**(meta or {}), **view_meta(cfg)}, levels, extra)
             plot_curve(run)
         if progress is not None:
             progress(it + 1, row)

@@ -203,3 +203,35 @@ def test_a_critic_that_read_the_view_starts_ready_for_the_envs_scan_with_the_sam
     kept = checkpoint.load_policy(camera_start(tmp_path / "ground", tmp_path / "cam2"))
     assert kept.meta["camera_start_revived_critic_inputs"] == 0
     np.testing.assert_array_equal(np.asarray(kept.critic_stats.var), np.asarray(var.at[45:50].set(1.0)))
+
+
+def test_evaluation_shows_each_policy_the_scan_it_read_in_training():
+    """camera_scan.for_policy, what cli eval wraps its env with: a camera-scan policy (actor reads
+    GROUP) gets GROUP beside the env's scan; a student distilled on the camera's view
+    (learning.distill.view_meta in its meta) gets the view in the scan's place, at its x; any
+    other scan policy gets the env itself."""
+    from learning.camera_scan import GROUP, CameraScanEnv, camera_network, for_policy
+    from learning.distill import DistillConfig, view_meta
+
+    net = NetworkConfig(actor_obs=("proprio", "height_scan"), critic_obs=("proprio", "height_scan"))
+    assert view_meta(DistillConfig(network=net)) == {}
+    meta = view_meta(DistillConfig(network=net, scan_view="camera", camera_scan_x=0.9))
+    assert meta == {"scan_view": {"x": 0.9}}
+
+    def policy(network, meta):
+        return types.SimpleNamespace(network=network, meta=meta)
+
+    raw = _FakeEnv()
+    assert for_policy(policy(net, {}), raw) is raw
+    cam = for_policy(policy(camera_network(net), {"camera_scan": {"x": 0.6}}), raw)
+    assert isinstance(cam, CameraScanEnv) and set(cam.obs_dims) == {"proprio", "height_scan", GROUP}
+    view = for_policy(policy(net, meta), raw)
+    assert isinstance(view, CameraScanEnv) and view.obs_dims == raw.obs_dims
+    state = view.reset(None)
+    for _ in range(15):
+        state = view.step(state, None)
+    scan = np.asarray(view.observe(state)["height_scan"])
+    near = raw.cfg.scan.points()[:, 0] < 0.9
+    assert np.all(scan[:, near] == 0) and np.all(scan[:, ~near] < 15)  # out of view, and a late frame's
+    with pytest.raises(ValueError, match="goes into"):
+        CameraScanEnv(raw, into="depth")
