@@ -485,7 +485,8 @@ def distill(
         latent_coef: with --from-scan, weight of the image latent's regression to the height scan.
         scan_view: the height scan the student and its critic read: full, the env's; camera, as the
             depth camera would show it (the scan of the time its frame was taken, the rows out of
-            its view zeroed; the env renders the camera for the frames' times). Give both phases the same.
+            its view zeroed; a phase-1 scan student renders nothing: the frames' times come from a
+            clock on the camera's rate, learning.camera_scan.FrameClock). Give both phases the same.
         camera_scan_x: with --scan-view camera, the rows nearer than this (m ahead of the base) are
             out of view (the floor shows from 0.74 m at the default design; below -0.45: every row).
         latency_ramp: with --scan-view camera, a curriculum: the view's latency grows from 0 to the
@@ -552,7 +553,7 @@ def distill(
         base = Recipe.from_record(policy.meta.get("recipe", {}))
         try:
             recipe = dataclasses.replace(base, task=task or base.task, network=network, gru_size=gru_size, nworld=nworld,
-                                         vision=vision or (scan_eyes and scan_view == "camera"), init_std=None,
+                                         vision=vision, init_std=None,
                                          iterations=iterations, seed=seed, checkpoint_every=checkpoint_every,
                                          device=device, nshards=None).validate()
         except ValueError as err:

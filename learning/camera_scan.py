@@ -145,6 +145,52 @@ def camera_start(policy_dir: str | Path, out: str | Path) -> Path:
     return Path(out)
 
 
+class FrameClock:
+    """When the frames of a camera that nothing renders would be taken: a frame-time stream
+    (physics.depth.DepthStream with 1x1 frames) on physics.env's camera clock, a frame for every
+    world after each step whose global step count is a multiple of the camera period, a world's
+    episode start restarting its stream with a new latency (physics.depth.start). A view of the
+    scan (scan_view) needs only these times: no render."""
+
+    def __init__(self, cam: DepthConfig, dt: float, seed: int = 0):
+        self.every = int(round(cam.period_s / dt))
+        if self.every < 1 or abs(self.every * dt - cam.period_s) > 1e-9:
+            raise ValueError(f"the camera period {cam.period_s} s is not a multiple of the policy step {dt} s")
+        self.dt, self.cfg = dt, dataclasses.replace(cam, size=(1, 1))
+        self._start = jax.jit(functools.partial(depth.start, cfg=self.cfg))
+        self._push = jax.jit(depth.push)
+        self.key = jax.random.PRNGKey(seed)
+        self.stream: DepthStream | None = None
+
+    def start(self, mask: jnp.ndarray) -> DepthStream:
+        """Worlds in mask (N,) bool start their episodes' frame times; returns the stream."""
+        n = mask.shape[0]
+        if self.stream is None:
+            self.stream = DepthStream.zeros(n, self.cfg)
+        self.key, sub = jax.random.split(self.key)
+        self.stream = self._start(self.stream, mask, jnp.zeros((n, 1, 1)), sub)
+        return self.stream
+
+    def after_step(self, state) -> DepthStream:
+        """The stream after the env step that returned `state` (its total_steps, step and done)."""
+        if int(state.total_steps) % self.every == 0:
+            # a world that just reset took this frame in its old episode: start() replaces it
+            self.stream = self._push(self.stream, jnp.zeros((state.done.shape[0], 1, 1)),
+                                     jnp.asarray(state.step * self.dt, jnp.float32))
+        if bool(jnp.any(state.done)):
+            self.start(state.done)
+        return self.stream
+
+    def state_dict(self) -> dict:
+        """What a checkpoint keeps to go on with the same frame times and latency draws."""
+        return {"key": self.key, "time": self.stream.time, "latency": self.stream.latency}
+
+    def load(self, saved: dict) -> None:
+        time = jnp.asarray(saved["time"])
+        self.key = jnp.asarray(saved["key"], jnp.uint32)
+        self.stream = DepthStream.zeros(time.shape[0], self.cfg).replace(time=time, latency=jnp.asarray(saved["latency"]))
+
+
 VIEW_META = "scan_view"  # a checkpoint's meta: {"x": m} where its actor read the view in the scan's place
 
 
@@ -177,33 +223,16 @@ class CameraScanEnv:
         self.cam = cam or env.cfg.depth or DepthConfig()
         self.obs_dims = {**env.obs_dims, into: env.obs_dims[SCAN]}
         self._renders = getattr(env.cfg, "depth", None) is not None
-        self._every = int(round(self.cam.period_s / env.dt))
-        if self._every < 1 or abs(self._every * env.dt - self.cam.period_s) > 1e-9:
-            raise ValueError(f"the camera period {self.cam.period_s} s is not a multiple of the policy step {env.dt} s")
+        self._clock = FrameClock(self.cam, env.dt, seed)
         self._view = scan_view(self.cam, env.dt, env.cfg.scan.points()[:, 0] < x)
-        self._times = dataclasses.replace(self.cam, size=(1, 1))
-        self._start_fn = jax.jit(functools.partial(depth.start, cfg=self._times))
-        self._push = jax.jit(depth.push)
-        self._key = jax.random.PRNGKey(seed)
-        self._last = self._obs = self._stream = self._scans = None
+        self._last = self._obs = self._scans = None
 
     def __getattr__(self, name):  # dt, cfg, snapshot, rollout_metrics, close, ...
         return getattr(self.env, name)
 
-    def _draw(self):
-        self._key, sub = jax.random.split(self._key)
-        return sub
-
-    def _start(self, state, mask):
-        """Worlds in mask start their frame times (a new latency each)."""
-        n = mask.shape[0]
-        if self._stream is None:
-            self._stream = DepthStream.zeros(n, self._times)
-        self._stream = self._start_fn(self._stream, mask, jnp.zeros((n, 1, 1)), self._draw())
-
     def _see(self, state):
         obs = self.env.observe(state)
-        stream = state.depth if self._renders else self._stream
+        stream = state.depth if self._renders else self._clock.stream
         self._scans, seen = self._view(state.step, stream, obs[SCAN], self._scans)
         self._last, self._obs = state, {**obs, self._into: seen}
         return state
@@ -211,24 +240,19 @@ class CameraScanEnv:
     def reset(self, key, levels=None, stagger=False):
         state = self.env.reset(key, levels=levels, stagger=stagger)
         self._scans = None
-        self._start(state, jnp.ones(state.done.shape, bool))
+        self._clock.start(jnp.ones(state.done.shape, bool))
         return self._see(state)
 
     def restore(self, snapshot):
         state = self.env.restore(snapshot)
         self._scans = None
-        self._start(state, jnp.ones(state.done.shape, bool))
+        self._clock.start(jnp.ones(state.done.shape, bool))
         return self._see(state)
 
     def step(self, state, action):
         state = self.env.step(state, action)
         if not self._renders:
-            if int(state.total_steps) % self._every == 0:  # physics.env's camera clock, after the step
-                # a world that just reset took this frame in its old episode: start() replaces it
-                self._stream = self._push(self._stream, jnp.zeros((state.done.shape[0], 1, 1)),
-                                          jnp.asarray(state.step * self.env.dt, jnp.float32))
-            if bool(jnp.any(state.done)):
-                self._start(state, state.done)
+            self._clock.after_step(state)
         return self._see(state)
 
     def observe(self, state) -> dict:

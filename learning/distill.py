@@ -49,6 +49,7 @@ from learning.networks import ActorCritic, NetworkConfig
 from learning.run_folder import git_state
 from learning.train import (BatchedEnvLike, Collector, collector_bytes, plot_curve, record_resume, resume_collector, start_collector,
                             to_jsonable, truncate_metrics)
+from physics.depth import DepthConfig
 from physics.env_config import TASK_OBSTACLES
 from physics.terrain import Obstacle
 
@@ -488,9 +489,7 @@ def camera_view(cfg: DistillConfig, env: BatchedEnvLike) -> Callable:
     frame a world's image shows was taken at its episode time physics.depth.observe picks (the
     stream's own rule, run on the frames' times): its scan is the one of that step
     (learning.camera_scan.scan_view, the camera-scan teachers' view too)."""
-    cam = env.cfg.depth
-    if cam is None:
-        raise ValueError("the camera's view of the scan needs the env's camera (a --vision recipe)")
+    cam = env.cfg.depth or DepthConfig()  # without one: a FrameClock's frame times (distill)
     core = camera_scan.scan_view(cam, env.dt, env.cfg.scan.points()[:, 0] < cfg.camera_scan_x)
 
     def view(step, stream, obs, scans, ramp=1.0):
@@ -500,14 +499,16 @@ def camera_view(cfg: DistillConfig, env: BatchedEnvLike) -> Callable:
     return view
 
 
-def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, th, drives, scans=None):
+def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, th, drives, scans=None, clock=None):
     """One rollout of `unroll` steps; returns (state, rollout, last_value, collector, th, drives, info).
     acts: the student's act (student_actor) and the teachers' (obs, th, kinds) -> (labels, th).
     th: every teacher's hidden state; a world's label is its own teacher's action (acts[1]).
     info["ends"]: per step, episode_metrics' (done, return, length, success, student, kind), each
     [nworld], of the episodes that ended at that step. cfg.scan_view "camera": the student reads
     camera_view's scan (acts[2]) and its critic the view or the env's scan (cfg.critic_scan), scans
-    the view's history (None at the start), info["scans"] the next's."""
+    the view's history (None at the start), info["scans"] the next's; its frame times are the
+    env's camera's (the renderer's stream), or where the env renders nothing `clock`'s
+    (learning.camera_scan.FrameClock, advanced here after every step)."""
     student_act, teacher_act = acts[:2]
     view = acts[2] if len(acts) > 2 else None
     ramp = jnp.minimum(1.0, state.iteration / cfg.latency_ramp) if cfg.latency_ramp else 1.0
@@ -527,7 +528,7 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         obs = jax.block_until_ready(env.observe(env_state))
         seen = obs
         if view is not None:
-            scans, seen = view(env_state.step, env_state.depth, obs, scans, ramp)
+            scans, seen = view(env_state.step, env_state.depth if clock is None else clock.stream, obs, scans, ramp)
         t_obs = time.perf_counter()
         critic_obs = (obs,) if cfg.critic_scan == "env" else ()  # the privileged critic's scan
         state, (sample, _, value, mean, h, actor_x, critic_x), cache = student_act(state, seen, h, k_act, cache, *critic_obs)
@@ -539,6 +540,8 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         t_teachers = time.perf_counter()
         own = sample if cfg.student_action == "sample" else mean
         env_state = jax.block_until_ready(env.step(env_state, jnp.where(drives[:, None], label, own)))
+        if clock is not None:
+            clock.after_step(env_state)
         times["env"] += (t_obs - t) + (time.perf_counter() - t_teachers)
         times["student"] += t_student - t_obs
         times["teachers"] += t_teachers - t_student
@@ -557,7 +560,7 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
                      student, kinds))
     obs = env.observe(env_state)
     if view is not None and cfg.critic_scan == "view":  # the critic's input: the last value is its
-        obs = view(env_state.step, env_state.depth, obs, scans, ramp)[1]
+        obs = view(env_state.step, env_state.depth if clock is None else clock.stream, obs, scans, ramp)[1]
     _, _, last_value, _, _, _, _ = _act(net, state, obs, h, key)
     rollout = {k: jnp.stack(v) for k, v in cols.items()} | {"h0": h0}
     info = {"ends": ends, "teacher_share": float(jnp.mean(jnp.stack(driven))), "times": times, "scans": scans}
@@ -620,7 +623,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     start_key = jax.random.PRNGKey(cfg.seed + 1)
     th = [networks.initial_hidden(t.network, nworld) for t in teachers]
     drives = jnp.asarray(np.random.default_rng(cfg.seed).uniform(size=nworld) < cfg.teacher_prob)
-    aux, aux_cols, scans, past = None, None, None, []
+    aux, aux_cols, scans, past, saved_clock = None, None, None, [], None
     if cfg.aux_coef:  # a fresh head (a started-from student's too), saved beside th and drives
         aux_cols = jnp.asarray(aux_columns(cfg, env.obs_dims))
         aux_params = aux_head(cfg, len(aux_cols)).init(jax.random.PRNGKey(cfg.seed + 2), jnp.zeros((1, net.gru_size)))
@@ -639,6 +642,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
                 raw["th"] = {"0": raw["th"]}  # written by the one-teacher version: th was one hidden state
             if "scans" in raw:  # the camera view's scan history
                 scans = jnp.asarray(raw.pop("scans"))
+            saved_clock = raw.pop("clock", None)
             saved = jax.tree.map(jnp.asarray, serialization.from_state_dict(_extra_state(th, drives, aux), raw))
             th, drives, aux = saved["th"], saved["drives"], saved.get("aux")
         past = load_buffer(run / "checkpoint") if cfg.buffer > 1 else []
@@ -652,6 +656,14 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         truncate_metrics(run, 0)
         collector = start_collector(env, nworld, net, jax.random.fold_in(start_key, 0))
 
+    clock = None
+    if cfg.scan_view == "camera" and getattr(env.cfg, "depth", None) is None:
+        # nothing renders (a scan student, phase 1): the view's frame times from a clock of its own
+        clock = camera_scan.FrameClock(DepthConfig(), env.dt, seed=cfg.seed + 3)
+        if resume and saved_clock is not None:
+            clock.load(saved_clock)
+        else:  # a fresh run, or a resumed one that kept no clock: every world's frames start now
+            clock.start(jnp.ones(nworld, bool))
     acts = (student_actor(net),
             jax.jit(functools.partial(_teachers_act, [t.network for t in teachers], teacher_states, jnp.asarray(table))))
     if cfg.scan_view == "camera":
@@ -663,7 +675,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
     for it in range(int(state.iteration), cfg.iterations):
         t0 = time.perf_counter()
         state, rollout, last_value, collector, th, drives, info = collect(env, cfg, acts, state, collector, th, drives,
-                                                                          scans)
+                                                                          scans, clock)
         scans = info["scans"]
         frames = None
         if n_image:  # the bound over every world a minibatch may draw, the buffer's too
@@ -692,7 +704,7 @@ def distill(env: BatchedEnvLike, nworld: int, cfg: DistillConfig, teacher_dirs, 
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations:
             levels = np.asarray(collector.env_state.level) if hasattr(collector.env_state, "level") else None
             extra = {"collector.msgpack": collector_bytes(env, collector),
-                     "distill.msgpack": serialization.to_bytes(jax.device_get(_extra_state(th, drives, aux, scans)))}
+                     "distill.msgpack": serialization.to_bytes(jax.device_get(_extra_state(th, drives, aux, scans, clock)))}
             if cfg.buffer > 1:  # the next update's past: a resumed run draws from the same worlds
                 extra[BUFFER_FILE] = serialization.to_bytes(jax.device_get({str(i): d for i, d in enumerate(past)}))
             checkpoint.save(run / "checkpoint", state, net, env.obs_dims, {**(meta or {}), **view_meta(cfg)}, levels, extra)
@@ -717,10 +729,12 @@ def load_buffer(folder: Path) -> list[dict]:
             for d in sets]
 
 
-def _extra_state(th, drives, aux, scans=None) -> dict:
+def _extra_state(th, drives, aux, scans=None, clock=None) -> dict:
     """What distill.msgpack holds: the teachers' hidden states, who drives, the auxiliary head's
-    weights and Adam state (its columns follow from the config) and the camera view's scans."""
-    return {"th": th, "drives": drives} | ({} if aux is None else {"aux": aux}) | ({} if scans is None else {"scans": scans})
+    weights and Adam state (its columns follow from the config), the camera view's scans and,
+    where nothing renders, its frame clock (camera_scan.FrameClock.state_dict)."""
+    return ({"th": th, "drives": drives} | ({} if aux is None else {"aux": aux}) | ({} if scans is None else {"scans": scans})
+            | ({} if clock is None else {"clock": clock.state_dict()}))
 
 
 def episode_metrics(done, returns, lengths, success, student, kind, task: str) -> dict:

@@ -56,12 +56,12 @@ def test_the_camera_scan_is_the_scan_of_the_step_its_frame_would_be_taken_at():
     near = env.cfg.scan.points()[:, 0] < 0.75
     assert env.obs_dims[GROUP] == env.obs_dims["height_scan"] and 0 < near.sum() < len(near)
     state = env.reset(None)
-    env._stream = env._stream.replace(latency=jnp.asarray([0.22, 0.20]))
+    env._clock.stream = env._clock.stream.replace(latency=jnp.asarray([0.22, 0.20]))
     seen = {0: np.asarray(env.observe(state)[GROUP])}
     for g in range(1, 37):
         state = env.step(state, None)
         if g == 20:  # world 1's new episode drew a latency: set it as the hand values take it
-            env._stream = env._stream.replace(latency=jnp.asarray([0.22, 0.20]))
+            env._clock.stream = env._clock.stream.replace(latency=jnp.asarray([0.22, 0.20]))
         obs = env.observe(state)
         seen[g] = np.asarray(obs[GROUP])
         assert np.all(np.asarray(obs["height_scan"]) == g)

@@ -740,3 +740,67 @@ def test_an_encoder_warmup_moves_only_the_image_encoder_until_it_ends():
                           if "nu" in jax.tree_util.keystr(path) and "actor_rnn" in jax.tree_util.keystr(path)]
         assert second_moments and all(float(jnp.max(v)) > 0 for v in second_moments), it
         state = new
+
+
+def _scan_toy_env():
+    """The toy point mass at 50 Hz with a height scan that shows how far its target is (every
+    point alike) and no camera: a phase-1 scan student's env, whose view's frame times come
+    from a FrameClock (physics.env's global step count as total_steps)."""
+    import types
+
+    import jax.numpy as jnp
+    from flax import struct
+
+    from learning.toy import ToyState
+    from physics.sim import ScanConfig
+
+    scan = ScanConfig()
+    n_scan = len(scan.points())
+
+    @struct.dataclass
+    class ScanState(ToyState):
+        total_steps: jnp.ndarray = 0
+
+    @dataclasses.dataclass(frozen=True)
+    class ScanToyEnv(PointMassEnv):
+        dt: float = 0.02
+        horizon: int = 60
+        obs_dims = {"proprio": 2, "privileged": 1, "height_scan": n_scan}
+        cfg = types.SimpleNamespace(depth=None, scan=scan, task="walk")
+
+        def reset(self, key, levels=None, stagger=False):
+            s = super().reset(key, levels, stagger)
+            return ScanState(**{f.name: getattr(s, f.name) for f in dataclasses.fields(s)}, total_steps=jnp.asarray(0))
+
+        def step(self, s, action):
+            return super().step(s, action).replace(total_steps=s.total_steps + 1)
+
+        def observe(self, s):
+            return {**super().observe(s), "height_scan": jnp.repeat((s.target - s.pos)[:, None], n_scan, axis=1)}
+
+    return ScanToyEnv()
+
+
+def test_a_scan_student_on_the_camera_view_needs_no_render_and_resumes_exactly(teacher, tmp_path):
+    """scan_view "camera" in an env without a camera (a phase-1 scan student): the view's frame
+    times come from a camera_scan.FrameClock, kept in the checkpoint, so a resumed run equals
+    the uninterrupted one; the checkpoint's meta says the actor read the view (view_meta)."""
+    from learning import checkpoint
+
+    net = NetworkConfig(actor_obs=("proprio", "height_scan"), critic_obs=("proprio", "height_scan", "privileged"),
+                        actor_hidden=(32,), critic_hidden=(32,), gru_size=16, action_dim=1)
+
+    def run(folder, iterations, resume=False):
+        env = _scan_toy_env()
+        cfg = DistillConfig(iterations=iterations, checkpoint_every=5, unroll=50, minibatches=2, network=net,
+                            teacher_prob=0.5, teacher_decay=0.9, scan_view="camera", camera_scan_x=0.0)
+        distill(env, env.nworld, cfg, teacher, folder, resume=resume)
+        return read_metrics(folder)
+
+    straight = run(tmp_path / "a", 7)
+    run(tmp_path / "b", 5)
+    resumed = run(tmp_path / "b", 7, resume=True)
+    for a, b in zip(straight, resumed):
+        for k in {k for k in a if not k.endswith("_s")}:
+            assert b[k] == pytest.approx(a[k], rel=RESUME_TOL, abs=RESUME_TOL), (a["iteration"], k)
+    assert checkpoint.load_policy(tmp_path / "b" / "checkpoint").meta["scan_view"] == {"x": 0.0}
