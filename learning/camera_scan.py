@@ -213,8 +213,8 @@ class CameraScanEnv:
     would show it (scan_view), for the state its last reset, step or restore returned. Its frame
     times: the renderer's stream where the env renders (state.depth), else its own (frames at
     the env's camera rate, taken after a step as the renderer's are, a latency drawn per episode).
-    Its scan history is not saved: a restored env's worlds see as at an episode start. Everything
-    else is the wrapped env's."""
+    Its snapshot keeps the view's clock and scan history: a restored env goes on exactly.
+    Everything else is the wrapped env's."""
 
     def __init__(self, env, x: float = CAMERA_SCAN_X, cam: DepthConfig | None = None, seed: int = 0, into: str = GROUP):
         if into not in (GROUP, SCAN):
@@ -225,15 +225,18 @@ class CameraScanEnv:
         self._renders = getattr(env.cfg, "depth", None) is not None
         self._clock = FrameClock(self.cam, env.dt, seed)
         self._view = scan_view(self.cam, env.dt, env.cfg.scan.points()[:, 0] < x)
-        self._last = self._obs = self._scans = None
+        self._last = self._obs = self._scans = self._before = None
 
-    def __getattr__(self, name):  # dt, cfg, snapshot, rollout_metrics, close, ...
+    def __getattr__(self, name):  # dt, cfg, rollout_metrics, close, ...
         return getattr(self.env, name)
 
     def _see(self, state):
         obs = self.env.observe(state)
         stream = state.depth if self._renders else self._clock.stream
-        self._scans, seen = self._view(state.step, stream, obs[SCAN], self._scans)
+        before = self._scans
+        self._scans, seen = self._view(state.step, stream, obs[SCAN], before)
+        # the history this view was made from (none yet: the view repeated this scan, as _scans holds)
+        self._before = self._scans if before is None else before
         self._last, self._obs = state, {**obs, self._into: seen}
         return state
 
@@ -243,10 +246,25 @@ class CameraScanEnv:
         self._clock.start(jnp.ones(state.done.shape, bool))
         return self._see(state)
 
+    def snapshot(self, state) -> dict:
+        """The wrapped env's snapshot of `state` (the last one returned) with the view's own state:
+        its frame clock and the scan history the last view was made from, so that a restored env
+        sees as this one goes on to (an exact resume)."""
+        if state is not self._last:
+            raise RuntimeError("CameraScanEnv snapshots the state its last reset, step or restore returned")
+        return {**self.env.snapshot(state), "camera_scan": {"clock": self._clock.state_dict(), "scans": self._before}}
+
     def restore(self, snapshot):
-        state = self.env.restore(snapshot)
-        self._scans = None
-        self._clock.start(jnp.ones(state.done.shape, bool))
+        """A snapshot's worlds; one without the view's state (written before it was kept) sees as at
+        an episode start."""
+        saved = snapshot.get("camera_scan")
+        state = self.env.restore({k: v for k, v in snapshot.items() if k != "camera_scan"})
+        if saved is None:
+            self._scans = None
+            self._clock.start(jnp.ones(state.done.shape, bool))
+        else:
+            self._clock.load(saved["clock"])
+            self._scans = jnp.asarray(saved["scans"])
         return self._see(state)
 
     def step(self, state, action):

@@ -36,6 +36,13 @@ class _FakeEnv:
             step[1] = 0
         return self._state(step, total, done)
 
+    def snapshot(self, state):
+        return {"state": {"step": state.step, "total_steps": state.total_steps, "done": state.done}}
+
+    def restore(self, snapshot):
+        s = snapshot["state"]
+        return self._state(s["step"], s["total_steps"], s["done"])
+
     def observe(self, state):
         import jax.numpy as jnp
 
@@ -235,3 +242,38 @@ def test_evaluation_shows_each_policy_the_scan_it_read_in_training():
     assert np.all(scan[:, near] == 0) and np.all(scan[:, ~near] < 15)  # out of view, and a late frame's
     with pytest.raises(ValueError, match="goes into"):
         CameraScanEnv(raw, into="depth")
+
+
+def test_a_restored_camera_scan_env_goes_on_seeing_as_the_unbroken_one():
+    """CameraScanEnv.snapshot keeps the view's frame clock (its latency draws too) and scan
+    history: an env restored from a snapshot taken at step 12 shows, step by step, what the
+    unbroken env shows, through world 1's episode end at 20 (a new latency drawn); a snapshot
+    without them (an older checkpoint) restarts the view as at an episode start."""
+    import jax
+    from flax import serialization
+
+    from learning.camera_scan import GROUP, CameraScanEnv
+
+    env = CameraScanEnv(_FakeEnv(), seed=3)
+    state = env.reset(None)
+    for _ in range(12):
+        state = env.step(state, None)
+    # through bytes, as a checkpoint's collector.msgpack
+    snap = serialization.msgpack_restore(serialization.to_bytes(jax.device_get(env.snapshot(state))))
+    with pytest.raises(RuntimeError, match="snapshots the state"):
+        env.snapshot(env.env.reset(None))
+    other = CameraScanEnv(_FakeEnv(), seed=9)
+    other.reset(None)
+    again = other.restore(snap)
+    np.testing.assert_array_equal(np.asarray(other.observe(again)[GROUP]), np.asarray(env.observe(state)[GROUP]))
+    shown, late = [], []
+    for _ in range(12, 30):
+        state, again = env.step(state, None), other.step(again, None)
+        shown.append(np.asarray(env.observe(state)[GROUP]))
+        np.testing.assert_array_equal(np.asarray(other.observe(again)[GROUP]), shown[-1])
+    assert len({float(v[1, -1]) for v in shown}) > 2  # the view moved on, past world 1's new episode
+    fresh = CameraScanEnv(_FakeEnv(), seed=3)
+    fresh.reset(None)
+    plain = fresh.restore({"state": snap["state"]})
+    seen = np.asarray(fresh.observe(plain)[GROUP])
+    assert np.all(seen[:, ~(fresh.cfg.scan.points()[:, 0] < 0.75)] == 12)  # as at a start: this step's scan
