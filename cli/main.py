@@ -550,6 +550,11 @@ def distill(
         if latent_coef and from_scan is None and not phase2:
             raise UserError("--latent-coef regresses the latent of a student started --from-scan (or --init of one): add it")
         scan = load_policy(from_scan) if from_scan is not None else None
+        if scan is not None and "scan_view" in scan.meta:  # written by learning.distill.view_meta
+            seen = scan.meta["scan_view"]["x"]
+            if scan_view != "camera" or abs(seen - camera_scan_x) > 1e-9:
+                raise UserError(f"--from-scan {from_scan} read the camera's view of the scan from {seen} m: give phase 2 "
+                                f"the same (--scan-view camera --camera-scan-x {seen}), its latent stands for that scan")
         base = Recipe.from_record(policy.meta.get("recipe", {}))
         try:
             recipe = dataclasses.replace(base, task=task or base.task, network=network, gru_size=gru_size, nworld=nworld,

@@ -129,6 +129,19 @@ def test_bad_input_exits_nonzero(tmp_path):
     # a teacher is no scan student: refused before any world is built
     assert f"--from-scan {w}: the scan student's network" in _refused("distill", "--teacher", w, "--from-scan", w, "--vision",
                                                                        "--out", str(tmp_path / "d"))
+    # phase 2 reads the scan the way its phase-1 student did (its checkpoint's view, learning.distill.view_meta)
+    import shutil
+
+    viewed = tmp_path / "viewed"
+    shutil.copytree(w, viewed)
+    header = json.loads((viewed / "network.json").read_text())
+    (viewed / "network.json").write_text(json.dumps({**header, "meta": {**header["meta"], "scan_view": {"x": 0.75}}}))
+    assert "give phase 2 the same (--scan-view camera --camera-scan-x 0.75)" in _refused(
+        "distill", "--teacher", w, "--from-scan", str(viewed), "--vision", "--out", str(tmp_path / "d"))
+    assert "give phase 2 the same" in _refused("distill", "--teacher", w, "--from-scan", str(viewed), "--vision",
+                                               "--scan-view", "camera", "--camera-scan-x", "0.6", "--out", str(tmp_path / "d"))
+    assert "the scan student's network" in _refused("distill", "--teacher", w, "--from-scan", str(viewed), "--vision",
+                                                    "--scan-view", "camera", "--out", str(tmp_path / "d"))
     assert "latency must be a multiple of 0.005 s" in _refused("eval", "--checkpoint",
                                                                "assets/policies/walk-pretrained", "--latency",
                                                                "0.003", "--json")
