@@ -507,6 +507,7 @@ def distill(
     """
     from eval.report import init_chain
     from learning.checkpoint import load_policy
+    from learning.camera_scan import VIEW_META
     from learning.distill import DistillConfig, check_scan_student, distill as run_distill, scan_eyes as scan_eyes_of
     from learning.recipes import Recipe, env_config, train_config
     from learning.train import to_jsonable
@@ -550,8 +551,8 @@ def distill(
         if latent_coef and from_scan is None and not phase2:
             raise UserError("--latent-coef regresses the latent of a student started --from-scan (or --init of one): add it")
         scan = load_policy(from_scan) if from_scan is not None else None
-        if scan is not None and "scan_view" in scan.meta:  # written by learning.distill.view_meta
-            seen = scan.meta["scan_view"]["x"]
+        if scan is not None and VIEW_META in scan.meta:  # written by learning.distill.view_meta
+            seen = scan.meta[VIEW_META]["x"]
             if scan_view != "camera" or abs(seen - camera_scan_x) > 1e-9:
                 raise UserError(f"--from-scan {from_scan} read the camera's view of the scan from {seen} m: give phase 2 "
                                 f"the same (--scan-view camera --camera-scan-x {seen}), its latent stands for that scan")

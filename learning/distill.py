@@ -511,6 +511,7 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
     (learning.camera_scan.FrameClock, advanced here after every step)."""
     student_act, teacher_act = acts[:2]
     view = acts[2] if len(acts) > 2 else None
+    frame_times = (lambda s: s.depth) if clock is None else (lambda s: clock.stream)  # the view's frames' times
     ramp = jnp.minimum(1.0, state.iteration / cfg.latency_ramp) if cfg.latency_ramp else 1.0
     net = cfg.network
     env_state, h, prev_done, h0 = c.env_state, c.h, c.prev_done, c.h
@@ -528,7 +529,7 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
         obs = jax.block_until_ready(env.observe(env_state))
         seen = obs
         if view is not None:
-            scans, seen = view(env_state.step, env_state.depth if clock is None else clock.stream, obs, scans, ramp)
+            scans, seen = view(env_state.step, frame_times(env_state), obs, scans, ramp)
         t_obs = time.perf_counter()
         critic_obs = (obs,) if cfg.critic_scan == "env" else ()  # the privileged critic's scan
         state, (sample, _, value, mean, h, actor_x, critic_x), cache = student_act(state, seen, h, k_act, cache, *critic_obs)
@@ -560,7 +561,7 @@ def collect(env: BatchedEnvLike, cfg: DistillConfig, acts, state, c: Collector, 
                      student, kinds))
     obs = env.observe(env_state)
     if view is not None and cfg.critic_scan == "view":  # the critic's input: the last value is its
-        obs = view(env_state.step, env_state.depth if clock is None else clock.stream, obs, scans, ramp)[1]
+        obs = view(env_state.step, frame_times(env_state), obs, scans, ramp)[1]
     _, _, last_value, _, _, _, _ = _act(net, state, obs, h, key)
     rollout = {k: jnp.stack(v) for k, v in cols.items()} | {"h0": h0}
     info = {"ends": ends, "teacher_share": float(jnp.mean(jnp.stack(driven))), "times": times, "scans": scans}
